@@ -1,0 +1,47 @@
+cmake_minimum_required(VERSION 3.25)
+project(bounce VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+add_compile_options(-Wall -Wextra)
+
+option(BOUNCE_BUILD_TESTS "Build the Catch2 test suite" ON)
+
+find_package(OpenCL REQUIRED)
+find_package(OpenEXR 3 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(OpenMP REQUIRED)
+
+# Kernels: every kernels/*.cl becomes a raw string in a generated source (cmake/embed_kernels.cmake).
+set(BOUNCE_KERNELS common.cl reflect.cl)
+list(TRANSFORM BOUNCE_KERNELS PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/kernels/" OUTPUT_VARIABLE kernel_paths)
+set(embedded "${CMAKE_CURRENT_BINARY_DIR}/generated/embedded_kernels.cpp")
+add_custom_command(
+  OUTPUT "${embedded}"
+  COMMAND ${CMAKE_COMMAND} -DKERNEL_DIR=${CMAKE_CURRENT_SOURCE_DIR}/kernels -DOUTPUT=${embedded}
+          "-DKERNELS=reflect.cl" -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_kernels.cmake
+  DEPENDS ${kernel_paths} ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_kernels.cmake
+  COMMENT "Embedding OpenCL kernels"
+  VERBATIM)
+
+add_library(bounce
+  src/bounce/kernel_source.cpp
+  src/bounce/runtime.cpp
+  src/bounce/reflect.cpp
+  "${embedded}")
+target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR)
+target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
+
+add_executable(bounce_cli src/cli/main.cpp)
+set_target_properties(bounce_cli PROPERTIES OUTPUT_NAME bounce)
+target_link_libraries(bounce_cli PRIVATE bounce CLI11::CLI11)
+
+if(BOUNCE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,258 @@
+#include "bounce/runtime.hpp"
+
+#include <algorithm>
+#include <cctype>
+#include <charconv>
+#include <cstdlib>
+#include <sstream>
+
+#include "bounce/error.hpp"
+#include "bounce/kernel_source.hpp"
+
+namespace bounce {
+
+namespace {
+
+std::string lower(std::string s) {
+    std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+    return s;
+}
+
+const char* kNoOpenCl =
+    "no OpenCL platform or device found: install PoCL's CPU device with "
+    "`apt-get install pocl-opencl-icd` (or run scripts/install-deps.sh), then check `clinfo`";
+
+std::string device_list_text(const std::vector<DeviceInfo>& devices) {
+    std::ostringstream out;
+    for (const auto& d : devices)
+        out << "\n  " << d.index << ": " << d.platform_name << " / " << d.name
+            << (d.is_cpu ? " (CPU)" : "");
+    return out.str();
+}
+
+}  // namespace
+
+const char* cl_error_name(cl_int code) {
+    switch (code) {
+#define BOUNCE_CL_ERR(x) \
+    case x:              \
+        return #x;
+        BOUNCE_CL_ERR(CL_SUCCESS)
+        BOUNCE_CL_ERR(CL_DEVICE_NOT_FOUND)
+        BOUNCE_CL_ERR(CL_DEVICE_NOT_AVAILABLE)
+        BOUNCE_CL_ERR(CL_COMPILER_NOT_AVAILABLE)
+        BOUNCE_CL_ERR(CL_MEM_OBJECT_ALLOCATION_FAILURE)
+        BOUNCE_CL_ERR(CL_OUT_OF_RESOURCES)
+        BOUNCE_CL_ERR(CL_OUT_OF_HOST_MEMORY)
+        BOUNCE_CL_ERR(CL_PROFILING_INFO_NOT_AVAILABLE)
+        BOUNCE_CL_ERR(CL_MEM_COPY_OVERLAP)
+        BOUNCE_CL_ERR(CL_IMAGE_FORMAT_MISMATCH)
+        BOUNCE_CL_ERR(CL_IMAGE_FORMAT_NOT_SUPPORTED)
+        BOUNCE_CL_ERR(CL_BUILD_PROGRAM_FAILURE)
+        BOUNCE_CL_ERR(CL_MAP_FAILURE)
+        BOUNCE_CL_ERR(CL_MISALIGNED_SUB_BUFFER_OFFSET)
+        BOUNCE_CL_ERR(CL_EXEC_STATUS_ERROR_FOR_EVENTS_IN_WAIT_LIST)
+        BOUNCE_CL_ERR(CL_COMPILE_PROGRAM_FAILURE)
+        BOUNCE_CL_ERR(CL_LINKER_NOT_AVAILABLE)
+        BOUNCE_CL_ERR(CL_LINK_PROGRAM_FAILURE)
+        BOUNCE_CL_ERR(CL_DEVICE_PARTITION_FAILED)
+        BOUNCE_CL_ERR(CL_KERNEL_ARG_INFO_NOT_AVAILABLE)
+        BOUNCE_CL_ERR(CL_INVALID_VALUE)
+        BOUNCE_CL_ERR(CL_INVALID_DEVICE_TYPE)
+        BOUNCE_CL_ERR(CL_INVALID_PLATFORM)
+        BOUNCE_CL_ERR(CL_INVALID_DEVICE)
+        BOUNCE_CL_ERR(CL_INVALID_CONTEXT)
+        BOUNCE_CL_ERR(CL_INVALID_QUEUE_PROPERTIES)
+        BOUNCE_CL_ERR(CL_INVALID_COMMAND_QUEUE)
+        BOUNCE_CL_ERR(CL_INVALID_HOST_PTR)
+        BOUNCE_CL_ERR(CL_INVALID_MEM_OBJECT)
+        BOUNCE_CL_ERR(CL_INVALID_IMAGE_FORMAT_DESCRIPTOR)
+        BOUNCE_CL_ERR(CL_INVALID_IMAGE_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_SAMPLER)
+        BOUNCE_CL_ERR(CL_INVALID_BINARY)
+        BOUNCE_CL_ERR(CL_INVALID_BUILD_OPTIONS)
+        BOUNCE_CL_ERR(CL_INVALID_PROGRAM)
+        BOUNCE_CL_ERR(CL_INVALID_PROGRAM_EXECUTABLE)
+        BOUNCE_CL_ERR(CL_INVALID_KERNEL_NAME)
+        BOUNCE_CL_ERR(CL_INVALID_KERNEL_DEFINITION)
+        BOUNCE_CL_ERR(CL_INVALID_KERNEL)
+        BOUNCE_CL_ERR(CL_INVALID_ARG_INDEX)
+        BOUNCE_CL_ERR(CL_INVALID_ARG_VALUE)
+        BOUNCE_CL_ERR(CL_INVALID_ARG_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_KERNEL_ARGS)
+        BOUNCE_CL_ERR(CL_INVALID_WORK_DIMENSION)
+        BOUNCE_CL_ERR(CL_INVALID_WORK_GROUP_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_WORK_ITEM_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_GLOBAL_OFFSET)
+        BOUNCE_CL_ERR(CL_INVALID_EVENT_WAIT_LIST)
+        BOUNCE_CL_ERR(CL_INVALID_EVENT)
+        BOUNCE_CL_ERR(CL_INVALID_OPERATION)
+        BOUNCE_CL_ERR(CL_INVALID_GL_OBJECT)
+        BOUNCE_CL_ERR(CL_INVALID_BUFFER_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_MIP_LEVEL)
+        BOUNCE_CL_ERR(CL_INVALID_GLOBAL_WORK_SIZE)
+        BOUNCE_CL_ERR(CL_INVALID_PROPERTY)
+        BOUNCE_CL_ERR(CL_INVALID_IMAGE_DESCRIPTOR)
+        BOUNCE_CL_ERR(CL_INVALID_COMPILER_OPTIONS)
+        BOUNCE_CL_ERR(CL_INVALID_LINKER_OPTIONS)
+        BOUNCE_CL_ERR(CL_INVALID_DEVICE_PARTITION_COUNT)
+        BOUNCE_CL_ERR(CL_PLATFORM_NOT_FOUND_KHR)
+#undef BOUNCE_CL_ERR
+        default:
+            return "unknown OpenCL error";
+    }
+}
+
+void throw_cl_error(const cl::Error& e, std::string_view while_doing) {
+    std::ostringstream msg;
+    msg << "OpenCL error while " << while_doing << ": " << e.what() << " returned "
+        << cl_error_name(e.err()) << " (" << e.err() << ")";
+    throw Error(Exit::device_fault, msg.str());
+}
+
+double event_seconds(const cl::Event& e) {
+    const auto start = e.getProfilingInfo<CL_PROFILING_COMMAND_START>();
+    const auto end = e.getProfilingInfo<CL_PROFILING_COMMAND_END>();
+    return end > start ? double(end - start) * 1e-9 : 0.0;
+}
+
+std::vector<DeviceInfo> list_devices() {
+    std::vector<cl::Platform> platforms;
+    try {
+        cl::Platform::get(&platforms);
+    } catch (const cl::Error& e) {
+        // The ICD loader reports "no platform" as CL_PLATFORM_NOT_FOUND_KHR.
+        throw Error(Exit::no_device, std::string(kNoOpenCl) + " [" + cl_error_name(e.err()) + "]");
+    }
+    std::vector<DeviceInfo> out;
+    try {
+        for (std::size_t p = 0; p < platforms.size(); ++p) {
+            std::vector<cl::Device> devices;
+            try {
+                platforms[p].getDevices(CL_DEVICE_TYPE_ALL, &devices);
+            } catch (const cl::Error& e) {
+                if (e.err() == CL_DEVICE_NOT_FOUND) continue;
+                throw;
+            }
+            for (auto& dev : devices) {
+                DeviceInfo d;
+                d.index = int(out.size());
+                d.platform_index = int(p);
+                d.platform_name = platforms[p].getInfo<CL_PLATFORM_NAME>();
+                d.platform_version = platforms[p].getInfo<CL_PLATFORM_VERSION>();
+                d.name = dev.getInfo<CL_DEVICE_NAME>();
+                d.vendor = dev.getInfo<CL_DEVICE_VENDOR>();
+                d.version = dev.getInfo<CL_DEVICE_VERSION>();
+                d.c_version = dev.getInfo<CL_DEVICE_OPENCL_C_VERSION>();
+                d.driver_version = dev.getInfo<CL_DRIVER_VERSION>();
+                d.is_cpu = (dev.getInfo<CL_DEVICE_TYPE>() & CL_DEVICE_TYPE_CPU) != 0;
+                d.fp64 = dev.getInfo<CL_DEVICE_DOUBLE_FP_CONFIG>() != 0;
+                d.compute_units = dev.getInfo<CL_DEVICE_MAX_COMPUTE_UNITS>();
+                d.global_mem_bytes = dev.getInfo<CL_DEVICE_GLOBAL_MEM_SIZE>();
+                d.max_alloc_bytes = dev.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
+                d.device = dev;
+                out.push_back(std::move(d));
+            }
+        }
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "listing OpenCL devices");
+    }
+    if (out.empty()) throw Error(Exit::no_device, kNoOpenCl);
+    return out;
+}
+
+DeviceInfo select_device(std::string_view selector) {
+    std::string sel(selector);
+    std::string source = "--device";
+    if (sel.empty()) {
+        if (const char* env = std::getenv("BOUNCE_DEVICE"); env && *env) {
+            sel = env;
+            source = "BOUNCE_DEVICE";
+        }
+    }
+    auto devices = list_devices();
+    if (sel.empty()) {
+        for (auto& d : devices)
+            if (d.is_cpu) return d;
+        throw Error(Exit::no_device, std::string("no CPU OpenCL device; devices found:") +
+                                         device_list_text(devices) + "\nchoose one with --device");
+    }
+    int index = -1;
+    auto [ptr, ec] = std::from_chars(sel.data(), sel.data() + sel.size(), index);
+    if (ec == std::errc() && ptr == sel.data() + sel.size()) {
+        if (index >= 0 && index < int(devices.size())) return devices[index];
+        throw Error(Exit::no_device, source + "=" + sel + ": no device with that index; devices:" +
+                                         device_list_text(devices));
+    }
+    const std::string needle = lower(sel);
+    for (auto& d : devices)
+        if (lower(d.platform_name + " " + d.name).find(needle) != std::string::npos) return d;
+    throw Error(Exit::no_device, source + "=" + sel + ": no device whose name contains it; devices:" +
+                                     device_list_text(devices));
+}
+
+std::string build_options(std::string_view extra) {
+    // -cl-fp32-correctly-rounded-divide-sqrt: the scalar reference divides and takes square roots with
+    // IEEE rounding, and so must the kernels for the two to agree bit for bit (docs/ACCURACY.md).
+    std::string opts = "-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt";
+    if (!extra.empty()) opts.append(" ").append(extra);
+    if (const char* env = std::getenv("BOUNCE_CL_OPTIONS"); env && *env) opts.append(" ").append(env);
+    return opts;
+}
+
+std::shared_ptr<Runtime> Runtime::open(std::string_view selector) {
+    static std::mutex mutex;
+    static std::map<cl_device_id, std::weak_ptr<Runtime>> open_runtimes;
+    DeviceInfo info = select_device(selector);
+    std::lock_guard lock(mutex);
+    auto& slot = open_runtimes[info.device()];
+    if (auto rt = slot.lock()) return rt;
+    auto rt = std::make_shared<Runtime>(std::move(info));
+    slot = rt;
+    return rt;
+}
+
+Runtime::Runtime(DeviceInfo info) : info_(std::move(info)) {
+    try {
+        context_ = cl::Context(info_.device);
+        for (auto& q : queues_) q = cl::CommandQueue(context_, info_.device, CL_QUEUE_PROFILING_ENABLE);
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "creating a context on " + info_.name);
+    }
+}
+
+cl::Program Runtime::program(std::string_view family, std::string_view extra_options) {
+    KernelSource src = kernel_source(family);
+    std::string extra(extra_options);
+    if (!src.options.empty()) extra = src.options + (extra.empty() ? "" : " " + extra);
+    const std::string options = build_options(extra);
+
+    std::lock_guard lock(mutex_);
+    auto key = std::make_pair(src.text, options);
+    if (auto it = programs_.find(key); it != programs_.end()) return it->second;
+
+    cl::Program program;
+    try {
+        program = cl::Program(context_, src.text);
+        program.build(std::vector<cl::Device>{info_.device}, options.c_str());
+    } catch (const cl::BuildError& e) {
+        std::ostringstream msg;
+        msg << "kernel build failed: " << src.origin << "\n  device: " << info_.name
+            << "\n  options: " << options << "\n  build log:";
+        for (const auto& [dev, log] : e.getBuildLog()) msg << "\n" << log;
+        throw Error(Exit::device_fault, msg.str());
+    } catch (const cl::Error& e) {
+        if (e.err() == CL_BUILD_PROGRAM_FAILURE) {
+            std::ostringstream msg;
+            msg << "kernel build failed: " << src.origin << "\n  device: " << info_.name
+                << "\n  options: " << options << "\n  build log:\n"
+                << program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(info_.device);
+            throw Error(Exit::device_fault, msg.str());
+        }
+        throw_cl_error(e, "building " + src.origin + " with options " + options);
+    }
+    programs_.emplace(std::move(key), program);
+    return program;
+}
+
+}  // namespace bounce

@@ -1,0 +1,74 @@
+// OpenCL runtime: platform and device discovery, device selection, and one context per device with its
+// command queues and its cache of built programs.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include "bounce/cl.hpp"
+
+namespace bounce {
+
+struct DeviceInfo {
+    int index = 0;  // position in list_devices(), what `--device N` selects
+    int platform_index = 0;
+    std::string platform_name, platform_version;
+    std::string name, vendor, version, c_version, driver_version;
+    bool is_cpu = false;
+    bool fp64 = false;
+    cl_uint compute_units = 0;
+    cl_ulong global_mem_bytes = 0, max_alloc_bytes = 0;
+    cl::Device device;
+};
+
+// Every device of every platform. Throws Error(Exit::no_device) naming pocl-opencl-icd when OpenCL has no
+// platform or no device at all.
+std::vector<DeviceInfo> list_devices();
+
+// The device that `selector` names: "" means $BOUNCE_DEVICE, or the first CPU device when that is unset
+// too; a number is an index into list_devices(); anything else is a case-insensitive substring of
+// "<platform name> <device name>". Throws Error(Exit::no_device) listing the devices when none matches.
+DeviceInfo select_device(std::string_view selector);
+
+// The build options every bounce kernel is compiled with, plus `extra`, plus $BOUNCE_CL_OPTIONS (appended
+// last, so that it can override). The one place build options come from.
+std::string build_options(std::string_view extra = {});
+
+class Runtime {
+public:
+    // The runtime of the selected device, shared per device within the process.
+    static std::shared_ptr<Runtime> open(std::string_view selector = {});
+
+    explicit Runtime(DeviceInfo info);
+
+    const DeviceInfo& info() const { return info_; }
+    const cl::Context& context() const { return context_; }
+    // Two in-order queues with profiling on: chunked streaming alternates between them so that one
+    // chunk's transfers overlap the other's kernel.
+    cl::CommandQueue& queue(int i = 0) { return queues_[i & 1]; }
+
+    // kernels/<family>.cl built with build_options(extra), cached per (source, options). A build failure
+    // throws Error(Exit::device_fault) with the file, the options and the whole build log.
+    cl::Program program(std::string_view family, std::string_view extra_options = {});
+
+private:
+    DeviceInfo info_;
+    cl::Context context_;
+    cl::CommandQueue queues_[2];
+    std::mutex mutex_;
+    std::map<std::pair<std::string, std::string>, cl::Program> programs_;
+};
+
+// Turns an OpenCL exception into a bounce::Error naming the call and the error's symbolic name.
+[[noreturn]] void throw_cl_error(const cl::Error& e, std::string_view while_doing);
+
+// Seconds between an event's profiling start and end.
+double event_seconds(const cl::Event& e);
+
+}  // namespace bounce
