@@ -40,7 +40,7 @@ DeviceInfo select_device(std::string_view selector);
 // last, so that it can override). The one place build options come from.
 std::string build_options(std::string_view extra = {});
 
-class Runtime {
+class Runtime : public std::enable_shared_from_this<Runtime> {
 public:
     // The runtime of the selected device, shared per device within the process.
     static std::shared_ptr<Runtime> open(std::string_view selector = {});

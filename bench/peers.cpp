@@ -1,0 +1,94 @@
+#include "peers.hpp"
+
+#include <omp.h>
+
+#include <cmath>
+#include <memory>
+#include <random>
+
+#include "bounce/reference.hpp"
+
+namespace bounce::bench {
+
+namespace {
+
+// Page-aligned, first touched by the threads that will use each part (so pages land evenly).
+struct FloatArray {
+    explicit FloatArray(std::size_t n)
+        : n(n), p(static_cast<float*>(std::aligned_alloc(4096, (n * sizeof(float) + 4095) / 4096 * 4096))) {
+        if (!p) throw std::bad_alloc();
+#pragma omp parallel for schedule(static)
+        for (std::size_t i = 0; i < n; ++i) p[i] = 0.0f;
+    }
+    ~FloatArray() { std::free(p); }
+    FloatArray(const FloatArray&) = delete;
+    FloatArray& operator=(const FloatArray&) = delete;
+    std::size_t n;
+    float* p;
+};
+
+void fill_unit(float* x, float* y, float* z, std::size_t stride, std::size_t n, unsigned seed) {
+    std::mt19937 rng(seed);
+    std::normal_distribution<float> g;
+    for (std::size_t i = 0; i < n; ++i) {
+        float a = g(rng), b = g(rng), c = g(rng);
+        float s = 1.0f / std::sqrt(a * a + b * b + c * c);
+        x[i * stride] = a * s, y[i * stride] = b * s, z[i * stride] = c * s;
+    }
+}
+
+}  // namespace
+
+PeerResult stream_triad(std::size_t elements, const TimingOptions& opt) {
+    FloatArray a(elements), b(elements), c(elements);
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < elements; ++i) b.p[i] = 1.0f, c.p[i] = 2.0f;
+    const float s = 3.0f;
+    float* __restrict pa = a.p;
+    const float* __restrict pb = b.p;
+    const float* __restrict pc = c.p;
+    auto t = measure(
+        [&] {
+            return wall_seconds([&] {
+#pragma omp parallel for simd schedule(static)
+                for (std::size_t i = 0; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
+            });
+        },
+        opt);
+    return {"stream-triad", elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
+            omp_get_max_threads()};
+}
+
+PeerResult cpp_reflect(std::size_t rays, bool soa, const TimingOptions& opt) {
+    using V = ref::Vec3<float>;
+    FloatArray d(3 * rays), n(3 * rays), r(3 * rays);
+    // Planes x|y|z for soa, interleaved xyz for aos.
+    const std::size_t stride = soa ? 1 : 3, plane = soa ? rays : 1;
+    fill_unit(d.p, d.p + plane, d.p + 2 * plane, stride, rays, 1);
+    fill_unit(n.p, n.p + plane, n.p + 2 * plane, stride, rays, 2);
+    const float* __restrict pd = d.p;
+    const float* __restrict pn = n.p;
+    float* __restrict pr = r.p;
+    auto once = [&] {
+        if (soa) {
+#pragma omp parallel for simd schedule(static)
+            for (std::size_t i = 0; i < rays; ++i) {
+                V o = ref::reflect(V{pd[i], pd[i + rays], pd[i + 2 * rays]},
+                                   V{pn[i], pn[i + rays], pn[i + 2 * rays]});
+                pr[i] = o.x, pr[i + rays] = o.y, pr[i + 2 * rays] = o.z;
+            }
+        } else {
+#pragma omp parallel for simd schedule(static)
+            for (std::size_t i = 0; i < rays; ++i) {
+                V o = ref::reflect(V{pd[3 * i], pd[3 * i + 1], pd[3 * i + 2]},
+                                   V{pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]});
+                pr[3 * i] = o.x, pr[3 * i + 1] = o.y, pr[3 * i + 2] = o.z;
+            }
+        }
+    };
+    auto t = measure([&] { return wall_seconds(once); }, opt);
+    return {soa ? "cpp-openmp-soa" : "cpp-openmp-aos", rays, t.median_s, 36.0 * rays, t.repeats,
+            omp_get_max_threads()};
+}
+
+}  // namespace bounce::bench

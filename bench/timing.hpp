@@ -1,0 +1,46 @@
+// Benchmark timing in clpeak's manner: one warm-up run, a probe that calibrates how many repeats fill the
+// target time, then the median of the repeats. The machine is shared and noisy: medians, never means.
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <cstddef>
+#include <functional>
+#include <vector>
+
+namespace bounce::bench {
+
+struct Timing {
+    double median_s = 0;
+    double min_s = 0;
+    std::size_t repeats = 0;
+};
+
+struct TimingOptions {
+    double target_s = 1.0;       // total time the repeats should take
+    std::size_t min_repeats = 5;
+    std::size_t max_repeats = 1000;
+};
+
+// `run` performs one repetition and returns its duration in seconds (a profiling-event time, or a
+// wall-clock time measured by the caller).
+inline Timing measure(const std::function<double()>& run, const TimingOptions& opt = {}) {
+    run();                        // warm-up: kernel compilation, page faults, caches
+    const double probe = std::max(run(), 1e-9);
+    const auto want = static_cast<std::size_t>(opt.target_s / probe);
+    const std::size_t reps = std::clamp(want, opt.min_repeats, opt.max_repeats);
+    std::vector<double> t(reps);
+    for (auto& x : t) x = run();
+    std::sort(t.begin(), t.end());
+    return {reps % 2 ? t[reps / 2] : 0.5 * (t[reps / 2 - 1] + t[reps / 2]), t.front(), reps};
+}
+
+// Wall-clock seconds of one call of f.
+template <class F>
+double wall_seconds(F&& f) {
+    const auto t0 = std::chrono::steady_clock::now();
+    f();
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace bounce::bench
