@@ -37,9 +37,11 @@ target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR)
 target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 
-add_executable(bounce_cli src/cli/main.cpp)
+add_subdirectory(bench)
+
+add_executable(bounce_cli src/cli/main.cpp src/cli/cmd_reflect.cpp src/cli/cmd_bench.cpp)
 set_target_properties(bounce_cli PROPERTIES OUTPUT_NAME bounce)
-target_link_libraries(bounce_cli PRIVATE bounce CLI11::CLI11)
+target_link_libraries(bounce_cli PRIVATE bounce bounce_bench CLI11::CLI11)
 
 if(BOUNCE_BUILD_TESTS)
   enable_testing()
