@@ -7,6 +7,7 @@
 #include <iomanip>
 #include <memory>
 
+#include "bounce/aligned.hpp"
 #include "bounce/reflect.hpp"
 
 namespace bounce::bench {
@@ -14,7 +15,7 @@ namespace bounce::bench {
 namespace {
 
 // Uniform random unit vectors from a counter-based hash: fast, parallel and reproducible.
-void fill_unit_aos(std::vector<float>& v, std::uint64_t seed) {
+void fill_unit_aos(aligned_vector<float>& v, std::uint64_t seed) {
     const std::size_t n = v.size() / 3;
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
@@ -72,7 +73,7 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                 rep.peers.push_back(cpp_reflect(rays, soa, opt.timing));
             }
         }
-        std::vector<float> d(3 * rays), n(3 * rays);
+        aligned_vector<float> d(3 * rays), n(3 * rays);
         fill_unit_aos(d, 1);
         fill_unit_aos(n, 2);
         for (const ReflectVariant* v : variants) {
@@ -98,14 +99,14 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                                      t.median_s, 0, t.repeats, 36.0 * double(rays)};
                 bufs.clear();
                 // End to end: a streamed call from host memory, transfers included.
-                std::vector<float> out(3 * rays);
+                aligned_vector<float> out(3 * rays);
                 TimingOptions e2e = opt.timing;
                 e2e.min_repeats = 3;
                 if (layout == Layout::aos) {
                     r.end_to_end_s =
                         measure([&] { return reflector.reflect(d, n, out).wall_seconds; }, e2e).median_s;
                 } else {
-                    auto plane = [&](std::vector<float>& v, std::size_t k) {
+                    auto plane = [&](aligned_vector<float>& v, std::size_t k) {
                         return std::span<float>(v.data() + k * rays, rays);
                     };
                     ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};

@@ -4,6 +4,7 @@
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <sstream>
 #include <string>
 
@@ -141,6 +142,20 @@ ReflectStats Reflector::reflect(const ConstPlanes& d, const ConstPlanes& n, cons
     return stream(Layout::soa, s, rays);
 }
 
+bool Reflector::can_run_in_place(const Stream& s, std::size_t chunk) const {
+    const auto& info = runtime_->info();
+    if (!options_.zero_copy || !info.host_unified_memory) return false;
+    const std::size_t align = info.base_align_bytes;
+    auto aligned = [&](const void* p, std::size_t width) {
+        return reinterpret_cast<std::uintptr_t>(p) % align == 0 && chunk * width * sizeof(float) % align == 0;
+    };
+    for (std::size_t i = 0; i < s.in.size(); ++i)
+        if (!aligned(s.in[i], s.in_width[i])) return false;
+    for (std::size_t i = 0; i < s.out.size(); ++i)
+        if (!aligned(s.out[i], s.out_width[i])) return false;
+    return true;
+}
+
 ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays) {
     const auto t0 = std::chrono::steady_clock::now();
     ReflectStats stats;
@@ -160,9 +175,11 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
         bool busy = false;
     };
     std::array<Slot, 2> slots;
+    const bool in_place = can_run_in_place(s, chunk);
+    stats.zero_copy = in_place;
     try {
         const std::size_t nslots = rays > chunk ? 2 : 1;
-        for (std::size_t si = 0; si < nslots; ++si) {
+        for (std::size_t si = 0; si < nslots && !in_place; ++si) {
             Slot& slot = slots[si];
             slot.kernel = cl::Kernel(program_, kernel_name.c_str());
             cl_uint arg = 0;
@@ -188,6 +205,37 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
             retire(slot);
             slot.first = first;
             slot.count = std::min(chunk, rays - first);
+            if (in_place) {
+                // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards
+                // is the synchronisation point OpenCL requires before the host reads them.
+                slot.kernel = cl::Kernel(program_, kernel_name.c_str());
+                slot.in.clear();
+                slot.out.clear();
+                cl_uint arg = 0;
+                for (std::size_t i = 0; i < s.in.size(); ++i) {
+                    slot.in.emplace_back(runtime_->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
+                                         slot.count * s.in_width[i] * sizeof(float),
+                                         const_cast<float*>(s.in[i] + first * s.in_width[i]));
+                    slot.kernel.setArg(arg++, slot.in.back());
+                }
+                for (std::size_t i = 0; i < s.out.size(); ++i) {
+                    slot.out.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
+                                          slot.count * s.out_width[i] * sizeof(float),
+                                          s.out[i] + first * s.out_width[i]);
+                    slot.kernel.setArg(arg++, slot.out.back());
+                }
+                slot.kernel_events = launch(q, slot.kernel, slot.count);
+                for (std::size_t i = 0; i < s.out.size(); ++i) {
+                    const std::size_t bytes = slot.count * s.out_width[i] * sizeof(float);
+                    void* p = q.enqueueMapBuffer(slot.out[i], CL_FALSE, CL_MAP_READ, 0, bytes);
+                    const bool last = i + 1 == s.out.size();
+                    q.enqueueUnmapMemObject(slot.out[i], p, nullptr, last ? &slot.done : nullptr);
+                }
+                q.flush();
+                slot.busy = true;
+                ++stats.chunks;
+                continue;
+            }
             for (std::size_t i = 0; i < s.in.size(); ++i)
                 q.enqueueWriteBuffer(slot.in[i], CL_FALSE, 0, slot.count * s.in_width[i] * sizeof(float),
                                      s.in[i] + first * s.in_width[i]);

@@ -35,12 +35,17 @@ struct ReflectOptions {
     std::size_t chunk_rays = std::size_t(1) << 20;
     // Work-group size of the main launch; the remainder runs as one smaller work-group.
     std::size_t local_size = 256;
+    // On a device whose memory is host memory (PoCL's CPU devices), run the kernel on the caller's
+    // buffers in place (CL_MEM_USE_HOST_PTR) instead of copying chunks in and out, when every buffer is
+    // aligned to the device's base address alignment (128 bytes on PoCL). Otherwise chunks are copied.
+    bool zero_copy = true;
 };
 
 struct ReflectStats {
     std::size_t rays = 0;
     std::size_t non_finite = 0;    // rays whose R has an Inf or NaN component
     std::size_t chunks = 0;
+    bool zero_copy = false;        // the kernels ran on the caller's memory, without copies
     double kernel_seconds = 0;     // sum of the kernels' profiling times
     double wall_seconds = 0;       // the whole call, transfers included
 };
@@ -79,6 +84,7 @@ private:
         std::vector<std::size_t> in_width, out_width;
     };
     ReflectStats stream(Layout layout, const Stream& s, std::size_t rays);
+    bool can_run_in_place(const Stream& s, std::size_t chunk) const;
     std::vector<cl::Event> launch(cl::CommandQueue& q, cl::Kernel& k, std::size_t rays);
 
     std::shared_ptr<Runtime> runtime_;

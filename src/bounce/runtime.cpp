@@ -150,6 +150,8 @@ std::vector<DeviceInfo> list_devices() {
                 d.compute_units = dev.getInfo<CL_DEVICE_MAX_COMPUTE_UNITS>();
                 d.global_mem_bytes = dev.getInfo<CL_DEVICE_GLOBAL_MEM_SIZE>();
                 d.max_alloc_bytes = dev.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
+                d.host_unified_memory = dev.getInfo<CL_DEVICE_HOST_UNIFIED_MEMORY>() != 0;
+                d.base_align_bytes = std::max<cl_uint>(1, dev.getInfo<CL_DEVICE_MEM_BASE_ADDR_ALIGN>() / 8);
                 d.device = dev;
                 out.push_back(std::move(d));
             }

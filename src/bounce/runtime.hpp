@@ -24,6 +24,8 @@ struct DeviceInfo {
     bool fp64 = false;
     cl_uint compute_units = 0;
     cl_ulong global_mem_bytes = 0, max_alloc_bytes = 0;
+    bool host_unified_memory = false;  // device memory is host memory (CPU devices)
+    cl_uint base_align_bytes = 128;    // CL_DEVICE_MEM_BASE_ADDR_ALIGN, in bytes
     cl::Device device;
 };
 
