@@ -142,12 +142,15 @@ ReflectStats Reflector::reflect(const ConstPlanes& d, const ConstPlanes& n, cons
     return stream(Layout::soa, s, rays);
 }
 
-bool Reflector::can_run_in_place(const Stream& s, std::size_t chunk) const {
+bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const {
     const auto& info = runtime_->info();
     if (!options_.zero_copy || !info.host_unified_memory) return false;
     const std::size_t align = info.base_align_bytes;
+    // Every chunk's first ray must be aligned in every plane: the base, and the chunk stride when there
+    // is more than one chunk.
     auto aligned = [&](const void* p, std::size_t width) {
-        return reinterpret_cast<std::uintptr_t>(p) % align == 0 && chunk * width * sizeof(float) % align == 0;
+        return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
+               (rays <= chunk || chunk * width * sizeof(float) % align == 0);
     };
     for (std::size_t i = 0; i < s.in.size(); ++i)
         if (!aligned(s.in[i], s.in_width[i])) return false;
@@ -175,7 +178,7 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
         bool busy = false;
     };
     std::array<Slot, 2> slots;
-    const bool in_place = can_run_in_place(s, chunk);
+    const bool in_place = can_run_in_place(s, rays, chunk);
     stats.zero_copy = in_place;
     try {
         const std::size_t nslots = rays > chunk ? 2 : 1;

@@ -84,7 +84,7 @@ private:
         std::vector<std::size_t> in_width, out_width;
     };
     ReflectStats stream(Layout layout, const Stream& s, std::size_t rays);
-    bool can_run_in_place(const Stream& s, std::size_t chunk) const;
+    bool can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const;
     std::vector<cl::Event> launch(cl::CommandQueue& q, cl::Kernel& k, std::size_t rays);
 
     std::shared_ptr<Runtime> runtime_;
