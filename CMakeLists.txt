@@ -32,9 +32,12 @@ add_library(bounce
   src/bounce/kernel_source.cpp
   src/bounce/runtime.cpp
   src/bounce/reflect.cpp
+  src/bounce/atomic_file.cpp
+  src/bounce/npy.cpp
+  src/bounce/exr_io.cpp
   "${embedded}")
 target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR)
+target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR OpenEXR::OpenEXRCore)
 target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 
 add_subdirectory(bench)

@@ -15,3 +15,13 @@ function(bounce_test name)
 endfunction()
 
 # -- test executables (one per area) --
+add_executable(readme_example readme_example.cpp)
+target_link_libraries(readme_example PRIVATE bounce)
+add_test(NAME readme_example COMMAND readme_example)
+bounce_test(test_readme test_readme.cpp)
+bounce_test(test_reflect_paths test_reflect_paths.cpp)
+bounce_test(test_cli test_cli.cpp)
+target_compile_definitions(test_cli PRIVATE BOUNCE_CLI="$<TARGET_FILE:bounce_cli>")
+add_dependencies(test_cli bounce_cli)
+bounce_test(test_npy test_npy.cpp)
+bounce_test(test_exr test_exr.cpp)

@@ -1,0 +1,129 @@
+#include "bounce/atomic_file.hpp"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <random>
+#include <string>
+#include <string_view>
+#include <system_error>
+
+#include "bounce/error.hpp"
+
+namespace bounce {
+
+namespace {
+
+// Six random characters, as mkstemp uses. mkstemp itself is avoided because it creates the file
+// with mode 0600, and restoring the usual 0666 & ~umask would mean reading the umask, which cannot
+// be done without briefly changing it for every thread in the process.
+std::string random_suffix() {
+    static constexpr std::string_view alphabet =
+        "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789";
+    thread_local std::mt19937_64 rng{std::random_device{}() ^ (std::uint64_t(::getpid()) << 32)};
+    std::string s(6, ' ');
+    for (char& c : s) c = alphabet[rng() % alphabet.size()];
+    return s;
+}
+
+std::filesystem::path directory_of(const std::filesystem::path& target) {
+    const auto dir = target.parent_path();
+    return dir.empty() ? std::filesystem::path(".") : dir;
+}
+
+// Makes the rename itself durable. Best effort: some file systems refuse fsync on a directory, and
+// the data is already in place by the time this runs.
+void sync_directory(const std::filesystem::path& dir) {
+    const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (fd < 0) return;
+    ::fsync(fd);
+    ::close(fd);
+}
+
+}  // namespace
+
+AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)) {
+    std::error_code ec;
+    if (std::filesystem::is_directory(target_, ec))
+        throw Error(Exit::io, target_.string() + ": is a directory; expected a file name to write");
+    const auto dir = directory_of(target_);
+    // Built by appending: GCC 12 warns falsely (-Wrestrict, bug 105329) on "literal" + string&&.
+    std::string stem = ".";
+    stem += target_.filename().string();
+    stem += ".tmp-";
+    for (int attempt = 0; attempt < 100; ++attempt) {
+        temp_ = dir / (stem + random_suffix());
+        fd_ = ::open(temp_.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
+        if (fd_ >= 0) return;
+        if (errno != EEXIST) break;
+    }
+    const int err = errno;
+    temp_.clear();
+    fail("cannot create a temporary file in " + dir.string(), err);
+}
+
+AtomicFile::AtomicFile(AtomicFile&& other) noexcept
+    : target_(std::move(other.target_)),
+      temp_(std::move(other.temp_)),
+      fd_(other.fd_),
+      committed_(other.committed_) {
+    other.fd_ = -1;
+    other.temp_.clear();
+}
+
+AtomicFile::~AtomicFile() {
+    if (fd_ >= 0) ::close(fd_);
+    if (!committed_ && !temp_.empty()) ::unlink(temp_.c_str());
+}
+
+void AtomicFile::fail(const std::string& what, int err) const {
+    throw Error(Exit::io, target_.string() + ": " + what + " (" + std::strerror(err) + ")");
+}
+
+void AtomicFile::write(std::span<const std::byte> bytes) {
+    const auto* p = bytes.data();
+    std::size_t left = bytes.size();
+    while (left > 0) {
+        const ssize_t n = ::write(fd_, p, left);
+        if (n < 0 && errno == EINTR) continue;
+        // write() returns a short count, then ENOSPC, when the disk fills.
+        if (n <= 0) fail("cannot write " + temp_.string(), n < 0 ? errno : ENOSPC);
+        p += n;
+        left -= std::size_t(n);
+    }
+}
+
+void AtomicFile::commit() {
+    if (committed_) return;
+    // A writer given temp_path() must have written this very file; had it unlinked and re-created
+    // the name, fsync below would flush an orphan and the rename would publish unsynced data.
+    struct stat ours {
+    }, named{};
+    if (::fstat(fd_, &ours) != 0) fail("cannot stat " + temp_.string(), errno);
+    if (::stat(temp_.c_str(), &named) != 0)
+        fail("temporary file " + temp_.string() + " vanished", errno);
+    if (ours.st_dev != named.st_dev || ours.st_ino != named.st_ino)
+        fail("temporary file " + temp_.string() + " was replaced while being written", EEXIST);
+
+    if (::fsync(fd_) != 0) fail("cannot flush " + temp_.string() + " to disk", errno);
+    const int fd = fd_;
+    fd_ = -1;
+    // close() reports deferred write errors on some file systems (NFS).
+    if (::close(fd) != 0) fail("cannot close " + temp_.string(), errno);
+    if (::rename(temp_.c_str(), target_.c_str()) != 0)
+        fail("cannot rename " + temp_.string() + " over it", errno);
+    committed_ = true;
+    sync_directory(directory_of(target_));
+}
+
+void write_atomically(const std::filesystem::path& target,
+                      const std::function<void(const std::filesystem::path& temp)>& write) {
+    AtomicFile file(target);
+    write(file.temp_path());
+    file.commit();
+}
+
+}  // namespace bounce

@@ -1,0 +1,475 @@
+#include "bounce/exr_io.hpp"
+
+#include <Imath/half.h>
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfFrameBuffer.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfIO.h>
+#include <OpenEXR/ImfInputPart.h>
+#include <OpenEXR/ImfMultiPartInputFile.h>
+#include <OpenEXR/ImfOutputFile.h>
+#include <OpenEXR/ImfTileDescription.h>
+#include <OpenEXR/ImfTiledOutputFile.h>
+#include <OpenEXR/openexr.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+
+#include "bounce/atomic_file.hpp"
+#include "bounce/error.hpp"
+
+namespace bounce {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+// Pixels read per readPixels call (rounded to whole chunks: 12 MiB of output). The output grows
+// band by band, so a file whose data runs out early fails with little memory touched, however
+// large its header says the image is.
+constexpr std::uint64_t kBandPixels = std::uint64_t(1) << 20;
+
+// Library messages quote bytes from the damaged header; keep them to one printable line.
+std::string printable(std::string_view text, std::size_t max = 300) {
+    std::string out;
+    for (unsigned char c : text.substr(0, max)) {
+        static constexpr char hex[] = "0123456789abcdef";
+        if (c >= 0x20 && c < 0x7f)
+            out += char(c);
+        else
+            out += std::string("\\x") + hex[c >> 4] + hex[c & 15];
+    }
+    return text.size() > max ? out + "..." : out;
+}
+
+[[noreturn]] void damaged(const fs::path& path, std::string_view why) {
+    bad_input(path.string() + ": damaged or unreadable OpenEXR file: " + printable(why));
+}
+
+std::string join(const std::vector<std::string>& names, std::size_t max = 32) {
+    std::string s;
+    for (std::size_t i = 0; i < names.size() && i < max; ++i)
+        s += (i ? ", " : "") + printable(names[i], 64);
+    if (names.size() > max) s += ", ... (" + std::to_string(names.size() - max) + " more)";
+    return names.empty() ? "no channels" : s;
+}
+
+// ---- header checks through OpenEXRCore ---------------------------------------------------------
+//
+// The C++ API's header parser (OpenEXR 3.1) accepts headers that fuzzers have shown to crash, hang
+// or exhaust memory in the library (the damaged/ half of shared/exr-corpus: garbage channel
+// lists, a 779-byte file declaring 31 million pixels). OpenEXRCore, the library's newer C layer,
+// validates every header field strictly and rejects all 94 of those files while parsing the header
+// alone, so every file passes through it before the C++ API sees it.
+
+class CoreHeader {
+  public:
+    explicit CoreHeader(const fs::path& path) {
+        exr_context_initializer_t init = EXR_DEFAULT_CONTEXT_INITIALIZER;
+        init.error_handler_fn = &CoreHeader::on_error;
+        init.user_data = &first_error_;
+        if (exr_start_read(&ctx_, path.c_str(), &init) != EXR_ERR_SUCCESS) {
+            ctx_ = nullptr;
+            damaged(path, first_error_.empty() ? "the header cannot be parsed" : first_error_);
+        }
+    }
+    ~CoreHeader() {
+        if (ctx_) exr_finish(&ctx_);
+    }
+    CoreHeader(const CoreHeader&) = delete;
+    CoreHeader& operator=(const CoreHeader&) = delete;
+
+    exr_const_context_t get() const { return ctx_; }
+
+  private:
+    // The first message names the root cause; later ones are its consequences.
+    static void on_error(exr_const_context_t ctx, int code, const char* msg) {
+        void* user = nullptr;
+        if (exr_get_user_data(ctx, &user) != EXR_ERR_SUCCESS || !user) return;
+        auto& first = *static_cast<std::string*>(user);
+        if (first.empty())
+            first = std::string(msg ? msg : "") + " (" + exr_get_error_code_as_string(code) + ")";
+    }
+
+    std::string first_error_;
+    exr_context_t ctx_ = nullptr;
+};
+
+void check(const fs::path& path, exr_result_t rv, const char* what) {
+    if (rv != EXR_ERR_SUCCESS)
+        damaged(path, std::string(what) + ": " + exr_get_default_error_message(rv));
+}
+
+// The C++ API reads every part's chunk offset table (8 bytes a chunk) when it opens a file,
+// sized from the header alone. In a real file every entry is in the file, so a header that
+// declares more chunks than the file could list is damaged, and refusing it here keeps a
+// few-hundred-byte file from making the library allocate gigabytes.
+void check_chunk_tables(const fs::path& path, const CoreHeader& core, int parts,
+                        std::uint64_t file_bytes) {
+    for (int p = 0; p < parts; ++p) {
+        int32_t chunks = 0;
+        check(path, exr_get_chunk_count(core.get(), p, &chunks), "chunk count");
+        if (chunks < 0 || std::uint64_t(chunks) * 8 > file_bytes)
+            damaged(path, "part " + std::to_string(p) + " declares " + std::to_string(chunks) +
+                              " chunks, whose offset table alone would need " +
+                              std::to_string(std::uint64_t(chunks) * 8) + " bytes; the file has " +
+                              std::to_string(file_bytes));
+    }
+}
+
+std::string channel_name(const exr_attr_chlist_entry_t& e) {
+    return e.name.str ? std::string(e.name.str, std::size_t(std::max(e.name.length, 0))) : "";
+}
+
+// The most a codec can expand its input, doubled for margin: deflate's 1032:1 (a 258-byte match
+// in 2 bits) times the codec's own packing. PIZ, DWAA and DWAB get the largest bound of the family
+// (RLE then deflate, 64 x 1032), looser than theirs. All-zero 2048 x 2048 images, the most
+// compressible there are, reach 931:1 with ZIP, 10.7:1 with B44A and 17000:1 with DWAB.
+double max_expansion(exr_compression_t c) {
+    const double deflate = 1032;
+    switch (c) {
+        case EXR_COMPRESSION_NONE:
+            return 2 * 1.0;
+        case EXR_COMPRESSION_RLE:
+            return 2 * 64.0;  // a run of 128 bytes in 2
+        case EXR_COMPRESSION_ZIPS:
+        case EXR_COMPRESSION_ZIP:
+            return 2 * deflate;
+        case EXR_COMPRESSION_PXR24:
+            return 2 * deflate * 4 / 3;  // 24-bit floats, then deflate
+        case EXR_COMPRESSION_B44:
+        case EXR_COMPRESSION_B44A:
+            return 2 * 32.0 / 3;  // a flat 4x4 block of halves in 3 bytes
+        default:
+            return 2 * 64 * deflate;
+    }
+}
+
+std::string compression_name(exr_compression_t c) {
+    static const char* names[] = {"NONE",  "RLE", "ZIPS", "ZIP",  "PIZ",
+                                  "PXR24", "B44", "B44A", "DWAA", "DWAB"};
+    return c >= 0 && c < EXR_COMPRESSION_LAST_TYPE ? names[c] : "unknown";
+}
+
+// OpenEXR 3.1's C++ reader trusts the data window: a few hundred bytes claiming 8388608 x 16
+// pixels in one ZIP block are "read" without error (it never compares a block's decompressed size
+// with the expected one), after allocating and filling 1.5 GiB. No codec can expand the file past
+// max_expansion(), so a part whose level-0 pixels need more bytes than that cannot be real.
+void check_expansion(const fs::path& path, const CoreHeader& core, int part, std::int64_t w,
+                     std::int64_t h, std::uint64_t file_bytes) {
+    const exr_attr_chlist_t* list = nullptr;
+    check(path, exr_get_channels(core.get(), part, &list), "channel list");
+    exr_compression_t comp = EXR_COMPRESSION_NONE;
+    check(path, exr_get_compression(core.get(), part, &comp), "compression");
+    long double need = 0;  // long double: no overflow for any header
+    for (int i = 0; i < list->num_channels; ++i) {
+        const auto& e = list->entries[i];
+        const int bytes = e.pixel_type == EXR_PIXEL_HALF ? 2 : 4;
+        need +=
+            (long double)(w / std::max(e.x_sampling, 1)) * (h / std::max(e.y_sampling, 1)) * bytes;
+    }
+    if (need > (long double)(max_expansion(comp)) * file_bytes)
+        damaged(path, "part " + std::to_string(part) + " declares " + std::to_string(w) + " x " +
+                          std::to_string(h) + " pixels, " + std::to_string(std::uint64_t(need)) +
+                          " bytes of samples, which a " + std::to_string(file_bytes) + "-byte " +
+                          compression_name(comp) + " file cannot hold");
+}
+
+const exr_attr_chlist_entry_t* find_channel(const exr_attr_chlist_t* list,
+                                            const std::string& name) {
+    for (int i = 0; i < list->num_channels; ++i)
+        if (channel_name(list->entries[i]) == name) return &list->entries[i];
+    return nullptr;
+}
+
+// What a read looks for, for its messages: a layer, or three channels named by the caller.
+struct Wanted {
+    std::array<std::string, 3> names;
+    std::string what;  // "layer 'D'", "the unnamed layer", "channels R, G, B"
+    bool is_layer;
+};
+
+struct ChosenPart {
+    int index = -1;
+    exr_storage_t storage = EXR_STORAGE_SCANLINE;
+    exr_attr_box2i_t window{};
+};
+
+// The first part holding all three channels, checked to be readable as float vectors.
+ChosenPart choose_part(const fs::path& path, const CoreHeader& core, int parts,
+                       const Wanted& wanted) {
+    const auto& names = wanted.names;
+    std::vector<std::string> present;
+    for (int p = 0; p < parts; ++p) {
+        const exr_attr_chlist_t* list = nullptr;
+        check(path, exr_get_channels(core.get(), p, &list), "channel list");
+        const exr_attr_chlist_entry_t* found[3] = {};
+        for (int c = 0; c < 3; ++c) found[c] = find_channel(list, names[c]);
+        if (!found[0] || !found[1] || !found[2]) {
+            for (int i = 0; i < list->num_channels; ++i) {
+                std::string n = channel_name(list->entries[i]);
+                if (std::find(present.begin(), present.end(), n) == present.end())
+                    present.push_back(n);
+            }
+            continue;
+        }
+        ChosenPart chosen{p};
+        check(path, exr_get_storage(core.get(), p, &chosen.storage), "storage type");
+        if (chosen.storage == EXR_STORAGE_DEEP_SCANLINE || chosen.storage == EXR_STORAGE_DEEP_TILED)
+            bad_input(path.string() + ": part " + std::to_string(p) + " holds " + wanted.what +
+                      " as deep data; expected a flat (scanline or tiled) image");
+        for (const auto* e : found) {
+            const std::string name = channel_name(*e);
+            if (e->pixel_type != EXR_PIXEL_HALF && e->pixel_type != EXR_PIXEL_FLOAT)
+                bad_input(path.string() + ": channel '" + name +
+                          "' holds UINT samples; expected HALF or FLOAT");
+            if (e->x_sampling != 1 || e->y_sampling != 1)
+                bad_input(path.string() + ": channel '" + name + "' is subsampled (" +
+                          std::to_string(e->x_sampling) + " x " + std::to_string(e->y_sampling) +
+                          "); expected one sample a pixel (1 x 1)");
+        }
+        check(path, exr_get_data_window(core.get(), p, &chosen.window), "data window");
+        return chosen;
+    }
+    if (wanted.is_layer)
+        bad_input(path.string() + ": no " + wanted.what + " (channels " + names[0] + ", " +
+                  names[1] + ", " + names[2] + " expected; the file has " + join(present) + ")");
+    bad_input(path.string() + ": no part has " + wanted.what + " (the file has " + join(present) +
+              ")");
+}
+
+// Rows per readPixels call: whole chunks (scanline blocks or rows of tiles), so that no chunk is
+// decoded twice, and about kBandPixels.
+std::size_t band_rows(const fs::path& path, const CoreHeader& core, const ChosenPart& part,
+                      std::uint64_t width) {
+    std::uint64_t chunk_rows = 1;
+    if (part.storage == EXR_STORAGE_TILED) {
+        uint32_t tx = 0, ty = 0;
+        exr_tile_level_mode_t level;
+        exr_tile_round_mode_t round;
+        check(path, exr_get_tile_descriptor(core.get(), part.index, &tx, &ty, &level, &round),
+              "tile description");
+        chunk_rows = ty;
+    } else {
+        int32_t lines = 1;
+        check(path, exr_get_scanlines_per_chunk(core.get(), part.index, &lines),
+              "scanlines per chunk");
+        chunk_rows = std::uint64_t(std::max(lines, 1));
+    }
+    chunk_rows = std::max<std::uint64_t>(chunk_rows, 1);
+    const std::uint64_t chunks = std::max<std::uint64_t>(1, kBandPixels / (width * chunk_rows));
+    return std::size_t(chunks * chunk_rows);
+}
+
+// ---- pixels through the C++ API ----------------------------------------------------------------
+
+void read_pixels(const fs::path& path, const ChosenPart& chosen, std::size_t band,
+                 const std::array<std::string, 3>& names, ExrVectors& out) {
+    Imf::MultiPartInputFile file(path.c_str());
+    Imf::InputPart part(file, chosen.index);
+    const Imath::Box2i dw = part.header().dataWindow();
+    if (dw.min.x != chosen.window.min.x || dw.min.y != chosen.window.min.y ||
+        dw.max.x != chosen.window.max.x || dw.max.y != chosen.window.max.y)
+        damaged(path, "the two header parsers disagree on the data window");
+
+    const std::size_t w = std::size_t(out.width), h = std::size_t(out.height);
+    out.xyz.reserve(w * h * 3);  // address space only; pages are touched band by band
+    out.xyz.resize(std::min(h, band) * w * 3);
+    // The frame buffer is addressed by pixel coordinates, so its origin is the data window's
+    // corner: base + 12 * (x + y * w) for pixel (x, y).
+    char* base = reinterpret_cast<char*>(out.xyz.data()) -
+                 (std::ptrdiff_t(dw.min.x) + std::ptrdiff_t(dw.min.y) * std::ptrdiff_t(w)) * 12;
+    Imf::FrameBuffer fb;
+    for (int c = 0; c < 3; ++c)
+        fb.insert(names[c], Imf::Slice(Imf::FLOAT, base + 4 * c, 12, 12 * w));
+    part.setFrameBuffer(fb);
+
+    for (std::size_t row = 0; row < h; row += band) {
+        const std::size_t end = std::min(h, row + band);
+        out.xyz.resize(end * w * 3);
+        part.readPixels(dw.min.y + int(row), dw.min.y + int(end) - 1);
+    }
+}
+
+ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, std::uint64_t max_pixels) {
+    struct stat st {};
+    if (::stat(path.c_str(), &st) != 0)
+        bad_input(path.string() + ": cannot open (" + std::strerror(errno) + ")");
+    if (!S_ISREG(st.st_mode))
+        bad_input(path.string() + ": not a regular file; expected an OpenEXR file");
+
+    const CoreHeader core(path);
+    int parts = 0;
+    check(path, exr_get_count(core.get(), &parts), "part count");
+    check_chunk_tables(path, core, parts, std::uint64_t(st.st_size));
+    const ChosenPart chosen = choose_part(path, core, parts, wanted);
+
+    const auto& win = chosen.window;
+    const std::int64_t w = std::int64_t(win.max.x) - win.min.x + 1;
+    const std::int64_t h = std::int64_t(win.max.y) - win.min.y + 1;
+    if (w <= 0 || h <= 0) damaged(path, "the data window is empty");
+    // w and h are below 2^32 each, so their product cannot overflow 64 bits.
+    if (std::uint64_t(w) * std::uint64_t(h) > max_pixels)
+        bad_input(path.string() + ": data window is " + std::to_string(w) + " x " +
+                  std::to_string(h) + " = " + std::to_string(w * h) + " pixels; expected at most " +
+                  std::to_string(max_pixels) + " (the pixel limit)");
+    check_expansion(path, core, chosen.index, w, h, std::uint64_t(st.st_size));
+
+    ExrVectors out;
+    out.width = int(w);
+    out.height = int(h);
+    try {
+        read_pixels(path, chosen, band_rows(path, core, chosen, std::uint64_t(w)), wanted.names,
+                    out);
+    } catch (const Error&) {
+        throw;
+    } catch (const std::bad_alloc&) {
+        bad_input(path.string() + ": not enough memory for " + std::to_string(w) + " x " +
+                  std::to_string(h) + " pixels of vectors");
+    } catch (const std::exception& e) {  // Iex::BaseExc derives from std::exception
+        damaged(path, e.what());
+    }
+    return out;
+}
+
+// ---- writing ------------------------------------------------------------------------------------
+
+// An Imf::OStream over the AtomicFile's descriptor. OpenEXR writes the chunk offset table in
+// OutputFile's destructor and swallows any exception there, so a write error is also remembered
+// here and reported once the file object is gone, rather than publishing a damaged file.
+class FdStream : public Imf::OStream {
+  public:
+    explicit FdStream(const AtomicFile& file)
+        : Imf::OStream(file.temp_path().c_str()), fd_(file.fd()) {}
+
+    void write(const char c[], int n) override {
+        std::size_t done = 0;
+        while (done < std::size_t(n)) {
+            const ssize_t k = ::pwrite(fd_, c + done, std::size_t(n) - done, off_t(pos_ + done));
+            if (k < 0 && errno == EINTR) continue;
+            if (k <= 0) {
+                error_ = k < 0 ? errno : ENOSPC;
+                throw std::runtime_error(std::strerror(error_));
+            }
+            done += std::size_t(k);
+        }
+        pos_ += done;
+    }
+    uint64_t tellp() override { return pos_; }
+    void seekp(uint64_t pos) override { pos_ = pos; }
+
+    int error() const { return error_; }
+
+  private:
+    int fd_;
+    uint64_t pos_ = 0;
+    int error_ = 0;
+};
+
+std::array<std::vector<Imath::half>, 3> to_half(std::span<const float> xyz) {
+    std::array<std::vector<Imath::half>, 3> planes;
+    for (auto& p : planes) p.resize(xyz.size() / 3);
+    for (std::size_t i = 0; i < xyz.size() / 3; ++i)
+        for (int c = 0; c < 3; ++c) planes[c][i] = Imath::half(xyz[3 * i + c]);
+    return planes;
+}
+
+void write_part(Imf::OStream& os, const Imf::Header& header, const Imf::FrameBuffer& fb,
+                int height) {
+    if (header.hasTileDescription()) {
+        Imf::TiledOutputFile out(os, header);
+        out.setFrameBuffer(fb);
+        out.writeTiles(0, out.numXTiles() - 1, 0, out.numYTiles() - 1);
+    } else {
+        Imf::OutputFile out(os, header);
+        out.setFrameBuffer(fb);
+        out.writePixels(height);
+    }
+}
+
+}  // namespace
+
+std::array<std::string, 3> exr_layer_channels(std::string_view layer) {
+    const std::string prefix = layer.empty() ? "" : std::string(layer) + ".";
+    return {prefix + "X", prefix + "Y", prefix + "Z"};
+}
+
+ExrVectors read_exr_vectors(const fs::path& path, std::string_view layer,
+                            std::uint64_t max_pixels) {
+    const std::string what = layer.empty() ? "unnamed layer" : "layer '" + std::string(layer) + "'";
+    return read_vectors(path, {exr_layer_channels(layer), what, true}, max_pixels);
+}
+
+ExrVectors read_exr_channels(const fs::path& path, const std::array<std::string, 3>& channels,
+                             std::uint64_t max_pixels) {
+    return read_vectors(path,
+                        {channels, "channels " + join({channels.begin(), channels.end()}), false},
+                        max_pixels);
+}
+
+void write_exr_layers(const fs::path& path, int width, int height, std::span<const ExrLayer> layers,
+                      ExrWriteOptions options) {
+    if (width <= 0 || height <= 0 || layers.empty())
+        throw std::invalid_argument("write_exr_layers: an image needs pixels and a layer");
+    const std::size_t n = std::size_t(width) * std::size_t(height);
+    for (const auto& layer : layers)
+        if (layer.xyz.size() != 3 * n)
+            throw std::invalid_argument("write_exr_layers: layer '" + layer.name + "' has " +
+                                        std::to_string(layer.xyz.size()) + " floats; expected " +
+                                        std::to_string(3 * n));
+
+    Imf::Header header(width, height);
+    header.compression() = Imf::ZIP_COMPRESSION;
+    if (options.tile_size > 0)
+        header.setTileDescription(Imf::TileDescription(
+            unsigned(options.tile_size), unsigned(options.tile_size), Imf::ONE_LEVEL));
+    const bool as_half = options.pixel == ExrPixel::half;
+    const Imf::PixelType type = as_half ? Imf::HALF : Imf::FLOAT;
+
+    // Half data is converted here (round to nearest) and handed to the library as planes; float
+    // data is written straight from the caller's interleaved buffer.
+    std::vector<std::array<std::vector<Imath::half>, 3>> halves;
+    if (as_half)
+        for (const auto& layer : layers) halves.push_back(to_half(layer.xyz));
+    Imf::FrameBuffer fb;
+    for (std::size_t l = 0; l < layers.size(); ++l) {
+        const auto names = exr_layer_channels(layers[l].name);
+        for (int c = 0; c < 3; ++c) {
+            if (header.channels().findChannel(names[c]))
+                throw std::invalid_argument("write_exr_layers: layer '" + layers[l].name +
+                                            "' given twice");
+            header.channels().insert(names[c], Imf::Channel(type));
+            char* base =
+                as_half ? reinterpret_cast<char*>(halves[l][c].data())
+                        : reinterpret_cast<char*>(const_cast<float*>(layers[l].xyz.data() + c));
+            const std::size_t stride = as_half ? sizeof(Imath::half) : 3 * sizeof(float);
+            fb.insert(names[c], Imf::Slice(type, base, stride, stride * std::size_t(width)));
+        }
+    }
+
+    AtomicFile file(path);
+    FdStream stream(file);
+    try {
+        write_part(stream, header, fb, height);
+    } catch (const std::exception& e) {
+        throw Error(Exit::io, path.string() + ": cannot write OpenEXR file " +
+                                  file.temp_path().string() + ": " + e.what());
+    }
+    if (stream.error())
+        throw Error(Exit::io, path.string() + ": cannot write OpenEXR file " +
+                                  file.temp_path().string() + " (" + std::strerror(stream.error()) +
+                                  ")");
+    file.commit();
+}
+
+void write_exr_vectors(const fs::path& path, std::string_view layer, int width, int height,
+                       std::span<const float> xyz, ExrWriteOptions options) {
+    const ExrLayer one{std::string(layer), xyz};
+    write_exr_layers(path, width, height, std::span(&one, 1), options);
+}
+
+}  // namespace bounce
