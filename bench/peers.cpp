@@ -15,7 +15,9 @@ namespace {
 // Page-aligned, first touched by the threads that will use each part (so pages land evenly).
 struct FloatArray {
     explicit FloatArray(std::size_t n)
-        : n(n), p(static_cast<float*>(std::aligned_alloc(4096, (n * sizeof(float) + 4095) / 4096 * 4096))) {
+        : n(n),
+          p(static_cast<float*>(
+              std::aligned_alloc(4096, (n * sizeof(float) + 4095) / 4096 * 4096))) {
         if (!p) throw std::bad_alloc();
 #pragma omp parallel for schedule(static)
         for (std::size_t i = 0; i < n; ++i) p[i] = 0.0f;
@@ -55,7 +57,7 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt) {
             });
         },
         opt);
-    return {"stream-triad", elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
+    return {"stream-triad",       elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
             omp_get_max_threads()};
 }
 
@@ -87,7 +89,11 @@ PeerResult cpp_reflect(std::size_t rays, bool soa, const TimingOptions& opt) {
         }
     };
     auto t = measure([&] { return wall_seconds(once); }, opt);
-    return {soa ? "cpp-openmp-soa" : "cpp-openmp-aos", rays, t.median_s, 36.0 * rays, t.repeats,
+    return {soa ? "cpp-openmp-soa" : "cpp-openmp-aos",
+            rays,
+            t.median_s,
+            36.0 * rays,
+            t.repeats,
             omp_get_max_threads()};
 }
 

@@ -12,9 +12,9 @@ namespace bounce::bench {
 
 struct PeerResult {
     std::string name;
-    std::size_t rays = 0;     // for stream: elements of each array
-    double seconds = 0;       // median
-    double bytes = 0;         // bytes moved per repetition, STREAM's way (no write-allocate)
+    std::size_t rays = 0;  // for stream: elements of each array
+    double seconds = 0;    // median
+    double bytes = 0;      // bytes moved per repetition, STREAM's way (no write-allocate)
     std::size_t repeats = 0;
     int threads = 0;
 };
@@ -22,7 +22,8 @@ struct PeerResult {
 // a[i] = b[i] + s c[i] over float arrays of `elements`, all cores (OpenMP).
 PeerResult stream_triad(std::size_t elements, const TimingOptions& opt);
 
-// R = D - 2(D.N)N with bounce::ref::reflect<float> over packed float3 (aos) or planes (soa), all cores.
+// R = D - 2(D.N)N with bounce::ref::reflect<float> over packed float3 (aos) or planes (soa), all
+// cores.
 PeerResult cpp_reflect(std::size_t rays, bool soa, const TimingOptions& opt);
 
 }  // namespace bounce::bench

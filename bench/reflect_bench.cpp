@@ -42,9 +42,11 @@ std::string now_utc() {
 
 }  // namespace
 
-ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt, std::ostream& log) {
+ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt,
+                                     std::ostream& log) {
     ReflectBenchReport rep;
-    rep.device = rt.info().name + " (" + rt.info().platform_name + ", " + rt.info().driver_version + ")";
+    rep.device =
+        rt.info().name + " (" + rt.info().platform_name + ", " + rt.info().driver_version + ")";
     rep.build_options = build_options();
     rep.date = now_utc();
 
@@ -66,10 +68,12 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
             // Three arrays of 3 floats a ray: the same bytes as a reflect launch (D, N in; R out).
             auto triad = stream_triad(3 * rays, opt.timing);
             triad.rays = rays;
-            rep.roofline_bytes_per_s = std::max(rep.roofline_bytes_per_s, triad.bytes / triad.seconds);
+            rep.roofline_bytes_per_s =
+                std::max(rep.roofline_bytes_per_s, triad.bytes / triad.seconds);
             rep.peers.push_back(triad);
             for (bool soa : {false, true}) {
-                log << "peer " << (soa ? "cpp-openmp-soa" : "cpp-openmp-aos") << ", " << rays << " rays\n";
+                log << "peer " << (soa ? "cpp-openmp-soa" : "cpp-openmp-aos") << ", " << rays
+                    << " rays\n";
                 rep.peers.push_back(cpp_reflect(rays, soa, opt.timing));
             }
         }
@@ -79,7 +83,8 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
         for (const ReflectVariant* v : variants) {
             Reflector reflector(rt.shared_from_this(), v->name);
             for (Layout layout : {Layout::aos, Layout::soa}) {
-                log << "kernel " << v->name << " " << layout_name(layout) << ", " << rays << " rays\n";
+                log << "kernel " << v->name << " " << layout_name(layout) << ", " << rays
+                    << " rays\n";
                 const std::size_t planes = layout == Layout::aos ? 1 : 3;
                 const std::size_t bytes_per_plane = 3 * rays * sizeof(float) / planes;
                 std::vector<cl::Buffer> bufs;
@@ -94,9 +99,15 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                 }
                 for (std::size_t p = 0; p < planes; ++p)
                     bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes_per_plane);
-                auto t = measure([&] { return reflector.run_resident(layout, bufs, rays); }, opt.timing);
-                ReflectBenchResult r{std::string(v->name), std::string(layout_name(layout)), rays,
-                                     t.median_s, 0, t.repeats, 36.0 * double(rays)};
+                auto t =
+                    measure([&] { return reflector.run_resident(layout, bufs, rays); }, opt.timing);
+                ReflectBenchResult r{std::string(v->name),
+                                     std::string(layout_name(layout)),
+                                     rays,
+                                     t.median_s,
+                                     0,
+                                     t.repeats,
+                                     36.0 * double(rays)};
                 bufs.clear();
                 // End to end: a streamed call from host memory, transfers included.
                 aligned_vector<float> out(3 * rays);
@@ -104,7 +115,8 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                 e2e.min_repeats = 3;
                 if (layout == Layout::aos) {
                     r.end_to_end_s =
-                        measure([&] { return reflector.reflect(d, n, out).wall_seconds; }, e2e).median_s;
+                        measure([&] { return reflector.reflect(d, n, out).wall_seconds; }, e2e)
+                            .median_s;
                 } else {
                     auto plane = [&](aligned_vector<float>& v, std::size_t k) {
                         return std::span<float>(v.data() + k * rays, rays);
@@ -113,7 +125,8 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                     ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
                     Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
                     r.end_to_end_s =
-                        measure([&] { return reflector.reflect(dp, np, op).wall_seconds; }, e2e).median_s;
+                        measure([&] { return reflector.reflect(dp, np, op).wall_seconds; }, e2e)
+                            .median_s;
                 }
                 rep.results.push_back(r);
             }
@@ -126,8 +139,8 @@ void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
     out << "device:        " << rep.device << "\n"
         << "build options: " << rep.build_options << "\n"
         << "date:          " << rep.date << "\n"
-        << "roofline:      " << std::fixed << std::setprecision(1) << rep.roofline_bytes_per_s * 1e-9
-        << " GB/s (STREAM triad, all cores, same run)\n\n";
+        << "roofline:      " << std::fixed << std::setprecision(1)
+        << rep.roofline_bytes_per_s * 1e-9 << " GB/s (STREAM triad, all cores, same run)\n\n";
     out << std::left << std::setw(16) << "variant" << std::setw(7) << "layout" << std::right
         << std::setw(11) << "rays" << std::setw(12) << "Mrays/s" << std::setw(9) << "GB/s"
         << std::setw(11) << "%roofline" << std::setw(14) << "e2e Mrays/s" << std::setw(6) << "reps"
@@ -135,19 +148,19 @@ void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
     for (const auto& r : rep.results) {
         const double bw = r.bytes / r.kernel_s;
         out << std::left << std::setw(16) << r.variant << std::setw(7) << r.layout << std::right
-            << std::setw(11) << r.rays << std::setw(12) << std::setprecision(1) << r.rays / r.kernel_s * 1e-6
-            << std::setw(9) << bw * 1e-9 << std::setw(10)
+            << std::setw(11) << r.rays << std::setw(12) << std::setprecision(1)
+            << r.rays / r.kernel_s * 1e-6 << std::setw(9) << bw * 1e-9 << std::setw(10)
             << (rep.roofline_bytes_per_s > 0 ? 100 * bw / rep.roofline_bytes_per_s : 0) << "%"
-            << std::setw(14) << (r.end_to_end_s > 0 ? r.rays / r.end_to_end_s * 1e-6 : 0) << std::setw(6)
-            << r.repeats << "\n";
+            << std::setw(14) << (r.end_to_end_s > 0 ? r.rays / r.end_to_end_s * 1e-6 : 0)
+            << std::setw(6) << r.repeats << "\n";
     }
     if (!rep.peers.empty()) {
         out << "\npeers (same run):\n";
         for (const auto& p : rep.peers)
-            out << "  " << std::left << std::setw(16) << p.name << std::right << std::setw(11) << p.rays
-                << std::setw(12) << std::setprecision(1) << p.rays / p.seconds * 1e-6 << " Mrays/s"
-                << std::setw(9) << p.bytes / p.seconds * 1e-9 << " GB/s  (" << p.threads
-                << " threads, " << p.repeats << " reps)\n";
+            out << "  " << std::left << std::setw(16) << p.name << std::right << std::setw(11)
+                << p.rays << std::setw(12) << std::setprecision(1) << p.rays / p.seconds * 1e-6
+                << " Mrays/s" << std::setw(9) << p.bytes / p.seconds * 1e-9 << " GB/s  ("
+                << p.threads << " threads, " << p.repeats << " reps)\n";
     }
 }
 

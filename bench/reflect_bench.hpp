@@ -1,5 +1,5 @@
-// `bounce bench reflect`: every reflect variant and layout timed on resident device buffers, beside the
-// peers measured in the same run (STREAM triad as the roofline, the C++ OpenMP loop).
+// `bounce bench reflect`: every reflect variant and layout timed on resident device buffers, beside
+// the peers measured in the same run (STREAM triad as the roofline, the C++ OpenMP loop).
 #pragma once
 
 #include <cstddef>
@@ -23,10 +23,10 @@ struct ReflectBenchOptions {
 struct ReflectBenchResult {
     std::string variant, layout;
     std::size_t rays = 0;
-    double kernel_s = 0;       // median kernel time from profiling events
-    double end_to_end_s = 0;   // median of a streamed Reflector::reflect call, transfers included
+    double kernel_s = 0;      // median kernel time from profiling events
+    double end_to_end_s = 0;  // median of a streamed Reflector::reflect call, transfers included
     std::size_t repeats = 0;
-    double bytes = 0;          // bytes the kernel reads and writes per launch
+    double bytes = 0;  // bytes the kernel reads and writes per launch
 };
 
 struct ReflectBenchReport {
@@ -36,7 +36,8 @@ struct ReflectBenchReport {
     std::vector<PeerResult> peers;
 };
 
-ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt, std::ostream& log);
+ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt,
+                                     std::ostream& log);
 void print_reflect_bench(std::ostream& out, const ReflectBenchReport& report);
 
 }  // namespace bounce::bench

@@ -1,5 +1,6 @@
-// Benchmark timing in clpeak's manner: one warm-up run, a probe that calibrates how many repeats fill the
-// target time, then the median of the repeats. The machine is shared and noisy: medians, never means.
+// Benchmark timing in clpeak's manner: one warm-up run, a probe that calibrates how many repeats
+// fill the target time, then the median of the repeats. The machine is shared and noisy: medians,
+// never means.
 #pragma once
 
 #include <algorithm>
@@ -17,7 +18,7 @@ struct Timing {
 };
 
 struct TimingOptions {
-    double target_s = 1.0;       // total time the repeats should take
+    double target_s = 1.0;  // total time the repeats should take
     std::size_t min_repeats = 5;
     std::size_t max_repeats = 1000;
 };
@@ -25,7 +26,7 @@ struct TimingOptions {
 // `run` performs one repetition and returns its duration in seconds (a profiling-event time, or a
 // wall-clock time measured by the caller).
 inline Timing measure(const std::function<double()>& run, const TimingOptions& opt = {}) {
-    run();                        // warm-up: kernel compilation, page faults, caches
+    run();  // warm-up: kernel compilation, page faults, caches
     const double probe = std::max(run(), 1e-9);
     const auto want = static_cast<std::size_t>(opt.target_s / probe);
     const std::size_t reps = std::clamp(want, opt.min_repeats, opt.max_repeats);

@@ -1,5 +1,4 @@
 #include <bounce/reflect.hpp>
-
 #include <vector>
 
 int main() {

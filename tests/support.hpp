@@ -1,13 +1,12 @@
 // Helpers shared by the tests: the seed every random test prints, and the runtime they share.
 #pragma once
 
+#include <catch2/catch.hpp>
 #include <cstdint>
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
 #include <string>
-
-#include <catch2/catch.hpp>
 
 #include "bounce/runtime.hpp"
 
@@ -16,7 +15,8 @@ namespace bounce::test {
 // The seed of random tests: $BOUNCE_TEST_SEED when set, else a fixed default, so that every run is
 // reproducible and a failure can be replayed with the seed it printed.
 inline std::uint64_t seed() {
-    if (const char* s = std::getenv("BOUNCE_TEST_SEED"); s && *s) return std::strtoull(s, nullptr, 0);
+    if (const char* s = std::getenv("BOUNCE_TEST_SEED"); s && *s)
+        return std::strtoull(s, nullptr, 0);
     return 0x5eed'b0a1'ce00'0001ULL;
 }
 
@@ -26,7 +26,8 @@ inline std::shared_ptr<Runtime> runtime() {
     return rt;
 }
 
-// ../shared beside the project, or "" when it is absent (tests that need it then SKIP with the reason).
+// ../shared beside the project, or "" when it is absent (tests that need it then SKIP with the
+// reason).
 inline std::filesystem::path shared_dir() {
     std::filesystem::path p = BOUNCE_SHARED_DIR;
     return std::filesystem::is_directory(p) ? p : std::filesystem::path();

@@ -1,5 +1,5 @@
-// The README's C++ example is tests/readme_example.cpp, compiled and run as its own test; this test keeps
-// the copy in the README identical to it.
+// The README's C++ example is tests/readme_example.cpp, compiled and run as its own test; this test
+// keeps the copy in the README identical to it.
 #include <fstream>
 #include <sstream>
 

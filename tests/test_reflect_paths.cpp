@@ -1,5 +1,6 @@
 // The two ways Reflector moves data give the same bits: chunks copied through device buffers, and
-// kernels run in place on the caller's aligned memory (CPU devices). Both against one single launch.
+// kernels run in place on the caller's aligned memory (CPU devices). Both against one single
+// launch.
 #include <cstring>
 #include <random>
 
@@ -16,11 +17,14 @@ void fill(aligned_vector<float>& v, std::mt19937_64& rng) {
     for (auto& x : v) x = g(rng);
 }
 
-bool same_bits(const float* a, const float* b, std::size_t n) { return std::memcmp(a, b, n * 4) == 0; }
+bool same_bits(const float* a, const float* b, std::size_t n) {
+    return std::memcmp(a, b, n * 4) == 0;
+}
 
 }  // namespace
 
-TEST_CASE("copied and in-place streaming agree bit for bit with one launch", "[reflect][chunking]") {
+TEST_CASE("copied and in-place streaming agree bit for bit with one launch",
+          "[reflect][chunking]") {
     auto rt = bounce::test::runtime();
     const auto variant = GENERATE(as<std::string>{}, "f32", "f32-normalize");
     const std::size_t chunk = 1024;  // a multiple of 32 rays: every chunk stays 128-byte aligned
@@ -40,14 +44,16 @@ TEST_CASE("copied and in-place streaming agree bit for bit with one launch", "[r
 
     SECTION("AoS") {
         aligned_vector<float> want(3 * rays), in_place(3 * rays), copied(3 * rays + 1);
-        bounce::Reflector(rt, variant, one_launch).reflect({d.data(), 3 * rays}, {n.data(), 3 * rays}, want);
+        bounce::Reflector(rt, variant, one_launch)
+            .reflect({d.data(), 3 * rays}, {n.data(), 3 * rays}, want);
         auto s = bounce::Reflector(rt, variant, chunked)
                      .reflect({d.data(), 3 * rays}, {n.data(), 3 * rays}, in_place);
         CHECK(s.zero_copy == (rays > 0 && rt->info().host_unified_memory));
         CHECK(same_bits(want.data(), in_place.data(), 3 * rays));
         // One float off the alignment: the copy path must take over and give the same bits.
         auto c = bounce::Reflector(rt, variant, chunked)
-                     .reflect({d.data() + 1, 3 * rays}, {n.data() + 1, 3 * rays}, {copied.data() + 1, 3 * rays});
+                     .reflect({d.data() + 1, 3 * rays}, {n.data() + 1, 3 * rays},
+                              {copied.data() + 1, 3 * rays});
         CHECK_FALSE(c.zero_copy);
         aligned_vector<float> want_shifted(3 * rays);
         bounce::Reflector(rt, variant, one_launch)
@@ -57,7 +63,8 @@ TEST_CASE("copied and in-place streaming agree bit for bit with one launch", "[r
     }
     SECTION("SoA") {
         auto planes = [&](aligned_vector<float>& v) {
-            return bounce::Planes{{v.data(), rays}, {v.data() + rays, rays}, {v.data() + 2 * rays, rays}};
+            return bounce::Planes{
+                {v.data(), rays}, {v.data() + rays, rays}, {v.data() + 2 * rays, rays}};
         };
         auto cplanes = [&](aligned_vector<float>& v) {
             auto p = planes(v);
@@ -65,7 +72,8 @@ TEST_CASE("copied and in-place streaming agree bit for bit with one launch", "[r
         };
         aligned_vector<float> want(3 * rays), got(3 * rays);
         bounce::Reflector(rt, variant, one_launch).reflect(cplanes(d), cplanes(n), planes(want));
-        auto s = bounce::Reflector(rt, variant, chunked).reflect(cplanes(d), cplanes(n), planes(got));
+        auto s =
+            bounce::Reflector(rt, variant, chunked).reflect(cplanes(d), cplanes(n), planes(got));
         // Planes 2 and 3 start at rays*4 bytes: in place only when that keeps them aligned.
         CHECK(s.zero_copy == (rays > 0 && rt->info().host_unified_memory && rays * 4 % 128 == 0));
         CHECK(same_bits(want.data(), got.data(), 3 * rays));

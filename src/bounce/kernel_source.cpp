@@ -21,8 +21,9 @@ KernelSource kernel_source(std::string_view family) {
         // OpenCL build options are split at spaces, with no quoting that every driver honours.
         if (std::string_view(dir).find_first_of(" \t\n") != std::string_view::npos)
             throw Error(Exit::device_fault,
-                        "BOUNCE_KERNEL_DIR='" + std::string(dir) + "' contains white space; the OpenCL "
-                        "include option -I cannot carry it: use a path without spaces");
+                        "BOUNCE_KERNEL_DIR='" + std::string(dir) +
+                            "' contains white space; the OpenCL "
+                            "include option -I cannot carry it: use a path without spaces");
         return {std::string(family), path, text.str(), "-I" + std::string(dir)};
     }
     for (std::size_t i = 0; i < detail::kEmbeddedKernelCount; ++i)

@@ -1,5 +1,5 @@
-// Kernel sources: embedded at build time by cmake/embed_kernels.cmake, or read from the directory named by
-// BOUNCE_KERNEL_DIR while developing.
+// Kernel sources: embedded at build time by cmake/embed_kernels.cmake, or read from the directory
+// named by BOUNCE_KERNEL_DIR while developing.
 #pragma once
 
 #include <cstddef>
@@ -18,8 +18,8 @@ extern const std::size_t kEmbeddedKernelCount;
 }  // namespace detail
 
 struct KernelSource {
-    std::string family;   // "reflect"
-    std::string origin;   // "embedded reflect.cl" or the path read
+    std::string family;  // "reflect"
+    std::string origin;  // "embedded reflect.cl" or the path read
     std::string text;
     std::string options;  // extra build options the origin needs (-I for files on disk)
 };

@@ -1,7 +1,7 @@
-// The scalar formulas, shared by the tests and by `bounce bench`: the seed's formula written letter for
-// letter and templated on the float type (float, double, long double). The kernels in kernels/*.cl perform
-// the same roundings in the same order, so at equal precision the two agree bit for bit
-// (docs/ACCURACY.md says where and why they may not).
+// The scalar formulas, shared by the tests and by `bounce bench`: the seed's formula written letter
+// for letter and templated on the float type (float, double, long double). The kernels in
+// kernels/*.cl perform the same roundings in the same order, so at equal precision the two agree
+// bit for bit (docs/ACCURACY.md says where and why they may not).
 #pragma once
 
 #include <algorithm>
@@ -23,11 +23,17 @@ struct Vec3 {
 };
 
 template <class T>
-constexpr Vec3<T> operator+(Vec3<T> a, Vec3<T> b) { return {a.x + b.x, a.y + b.y, a.z + b.z}; }
+constexpr Vec3<T> operator+(Vec3<T> a, Vec3<T> b) {
+    return {a.x + b.x, a.y + b.y, a.z + b.z};
+}
 template <class T>
-constexpr Vec3<T> operator-(Vec3<T> a, Vec3<T> b) { return {a.x - b.x, a.y - b.y, a.z - b.z}; }
+constexpr Vec3<T> operator-(Vec3<T> a, Vec3<T> b) {
+    return {a.x - b.x, a.y - b.y, a.z - b.z};
+}
 template <class T>
-constexpr Vec3<T> operator*(T s, Vec3<T> v) { return {s * v.x, s * v.y, s * v.z}; }
+constexpr Vec3<T> operator*(T s, Vec3<T> v) {
+    return {s * v.x, s * v.y, s * v.z};
+}
 
 // D.N: x first, then y and z fused in, as dot_f32 in kernels/common.cl.
 template <class T>
@@ -52,10 +58,10 @@ Vec3<T> reflect(Vec3<T> d, Vec3<T> n) {
     return {std::fma(-s, n.x, d.x), std::fma(-s, n.y, d.y), std::fma(-s, n.z, d.z)};
 }
 
-// N/|N|, as normalize_f32 in kernels/reflect.cl: N is first scaled by the power of two 2^k that brings
-// its largest component into [1, 2) (k kept within float's normal exponents, [-126, 127]), so |N|^2
-// neither overflows nor underflows; the scaling is exact and leaves the quotient unchanged. Zero N
-// gives NaN: there is no mirror without a normal.
+// N/|N|, as normalize_f32 in kernels/reflect.cl: N is first scaled by the power of two 2^k that
+// brings its largest component into [1, 2) (k kept within float's normal exponents, [-126, 127]),
+// so |N|^2 neither overflows nor underflows; the scaling is exact and leaves the quotient
+// unchanged. Zero N gives NaN: there is no mirror without a normal.
 template <class T>
 Vec3<T> normalize(Vec3<T> n) {
     const T m = std::fmax(std::fmax(std::fabs(n.x), std::fabs(n.y)), std::fabs(n.z));

@@ -18,7 +18,8 @@ constexpr std::array<ReflectVariant, 3> kVariants{{
     {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order"},
     {"f32-normalize", "reflect_f32_normalize", false, true,
      "float32, normalizes N first (for normals that are not unit length)"},
-    {"f64", "reflect_f64", true, false, "double arithmetic on float storage: the on-device reference"},
+    {"f64", "reflect_f64", true, false,
+     "double arithmetic on float storage: the on-device reference"},
 }};
 
 std::size_t count_non_finite(Layout layout, const std::vector<float*>& out, std::size_t first,
@@ -60,7 +61,8 @@ const ReflectVariant& find_reflect_variant(std::string_view name) {
     bad_input("unknown reflect variant '" + std::string(name) + "'; expected one of: " + names);
 }
 
-Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant, ReflectOptions options)
+Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant,
+                     ReflectOptions options)
     : runtime_(std::move(runtime)), variant_(&find_reflect_variant(variant)), options_(options) {
     if (options_.chunk_rays == 0 || options_.local_size == 0)
         bad_input("reflect: chunk size and work-group size must be positive");
@@ -75,8 +77,8 @@ Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant,
 }
 
 std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, cl::Kernel& k, std::size_t rays) {
-    // An exact launch with no bounds test in the kernel: full work-groups, then the remainder as one
-    // work-group at an offset (OpenCL C 1.2 has no non-uniform work-groups).
+    // An exact launch with no bounds test in the kernel: full work-groups, then the remainder as
+    // one work-group at an offset (OpenCL C 1.2 has no non-uniform work-groups).
     std::vector<cl::Event> events;
     const std::size_t local = std::min(options_.local_size, rays);
     const std::size_t main = rays / local * local;
@@ -99,7 +101,9 @@ double Reflector::run_resident(Layout layout, const std::vector<cl::Buffer>& buf
     if (buffers.size() != want) bad_input("run_resident: wrong number of buffers for the layout");
     if (rays == 0) return 0;
     try {
-        cl::Kernel k(program_, (std::string(variant_->kernel) + "_" + std::string(layout_name(layout))).c_str());
+        cl::Kernel k(
+            program_,
+            (std::string(variant_->kernel) + "_" + std::string(layout_name(layout))).c_str());
         for (std::size_t i = 0; i < buffers.size(); ++i) k.setArg(cl_uint(i), buffers[i]);
         auto& q = runtime_->queue(0);
         auto events = launch(q, k, rays);
@@ -134,7 +138,8 @@ ReflectStats Reflector::reflect(const ConstPlanes& d, const ConstPlanes& n, cons
         if (size != rays) bad_input("reflect: all nine planes must hold the same number of rays");
     for (auto o : {r.x, r.y, r.z})
         for (auto i : {d.x, d.y, d.z, n.x, n.y, n.z})
-            if (!same_or_disjoint(i, o)) bad_input("reflect: an output plane overlaps an input in part");
+            if (!same_or_disjoint(i, o))
+                bad_input("reflect: an output plane overlaps an input in part");
     Stream s{{d.x.data(), d.y.data(), d.z.data(), n.x.data(), n.y.data(), n.z.data()},
              {r.x.data(), r.y.data(), r.z.data()},
              {1, 1, 1, 1, 1, 1},
@@ -146,8 +151,8 @@ bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t 
     const auto& info = runtime_->info();
     if (!options_.zero_copy || !info.host_unified_memory) return false;
     const std::size_t align = info.base_align_bytes;
-    // Every chunk's first ray must be aligned in every plane: the base, and the chunk stride when there
-    // is more than one chunk.
+    // Every chunk's first ray must be aligned in every plane: the base, and the chunk stride when
+    // there is more than one chunk.
     auto aligned = [&](const void* p, std::size_t width) {
         return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
                (rays <= chunk || chunk * width * sizeof(float) % align == 0);
@@ -165,10 +170,11 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
     stats.rays = rays;
     if (rays == 0) return stats;
     const std::size_t chunk = std::min(options_.chunk_rays, rays);
-    const std::string kernel_name = std::string(variant_->kernel) + "_" + std::string(layout_name(layout));
+    const std::string kernel_name =
+        std::string(variant_->kernel) + "_" + std::string(layout_name(layout));
 
-    // Two slots, each with its own queue, buffers and kernel object: while one slot's chunk computes, the
-    // other's is being written or read back.
+    // Two slots, each with its own queue, buffers and kernel object: while one slot's chunk
+    // computes, the other's is being written or read back.
     struct Slot {
         std::vector<cl::Buffer> in, out;
         cl::Kernel kernel;
@@ -187,11 +193,13 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
             slot.kernel = cl::Kernel(program_, kernel_name.c_str());
             cl_uint arg = 0;
             for (std::size_t w : s.in_width) {
-                slot.in.emplace_back(runtime_->context(), CL_MEM_READ_ONLY, chunk * w * sizeof(float));
+                slot.in.emplace_back(runtime_->context(), CL_MEM_READ_ONLY,
+                                     chunk * w * sizeof(float));
                 slot.kernel.setArg(arg++, slot.in.back());
             }
             for (std::size_t w : s.out_width) {
-                slot.out.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY, chunk * w * sizeof(float));
+                slot.out.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY,
+                                      chunk * w * sizeof(float));
                 slot.kernel.setArg(arg++, slot.out.back());
             }
         }
@@ -216,13 +224,15 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
                 slot.out.clear();
                 cl_uint arg = 0;
                 for (std::size_t i = 0; i < s.in.size(); ++i) {
-                    slot.in.emplace_back(runtime_->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
+                    slot.in.emplace_back(runtime_->context(),
+                                         CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
                                          slot.count * s.in_width[i] * sizeof(float),
                                          const_cast<float*>(s.in[i] + first * s.in_width[i]));
                     slot.kernel.setArg(arg++, slot.in.back());
                 }
                 for (std::size_t i = 0; i < s.out.size(); ++i) {
-                    slot.out.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
+                    slot.out.emplace_back(runtime_->context(),
+                                          CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
                                           slot.count * s.out_width[i] * sizeof(float),
                                           s.out[i] + first * s.out_width[i]);
                     slot.kernel.setArg(arg++, slot.out.back());
@@ -240,14 +250,15 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
                 continue;
             }
             for (std::size_t i = 0; i < s.in.size(); ++i)
-                q.enqueueWriteBuffer(slot.in[i], CL_FALSE, 0, slot.count * s.in_width[i] * sizeof(float),
+                q.enqueueWriteBuffer(slot.in[i], CL_FALSE, 0,
+                                     slot.count * s.in_width[i] * sizeof(float),
                                      s.in[i] + first * s.in_width[i]);
             slot.kernel_events = launch(q, slot.kernel, slot.count);
             for (std::size_t i = 0; i < s.out.size(); ++i) {
                 const bool last = i + 1 == s.out.size();
-                q.enqueueReadBuffer(slot.out[i], CL_FALSE, 0, slot.count * s.out_width[i] * sizeof(float),
-                                    s.out[i] + first * s.out_width[i], nullptr,
-                                    last ? &slot.done : nullptr);
+                q.enqueueReadBuffer(
+                    slot.out[i], CL_FALSE, 0, slot.count * s.out_width[i] * sizeof(float),
+                    s.out[i] + first * s.out_width[i], nullptr, last ? &slot.done : nullptr);
             }
             q.flush();
             slot.busy = true;
@@ -257,7 +268,8 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
     } catch (const cl::Error& e) {
         for (int i = 0; i < 2; ++i) {
             try {
-                runtime_->queue(i).finish();  // no transfer may still write into the caller's memory
+                runtime_->queue(i)
+                    .finish();  // no transfer may still write into the caller's memory
             } catch (const cl::Error&) {
             }
         }
@@ -265,7 +277,8 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
         what << "reflecting " << rays << " rays with " << kernel_name << " in chunks of " << chunk;
         throw_cl_error(e, what.str());
     }
-    stats.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    stats.wall_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return stats;
 }
 

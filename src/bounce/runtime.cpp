@@ -151,7 +151,8 @@ std::vector<DeviceInfo> list_devices() {
                 d.global_mem_bytes = dev.getInfo<CL_DEVICE_GLOBAL_MEM_SIZE>();
                 d.max_alloc_bytes = dev.getInfo<CL_DEVICE_MAX_MEM_ALLOC_SIZE>();
                 d.host_unified_memory = dev.getInfo<CL_DEVICE_HOST_UNIFIED_MEMORY>() != 0;
-                d.base_align_bytes = std::max<cl_uint>(1, dev.getInfo<CL_DEVICE_MEM_BASE_ADDR_ALIGN>() / 8);
+                d.base_align_bytes =
+                    std::max<cl_uint>(1, dev.getInfo<CL_DEVICE_MEM_BASE_ADDR_ALIGN>() / 8);
                 d.device = dev;
                 out.push_back(std::move(d));
             }
@@ -189,16 +190,19 @@ DeviceInfo select_device(std::string_view selector) {
     const std::string needle = lower(sel);
     for (auto& d : devices)
         if (lower(d.platform_name + " " + d.name).find(needle) != std::string::npos) return d;
-    throw Error(Exit::no_device, source + "=" + sel + ": no device whose name contains it; devices:" +
-                                     device_list_text(devices));
+    throw Error(Exit::no_device,
+                source + "=" + sel +
+                    ": no device whose name contains it; devices:" + device_list_text(devices));
 }
 
 std::string build_options(std::string_view extra) {
-    // -cl-fp32-correctly-rounded-divide-sqrt: the scalar reference divides and takes square roots with
-    // IEEE rounding, and so must the kernels for the two to agree bit for bit (docs/ACCURACY.md).
+    // -cl-fp32-correctly-rounded-divide-sqrt: the scalar reference divides and takes square roots
+    // with IEEE rounding, and so must the kernels for the two to agree bit for bit
+    // (docs/ACCURACY.md).
     std::string opts = "-cl-std=CL1.2 -cl-fp32-correctly-rounded-divide-sqrt";
     if (!extra.empty()) opts.append(" ").append(extra);
-    if (const char* env = std::getenv("BOUNCE_CL_OPTIONS"); env && *env) opts.append(" ").append(env);
+    if (const char* env = std::getenv("BOUNCE_CL_OPTIONS"); env && *env)
+        opts.append(" ").append(env);
     return opts;
 }
 
@@ -217,7 +221,8 @@ std::shared_ptr<Runtime> Runtime::open(std::string_view selector) {
 Runtime::Runtime(DeviceInfo info) : info_(std::move(info)) {
     try {
         context_ = cl::Context(info_.device);
-        for (auto& q : queues_) q = cl::CommandQueue(context_, info_.device, CL_QUEUE_PROFILING_ENABLE);
+        for (auto& q : queues_)
+            q = cl::CommandQueue(context_, info_.device, CL_QUEUE_PROFILING_ENABLE);
     } catch (const cl::Error& e) {
         throw_cl_error(e, "creating a context on " + info_.name);
     }

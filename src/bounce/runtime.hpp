@@ -1,5 +1,5 @@
-// OpenCL runtime: platform and device discovery, device selection, and one context per device with its
-// command queues and its cache of built programs.
+// OpenCL runtime: platform and device discovery, device selection, and one context per device with
+// its command queues and its cache of built programs.
 #pragma once
 
 #include <cstdint>
@@ -29,21 +29,23 @@ struct DeviceInfo {
     cl::Device device;
 };
 
-// Every device of every platform. Throws Error(Exit::no_device) naming pocl-opencl-icd when OpenCL has no
-// platform or no device at all.
+// Every device of every platform. Throws Error(Exit::no_device) naming pocl-opencl-icd when OpenCL
+// has no platform or no device at all.
 std::vector<DeviceInfo> list_devices();
 
-// The device that `selector` names: "" means $BOUNCE_DEVICE, or the first CPU device when that is unset
-// too; a number is an index into list_devices(); anything else is a case-insensitive substring of
-// "<platform name> <device name>". Throws Error(Exit::no_device) listing the devices when none matches.
+// The device that `selector` names: "" means $BOUNCE_DEVICE, or the first CPU device when that is
+// unset too; a number is an index into list_devices(); anything else is a case-insensitive
+// substring of
+// "<platform name> <device name>". Throws Error(Exit::no_device) listing the devices when none
+// matches.
 DeviceInfo select_device(std::string_view selector);
 
-// The build options every bounce kernel is compiled with, plus `extra`, plus $BOUNCE_CL_OPTIONS (appended
-// last, so that it can override). The one place build options come from.
+// The build options every bounce kernel is compiled with, plus `extra`, plus $BOUNCE_CL_OPTIONS
+// (appended last, so that it can override). The one place build options come from.
 std::string build_options(std::string_view extra = {});
 
 class Runtime : public std::enable_shared_from_this<Runtime> {
-public:
+  public:
     // The runtime of the selected device, shared per device within the process.
     static std::shared_ptr<Runtime> open(std::string_view selector = {});
 
@@ -55,11 +57,11 @@ public:
     // chunk's transfers overlap the other's kernel.
     cl::CommandQueue& queue(int i = 0) { return queues_[i & 1]; }
 
-    // kernels/<family>.cl built with build_options(extra), cached per (source, options). A build failure
-    // throws Error(Exit::device_fault) with the file, the options and the whole build log.
+    // kernels/<family>.cl built with build_options(extra), cached per (source, options). A build
+    // failure throws Error(Exit::device_fault) with the file, the options and the whole build log.
     cl::Program program(std::string_view family, std::string_view extra_options = {});
 
-private:
+  private:
     DeviceInfo info_;
     cl::Context context_;
     cl::CommandQueue queues_[2];

@@ -1,6 +1,6 @@
-// The subcommands of the `bounce` program. Each add_* registers its options on the app and returns the
-// function that runs it once parsing succeeded; failures are thrown as bounce::Error (one error path,
-// handled in main.cpp).
+// The subcommands of the `bounce` program. Each add_* registers its options on the app and returns
+// the function that runs it once parsing succeeded; failures are thrown as bounce::Error (one error
+// path, handled in main.cpp).
 #pragma once
 
 #include <CLI/CLI.hpp>

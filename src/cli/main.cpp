@@ -12,24 +12,26 @@ namespace bounce::cli {
 Command add_devices(CLI::App& app) {
     auto* cmd = app.add_subcommand("devices", "List OpenCL platforms and devices");
     return {cmd, [] {
-        const auto devices = list_devices();
-        int platform = -1;
-        for (const auto& d : devices) {
-            if (d.platform_index != platform) {
-                platform = d.platform_index;
-                std::cout << "platform " << platform << ": " << d.platform_name << " ("
-                          << d.platform_version << ")\n";
-            }
-            std::cout << "  device " << d.index << ": " << d.name << (d.is_cpu ? "  [CPU]" : "") << "\n"
-                      << "    " << d.version << ", " << d.c_version << ", driver " << d.driver_version
-                      << "\n"
-                      << "    compute units " << d.compute_units << ", global memory "
-                      << std::fixed << std::setprecision(1) << double(d.global_mem_bytes) / (1 << 30)
-                      << " GiB, max allocation " << double(d.max_alloc_bytes) / (1 << 30) << " GiB, fp64 "
-                      << (d.fp64 ? "yes" : "no") << "\n";
-        }
-        return 0;
-    }};
+                const auto devices = list_devices();
+                int platform = -1;
+                for (const auto& d : devices) {
+                    if (d.platform_index != platform) {
+                        platform = d.platform_index;
+                        std::cout << "platform " << platform << ": " << d.platform_name << " ("
+                                  << d.platform_version << ")\n";
+                    }
+                    std::cout << "  device " << d.index << ": " << d.name
+                              << (d.is_cpu ? "  [CPU]" : "") << "\n"
+                              << "    " << d.version << ", " << d.c_version << ", driver "
+                              << d.driver_version << "\n"
+                              << "    compute units " << d.compute_units << ", global memory "
+                              << std::fixed << std::setprecision(1)
+                              << double(d.global_mem_bytes) / (1 << 30) << " GiB, max allocation "
+                              << double(d.max_alloc_bytes) / (1 << 30) << " GiB, fp64 "
+                              << (d.fp64 ? "yes" : "no") << "\n";
+                }
+                return 0;
+            }};
 }
 
 }  // namespace bounce::cli
@@ -57,8 +59,8 @@ int main(int argc, char** argv) {
         std::cerr << "bounce: error: " << e.what() << "\n";
         return int(e.code());
     } catch (const cl::Error& e) {
-        std::cerr << "bounce: error: OpenCL call " << e.what() << " failed: " << cl_error_name(e.err())
-                  << " (" << e.err() << ")\n";
+        std::cerr << "bounce: error: OpenCL call " << e.what()
+                  << " failed: " << cl_error_name(e.err()) << " (" << e.err() << ")\n";
         return int(Exit::device_fault);
     } catch (const std::bad_alloc&) {
         std::cerr << "bounce: error: out of host memory\n";

@@ -1,0 +1,251 @@
+// The bounce program as a user runs it: exit codes, messages that name the file and what was
+// expected, and no output file left behind by a failed run.
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <random>
+
+#include "bounce/exr_io.hpp"
+#include "bounce/npy.hpp"
+#include "bounce/reference.hpp"
+#include "support.hpp"
+
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Result {
+    int code = -1;
+    std::string output;  // stdout and stderr together
+};
+
+// Runs `bounce <args>` with `env` prefixed (VAR=value ...), through the shell.
+Result run(const std::string& args, const std::string& env = "") {
+    const std::string cmd = env + " '" BOUNCE_CLI "' " + args + " 2>&1";
+    Result r;
+    FILE* p = popen(cmd.c_str(), "r");
+    REQUIRE(p);
+    char buf[4096];
+    while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) r.output.append(buf, n);
+    const int status = pclose(p);
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    return r;
+}
+
+// A fresh directory per test case, removed afterwards.
+struct TempDir {
+    fs::path path;
+    TempDir() {
+        char tmpl[] = "/tmp/bounce-cli-XXXXXX";
+        REQUIRE(mkdtemp(tmpl));
+        path = tmpl;
+    }
+    ~TempDir() { fs::remove_all(path); }
+    std::string operator/(const std::string& name) const { return (path / name).string(); }
+};
+
+std::vector<float> random_unit(std::size_t rays, std::mt19937_64& rng) {
+    std::normal_distribution<double> g;
+    std::vector<float> v(3 * rays);
+    for (std::size_t i = 0; i < rays; ++i) {
+        double x = g(rng), y = g(rng), z = g(rng), s = 1 / std::sqrt(x * x + y * y + z * z);
+        v[3 * i] = float(x * s), v[3 * i + 1] = float(y * s), v[3 * i + 2] = float(z * s);
+    }
+    return v;
+}
+
+void write_bytes(const std::string& path, const std::string& bytes) {
+    std::ofstream(path, std::ios::binary) << bytes;
+}
+
+std::vector<fs::path> entries(const fs::path& dir) {
+    std::vector<fs::path> out;
+    for (const auto& e : fs::directory_iterator(dir)) out.push_back(e.path().filename());
+    std::sort(out.begin(), out.end());
+    return out;
+}
+
+}  // namespace
+
+TEST_CASE("bounce devices lists the device under test", "[cli]") {
+    auto r = run("devices");
+    INFO(r.output);
+    CHECK(r.code == 0);
+    CHECK(r.output.find(bounce::test::runtime()->info().name) != std::string::npos);
+    CHECK(r.output.find("fp64") != std::string::npos);
+}
+
+TEST_CASE("bounce reflect round-trips an .npy pair bit for bit", "[cli][npy]") {
+    TempDir dir;
+    const std::uint64_t seed = bounce::test::seed();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    const std::size_t rays = 100003;  // not a multiple of the work-group size
+    auto d = random_unit(rays, rng), n = random_unit(rays, rng);
+    bounce::write_npy_f32(dir / "d.npy", d, rays, 3);
+    bounce::write_npy_f32(dir / "n.npy", n, rays, 3);
+    auto r = run("reflect --dirs " + dir / "d.npy" + " --normals " + dir / "n.npy" + " -o " +
+                 dir / "r.npy" + " --chunk 4096");
+    INFO(r.output);
+    REQUIRE(r.code == 0);
+    CHECK(r.output.find("100003 rays") != std::string::npos);
+    CHECK(r.output.find("non-finite rays: 0") != std::string::npos);
+    auto out = bounce::open_npy_f32(dir / "r.npy", 3);
+    REQUIRE(out.rows() == rays);
+    auto got = out.floats();
+    for (std::size_t i = 0; i < rays; ++i) {
+        using V = bounce::ref::Vec3<float>;
+        const V want = bounce::ref::reflect(V{d[3 * i], d[3 * i + 1], d[3 * i + 2]},
+                                            V{n[3 * i], n[3 * i + 1], n[3 * i + 2]});
+        const V have{got[3 * i], got[3 * i + 1], got[3 * i + 2]};
+        if (std::memcmp(&want, &have, sizeof want) != 0) {
+            FAIL_CHECK("ray " << i << ": D " << d[3 * i] << " " << d[3 * i + 1] << " "
+                              << d[3 * i + 2] << " got " << have.x << " " << have.y << " " << have.z
+                              << " want " << want.x << " " << want.y << " " << want.z);
+            break;
+        }
+    }
+}
+
+TEST_CASE("bounce reflect refuses bad .npy input and leaves no output", "[cli][npy][bad-input]") {
+    TempDir dir;
+    std::mt19937_64 rng(bounce::test::seed());
+    auto d = random_unit(10, rng);
+    bounce::write_npy_f32(dir / "d.npy", d, 10, 3);
+    bounce::write_npy_f32(dir / "n9.npy", std::span<const float>(d).first(27), 9, 3);
+    bounce::write_npy_f32(dir / "n4.npy", std::span<const float>(d).first(40), 10, 4);
+    {
+        std::ifstream in(dir / "d.npy", std::ios::binary);
+        std::string bytes((std::istreambuf_iterator<char>(in)), {});
+        write_bytes(dir / "truncated.npy", bytes.substr(0, bytes.size() - 5));
+    }
+    write_bytes(dir / "garbage.npy", "this is not a numpy file at all");
+    write_bytes(dir / "keep.npy", "previous output");
+
+    struct Case {
+        std::string name, args, must_mention;
+    };
+    const std::vector<Case> cases{
+        {"missing file", "--dirs " + dir / "nope.npy" + " --normals " + dir / "d.npy", "nope.npy"},
+        {"mismatched lengths", "--dirs " + dir / "d.npy" + " --normals " + dir / "n9.npy",
+         "n9.npy"},
+        {"wrong shape", "--dirs " + dir / "d.npy" + " --normals " + dir / "n4.npy", "(n, 3)"},
+        {"truncated", "--dirs " + dir / "truncated.npy" + " --normals " + dir / "d.npy",
+         "truncated.npy"},
+        {"not npy", "--dirs " + dir / "garbage.npy" + " --normals " + dir / "d.npy", "garbage.npy"},
+        {"unknown type", "--dirs " + dir / "d.txt" + " --normals " + dir / "d.npy", "d.txt"},
+    };
+    for (const auto& c : cases) {
+        for (const std::string out : {"r.npy", "keep.npy"}) {
+            auto r = run("reflect " + c.args + " -o " + dir / out);
+            INFO(c.name << " -> " << out << ": " << r.output);
+            CHECK(r.code == 3);
+            CHECK(r.output.find(c.must_mention) != std::string::npos);
+            CHECK_FALSE(fs::exists(dir / "r.npy"));
+        }
+    }
+    // The previous output survived every failed run, and no temporary file was left anywhere.
+    std::ifstream keep(dir / "keep.npy");
+    CHECK(std::string((std::istreambuf_iterator<char>(keep)), {}) == "previous output");
+    CHECK(entries(dir.path) == std::vector<fs::path>{"d.npy", "garbage.npy", "keep.npy", "n4.npy",
+                                                     "n9.npy", "truncated.npy"});
+}
+
+TEST_CASE("bounce reflect round-trips an EXR pair bit for bit, both layers in one file",
+          "[cli][exr]") {
+    TempDir dir;
+    const std::uint64_t seed = bounce::test::seed();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    const int w = 97, h = 31;
+    const std::size_t rays = std::size_t(w) * h;
+    auto d = random_unit(rays, rng), n = random_unit(rays, rng);
+    const std::vector<bounce::ExrLayer> layers{{"D", d}, {"N", n}};
+    bounce::write_exr_layers(dir / "gbuffer.exr", w, h, layers);
+    auto r = run("reflect --dirs " + dir / "gbuffer.exr" + " --normals " + dir / "gbuffer.exr" +
+                 " -o " + dir / "r.exr");
+    INFO(r.output);
+    REQUIRE(r.code == 0);
+    auto out = bounce::read_exr_vectors(dir / "r.exr", "R");
+    REQUIRE(out.width == w);
+    REQUIRE(out.height == h);
+    using V = bounce::ref::Vec3<float>;
+    std::size_t mismatches = 0;
+    for (std::size_t i = 0; i < rays; ++i) {
+        const V want = bounce::ref::reflect(V{d[3 * i], d[3 * i + 1], d[3 * i + 2]},
+                                            V{n[3 * i], n[3 * i + 1], n[3 * i + 2]});
+        const V have{out.xyz[3 * i], out.xyz[3 * i + 1], out.xyz[3 * i + 2]};
+        mismatches += std::memcmp(&want, &have, sizeof want) != 0;
+    }
+    CHECK(mismatches == 0);
+
+    SECTION("a missing layer is named, with the channels the file has") {
+        auto bad = run("reflect --dirs " + dir / "gbuffer.exr" + " --normals " +
+                       dir / "gbuffer.exr" + " --normal-layer Nope -o " + dir / "r2.exr");
+        INFO(bad.output);
+        CHECK(bad.code == 3);
+        CHECK(bad.output.find("Nope") != std::string::npos);
+        CHECK(bad.output.find("D.X") != std::string::npos);
+        CHECK_FALSE(fs::exists(dir / "r2.exr"));
+    }
+}
+
+TEST_CASE("bounce reflect refuses every damaged EXR of the corpus and leaves no output",
+          "[cli][exr][bad-input]") {
+    const fs::path corpus = bounce::test::shared_dir() / "exr-corpus" / "damaged";
+    if (bounce::test::shared_dir().empty() || !fs::is_directory(corpus)) {
+        WARN("skipped: ../shared/exr-corpus/damaged is absent");
+        return;
+    }
+    TempDir dir;
+    // One process per file is slow; a sample of every fuzzer's files keeps the test short, while
+    // test_exr reads the whole corpus in-process.
+    std::size_t tried = 0;
+    for (const auto& e : fs::directory_iterator(corpus)) {
+        if (tried++ % 8) continue;
+        // Named .exr so that the EXR reader, not the file-type check, has to refuse it.
+        const std::string input = dir / (e.path().stem().string() + ".exr");
+        fs::copy_file(e.path(), input);
+        auto r = run("reflect --dirs " + input + " --normals " + input + " -o " + dir / "r.exr");
+        INFO(e.path().filename().string() << ": " << r.output);
+        CHECK(r.code == 3);
+        CHECK(r.output.find(input) != std::string::npos);
+        CHECK(r.output.find("OpenEXR") != std::string::npos);
+        CHECK_FALSE(fs::exists(dir / "r.exr"));
+        fs::remove(input);
+    }
+    CHECK(entries(dir.path).empty());
+}
+
+TEST_CASE("bounce without an OpenCL platform names the package to install", "[cli][device]") {
+    // An empty vendor directory: the ICD loader finds no platform at all.
+    TempDir dir;
+    auto r = run("devices", "OCL_ICD_VENDORS=" + dir.path.string());
+    INFO(r.output);
+    CHECK(r.code == 2);
+    CHECK(r.output.find("pocl-opencl-icd") != std::string::npos);
+}
+
+TEST_CASE("a kernel that fails to build reports file, options and the whole log", "[cli][device]") {
+    TempDir dir;
+    fs::copy_file(BOUNCE_SOURCE_DIR "/kernels/common.cl", dir / "common.cl");
+    write_bytes(dir / "reflect.cl",
+                "#include \"common.cl\"\n__kernel void broken( { this is not C }\n");
+    auto r = run("reflect --rays 10", "BOUNCE_KERNEL_DIR=" + dir.path.string());
+    INFO(r.output);
+    CHECK(r.code == 4);
+    CHECK(r.output.find(dir / "reflect.cl") != std::string::npos);
+    CHECK(r.output.find("-cl-std=CL1.2") != std::string::npos);
+    CHECK(r.output.find("build log") != std::string::npos);
+    CHECK(r.output.find("error") != std::string::npos);
+}
+
+TEST_CASE("an unknown device selector lists the devices there are", "[cli][device]") {
+    auto r = run("reflect --rays 10 --device no-such-device-anywhere");
+    INFO(r.output);
+    CHECK(r.code == 2);
+    CHECK(r.output.find(bounce::test::runtime()->info().name) != std::string::npos);
+}
