@@ -32,6 +32,8 @@ add_library(bounce
   src/bounce/kernel_source.cpp
   src/bounce/runtime.cpp
   src/bounce/reflect.cpp
+  src/bounce/accuracy.cpp
+  src/bounce/check.cpp
   src/bounce/atomic_file.cpp
   src/bounce/npy.cpp
   src/bounce/exr_io.cpp
@@ -42,7 +44,8 @@ target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 
 add_subdirectory(bench)
 
-add_executable(bounce_cli src/cli/main.cpp src/cli/cmd_reflect.cpp src/cli/cmd_bench.cpp)
+add_executable(bounce_cli src/cli/main.cpp src/cli/cmd_reflect.cpp src/cli/cmd_check.cpp
+                          src/cli/cmd_bench.cpp)
 set_target_properties(bounce_cli PROPERTIES OUTPUT_NAME bounce)
 target_link_libraries(bounce_cli PRIVATE bounce bounce_bench CLI11::CLI11)
 

@@ -25,3 +25,4 @@ target_compile_definitions(test_cli PRIVATE BOUNCE_CLI="$<TARGET_FILE:bounce_cli
 add_dependencies(test_cli bounce_cli)
 bounce_test(test_npy test_npy.cpp)
 bounce_test(test_exr test_exr.cpp)
+bounce_test(test_reflect test_reflect.cpp)
