@@ -249,3 +249,26 @@ TEST_CASE("an unknown device selector lists the devices there are", "[cli][devic
     CHECK(r.code == 2);
     CHECK(r.output.find(bounce::test::runtime()->info().name) != std::string::npos);
 }
+
+TEST_CASE("bounce check passes on this device and fails a broken kernel with exit code 1", "[cli][check]") {
+    auto ok = run("check --rays 20000");
+    INFO(ok.output);
+    CHECK(ok.code == 0);
+    CHECK(ok.output.find("FAIL") == std::string::npos);
+    for (const char* v : {"f32 ", "f32-normalize ", "f64 "}) CHECK(ok.output.find(v) != std::string::npos);
+
+    // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
+    TempDir dir;
+    fs::copy_file(BOUNCE_SOURCE_DIR "/kernels/common.cl", dir / "common.cl");
+    std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/reflect.cl");
+    std::string src((std::istreambuf_iterator<char>(in)), {});
+    const std::string from = "2.0f * dot3(d, n)";
+    const auto at = src.find(from);
+    REQUIRE(at != std::string::npos);
+    src.replace(at, from.size(), "2.02f * dot3(d, n)");
+    write_bytes(dir / "reflect.cl", src);
+    auto bad = run("check --rays 20000", "BOUNCE_KERNEL_DIR=" + dir.path.string());
+    INFO(bad.output);
+    CHECK(bad.code == 1);
+    CHECK(bad.output.find("FAIL") != std::string::npos);
+}
