@@ -7,7 +7,9 @@ set(CMAKE_CXX_EXTENSIONS OFF)
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
-add_compile_options(-Wall -Wextra)
+# -ffp-contract=off: the scalar reference must round exactly where it says (docs/ACCURACY.md);
+# a compiler that fuses a*b+c on its own would change its bits on FMA targets.
+add_compile_options(-Wall -Wextra -ffp-contract=off)
 
 option(BOUNCE_BUILD_TESTS "Build the Catch2 test suite" ON)
 

@@ -212,7 +212,9 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
         };
         for (std::size_t first = 0, c = 0; first < rays; first += chunk, ++c) {
             Slot& slot = slots[c % (rays > chunk ? 2 : 1)];
-            auto& q = runtime_->queue(int(c % 2));
+            // In place there is no transfer to overlap: one queue, so that kernels do not split the
+            // cores between them (and their profiled times do not overlap).
+            auto& q = runtime_->queue(in_place ? 0 : int(c % 2));
             retire(slot);
             slot.first = first;
             slot.count = std::min(chunk, rays - first);

@@ -8,6 +8,7 @@
 #include <iostream>
 #include <optional>
 
+#include "bounce/accuracy.hpp"
 #include "bounce/aligned.hpp"
 #include "bounce/error.hpp"
 #include "bounce/exr_io.hpp"
@@ -52,26 +53,26 @@ Format format_of(const std::string& path, const char* option) {
 struct ErrorSummary {
     long double max_ulp = 0, max_angle_deg = 0;
     std::size_t finite_rays = 0;
+    double bound_ulp = 0, bound_angle_deg = 0;  // the variant's headline bounds (docs/ACCURACY.md)
 };
 
-ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d,
-                           std::span<const float> n, std::span<const float> r) {
-    using LV = ref::Vec3<long double>;
+ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d, std::span<const float> n,
+                           std::span<const float> r) {
     ErrorSummary e;
+    const auto model = accuracy::model_for(v.name);
+    if (!model) return e;  // no derived reference for this variant
     const std::size_t rays = d.size() / 3;
 #pragma omp parallel
     {
         ErrorSummary local;
 #pragma omp for schedule(static) nowait
         for (std::size_t i = 0; i < rays; ++i) {
-            const ref::Vec3<float> df{d[3 * i], d[3 * i + 1], d[3 * i + 2]};
-            const ref::Vec3<float> nf{n[3 * i], n[3 * i + 1], n[3 * i + 2]};
-            const ref::Vec3<float> rf{r[3 * i], r[3 * i + 1], r[3 * i + 2]};
+            const accuracy::V3f df{d[3 * i], d[3 * i + 1], d[3 * i + 2]};
+            const accuracy::V3f nf{n[3 * i], n[3 * i + 1], n[3 * i + 2]};
+            const accuracy::V3f rf{r[3 * i], r[3 * i + 1], r[3 * i + 2]};
             if (!ref::finite(df) || !ref::finite(nf) || !ref::finite(rf)) continue;
-            LV dl(df), nl(nf);
-            if (v.normalizes) nl = ref::normalize(nl);
-            const LV want = ref::reflect(dl, nl), got(rf);
-            const long double ulp = ref::ulp_f32(ref::length(dl));
+            const accuracy::V3l want = accuracy::exact_reflect(*model, df, nf), got(rf);
+            const long double ulp = ref::ulp_f32(ref::length(accuracy::V3l(df)));
             for (long double err : {got.x - want.x, got.y - want.y, got.z - want.z})
                 local.max_ulp = std::max(local.max_ulp, std::fabs(err) / ulp);
             if (ref::length(want) > 0)
@@ -85,6 +86,8 @@ ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d,
             e.finite_rays += local.finite_rays;
         }
     }
+    e.bound_ulp = accuracy::component_bound_ulp(*model);
+    e.bound_angle_deg = accuracy::angle_bound_deg(*model);
     return e;
 }
 
@@ -103,10 +106,11 @@ void print_stats(const std::string& what, const Reflector& r, const ReflectStats
 }
 
 void print_error(const ErrorSummary& e) {
-    std::cout << "  error against the long double formula over " << e.finite_rays
-              << " finite rays: max " << std::setprecision(2) << double(e.max_ulp)
-              << " ulp(|D|), max angle " << std::scientific << std::setprecision(2)
-              << double(e.max_angle_deg) << " deg" << std::defaultfloat << "\n";
+    std::cout << "  error against the exact reflection (long double) over " << e.finite_rays
+              << " finite rays: max " << std::fixed << std::setprecision(2) << double(e.max_ulp)
+              << " ulp(|D|) (bound " << e.bound_ulp << "), max angle " << std::scientific
+              << std::setprecision(2) << double(e.max_angle_deg) << " deg (bound " << e.bound_angle_deg
+              << ")" << std::defaultfloat << "\n";
 }
 
 // Uniform random unit vectors (directions and normals alike), reproducible from the seed.
