@@ -19,7 +19,7 @@ find_package(CLI11 REQUIRED)
 find_package(OpenMP REQUIRED)
 
 # Kernels: every kernels/*.cl becomes a raw string in a generated source (cmake/embed_kernels.cmake).
-set(BOUNCE_KERNELS common.cl reflect.cl)
+set(BOUNCE_KERNELS common.cl storage.cl reflect.cl)
 list(TRANSFORM BOUNCE_KERNELS PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/kernels/" OUTPUT_VARIABLE kernel_paths)
 set(embedded "${CMAKE_CURRENT_BINARY_DIR}/generated/embedded_kernels.cpp")
 add_custom_command(

@@ -12,11 +12,16 @@
 
 #pragma OPENCL FP_CONTRACT OFF
 
+// Every helper is inlined at the front end: a struct passed by value to a call that is not inlined
+// travels as <2 x float> + float (the x86-64 ABI), and that vector type, too, keeps the work-item
+// loop scalar.
+#define BOUNCE_INLINE inline __attribute__((always_inline))
+
 typedef struct {
     float x, y, z;
 } vec3f;
 
-inline vec3f make_vec3f(float x, float y, float z) {
+BOUNCE_INLINE vec3f make_vec3f(float x, float y, float z) {
     vec3f v;
     v.x = x;
     v.y = y;
@@ -24,15 +29,15 @@ inline vec3f make_vec3f(float x, float y, float z) {
     return v;
 }
 
-inline vec3f scale3(float s, vec3f v) { return make_vec3f(s * v.x, s * v.y, s * v.z); }
+BOUNCE_INLINE vec3f scale3(float s, vec3f v) { return make_vec3f(s * v.x, s * v.y, s * v.z); }
 
 // a.b with a fixed order: x first, then y and z fused in (docs/ACCURACY.md).
-inline float dot3(vec3f a, vec3f b) { return fma(a.z, b.z, fma(a.y, b.y, a.x * b.x)); }
+BOUNCE_INLINE float dot3(vec3f a, vec3f b) { return fma(a.z, b.z, fma(a.y, b.y, a.x * b.x)); }
 
 // The bits of max(|v.x|, |v.y|, |v.z|): for non-negative floats the order of the bits as integers is the
 // numeric order. Integer mask and max, because PoCL's fabs and fmax are library calls that keep the
 // work-item loop from being vectorized.
-inline uint max_abs_bits3(vec3f v) {
+BOUNCE_INLINE uint max_abs_bits3(vec3f v) {
     const uint m = 0x7fffffffu;
     return max(max(as_uint(v.x) & m, as_uint(v.y) & m), as_uint(v.z) & m);
 }
@@ -43,10 +48,10 @@ inline uint max_abs_bits3(vec3f v) {
 // the work-item loop, and a vector-typed instruction keeps the loop vectorizer from widening the kernel
 // across work-items. Measured: 22 GB/s with plain offsets, 28 GB/s (the STREAM triad) with these.
 #define BOUNCE_ONE get_local_size(1)
-inline vec3f load_aos(__global const float* p, size_t i) {
+BOUNCE_INLINE vec3f load_aos(__global const float* p, size_t i) {
     return make_vec3f(p[3 * i], p[3 * i + BOUNCE_ONE], p[3 * i + 2 * BOUNCE_ONE]);
 }
-inline void store_aos(__global float* p, size_t i, vec3f v) {
+BOUNCE_INLINE void store_aos(__global float* p, size_t i, vec3f v) {
     p[3 * i] = v.x;
     p[3 * i + BOUNCE_ONE] = v.y;
     p[3 * i + 2 * BOUNCE_ONE] = v.z;
@@ -54,7 +59,7 @@ inline void store_aos(__global float* p, size_t i, vec3f v) {
 
 // 1 if every component of a and b is finite, else 0. 0*x is +-0 for finite x and NaN for Inf or NaN,
 // and a sum of signed zeros cannot overflow, so one NaN test covers all six components without branches.
-inline int all_finite6(vec3f a, vec3f b) {
+BOUNCE_INLINE int all_finite6(vec3f a, vec3f b) {
     float z = (0.0f * a.x + 0.0f * a.y) + (0.0f * a.z + 0.0f * b.x) + (0.0f * b.y + 0.0f * b.z);
     return z == z;
 }

@@ -259,7 +259,8 @@ TEST_CASE("bounce check passes on this device and fails a broken kernel with exi
 
     // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
     TempDir dir;
-    fs::copy_file(BOUNCE_SOURCE_DIR "/kernels/common.cl", dir / "common.cl");
+    for (const char* f : {"common.cl", "storage.cl"})
+        fs::copy_file(std::string(BOUNCE_SOURCE_DIR "/kernels/") + f, dir / f);
     std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/reflect.cl");
     std::string src((std::istreambuf_iterator<char>(in)), {});
     const std::string from = "2.0f * dot3(d, n)";
@@ -271,4 +272,23 @@ TEST_CASE("bounce check passes on this device and fails a broken kernel with exi
     INFO(bad.output);
     CHECK(bad.code == 1);
     CHECK(bad.output.find("FAIL") != std::string::npos);
+}
+
+TEST_CASE("devices are chosen by index, by name substring, or by BOUNCE_DEVICE", "[cli][device]") {
+    const std::string name = bounce::test::runtime()->info().name;
+    // A substring of the device name, lower-cased: the match ignores case.
+    std::string part = name.substr(0, std::min<std::size_t>(name.size(), 7));
+    std::transform(part.begin(), part.end(), part.begin(), [](unsigned char c) { return std::tolower(c); });
+    for (const auto& [args, env] : std::vector<std::pair<std::string, std::string>>{
+             {"--device 0", ""}, {"--device '" + part + "'", ""}, {"", "BOUNCE_DEVICE=0"},
+             {"", "BOUNCE_DEVICE='" + part + "'"}}) {
+        auto r = run("reflect --rays 1000 " + args, env);
+        INFO(args << " " << env << ": " << r.output);
+        CHECK(r.code == 0);
+        CHECK(r.output.find(name) != std::string::npos);
+    }
+    auto r = run("reflect --rays 10", "BOUNCE_DEVICE=99");
+    INFO(r.output);
+    CHECK(r.code == 2);
+    CHECK(r.output.find("BOUNCE_DEVICE=99") != std::string::npos);
 }

@@ -1,15 +1,20 @@
-// The reflect kernels (kernels/reflect.cl through Reflector), every variant in both layouts: bit
-// for bit against the scalar formula in the same precision and order, and against the exact
-// reflection within the bounds derived in docs/ACCURACY.md (src/bounce/accuracy.hpp), on seeded
-// random rays and on the hard-case families. Every failure prints the seed, the ray and its inputs
-// as hex floats.
+// The reflect kernels (kernels/reflect.cl through Reflector), every variant in every layout it
+// supports: bit for bit against the scalar formula in the same precision and order (for the compact
+// variants f16 and oct32, the whole float-API round trip: encode, kernel, decode), and against the
+// exact reflection within the bounds derived in docs/ACCURACY.md (src/bounce/accuracy.hpp), on
+// seeded random rays and on the hard-case families; the compact codecs and the stored-data
+// overloads against their scalar definitions. Every failure prints the seed, the ray and its
+// inputs as hex floats.
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
 #include <limits>
+#include <map>
 #include <memory>
+#include <random>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -32,10 +37,17 @@ constexpr std::size_t kFamilyRays = 4096;
 constexpr std::size_t kGrazingRays = std::size_t(1) << 16;
 constexpr std::size_t npos = Summary::npos;
 
-std::vector<std::string> variant_names() {
-    std::vector<std::string> names;
-    for (const auto& v : reflect_variants()) names.emplace_back(v.name);
-    return names;
+// Every (variant, layout) pair that exists: oct32 has no SoA form (reflect.hpp's supports()).
+struct Case {
+    std::string name;
+    Layout layout;
+};
+std::vector<Case> cases() {
+    std::vector<Case> out;
+    for (const auto& v : reflect_variants())
+        for (Layout l : {Layout::aos, Layout::soa})
+            if (supports(v, l)) out.push_back({std::string(v.name), l});
+    return out;
 }
 
 std::string seed_text() {
@@ -60,20 +72,54 @@ const RayBatch& family(const std::string& name) {
     return none;
 }
 
-// The grazing batch of level li (|D.N| = grazing_levels()[li]), generated once for all variants.
-const RayBatch& grazing_batch(std::size_t li) {
-    static std::vector<RayBatch> batches = [] {
-        std::vector<RayBatch> v;
-        const auto levels = grazing_levels();
-        for (std::size_t i = 0; i < levels.size(); ++i)
-            v.push_back(grazing_rays(kGrazingRays, test::seed() + 1000 + i, levels[i]));
+// The grazing batch of level |D.N| = g, generated once for all variants: seed + 1000 + the level's
+// index in grazing_levels() followed by the compact variants' further levels.
+const RayBatch& grazing_batch(double g) {
+    static std::map<double, RayBatch> batches;
+    static const std::vector<double> all = [] {
+        std::vector<double> v = grazing_levels();
+        for (Model m : {Model::f16, Model::oct32})
+            for (double x : grazing_levels(m))
+                if (std::find(v.begin(), v.end(), x) == v.end()) v.push_back(x);
         return v;
     }();
-    return batches.at(li);
+    auto it = batches.find(g);
+    if (it == batches.end()) {
+        const auto k = std::size_t(std::find(all.begin(), all.end(), g) - all.begin());
+        it = batches.emplace(g, grazing_rays(kGrazingRays, test::seed() + 1000 + k, g)).first;
+    }
+    return it->second;
 }
 
 V3f at(const std::vector<float>& v, std::size_t i) {
     return {v[3 * i], v[3 * i + 1], v[3 * i + 2]};
+}
+
+// D as the variant stores it, read back: itself, rounded to half (f16), or the unit vector of its
+// octahedral word (oct32).
+V3f stored(Model model, V3f d) {
+    return model == Model::f16 ? half_round_trip(d) : model == Model::oct32 ? oct_round_trip(d) : d;
+}
+bool compact(Model model) { return model == Model::f16 || model == Model::oct32; }
+
+// Rays of an axis-normal batch (N = +-e_k) whose R is not D as stored with component k negated, in
+// value: with an axis normal every operation is exact (a zero component of D may come back +0,
+// -s*0 + -0 = +0 in round to nearest); the first such ray in `first`.
+std::size_t not_negated_stored(Model model, const RayBatch& b, const std::vector<float>& r,
+                               std::size_t& first) {
+    std::size_t differ = 0;
+    first = npos;
+    for (std::size_t i = 0; i < b.size(); ++i) {
+        V3f want = stored(model, b.dir(i));
+        const int k = b.normal(i).x != 0 ? 0 : b.normal(i).y != 0 ? 1 : 2;
+        (k == 0 ? want.x : k == 1 ? want.y : want.z) *= -1;
+        const V3f got = at(r, i);
+        if (!(got.x == want.x && got.y == want.y && got.z == want.z)) {
+            ++differ;
+            if (first == npos) first = i;
+        }
+    }
+    return differ;
 }
 
 // A Reflector for the variant, or the reason the device cannot run it. A variant without an
@@ -156,8 +202,9 @@ const char* layout_text(Layout l) { return l == Layout::aos ? "aos" : "soa"; }
 }  // namespace
 
 TEST_CASE("reflect kernels equal the scalar formula bit for bit", "[reflect][kernel][bitexact]") {
-    const std::string name = GENERATE(from_range(variant_names()));
-    const Layout layout = GENERATE(Layout::aos, Layout::soa);
+    const Case c = GENERATE(from_range(cases()));
+    const std::string& name = c.name;
+    const Layout layout = c.layout;
     Setup s = setup(name);
     if (!s.reflector) {
         WARN("skipped: " << s.skip);
@@ -166,8 +213,9 @@ TEST_CASE("reflect kernels equal the scalar formula bit for bit", "[reflect][ker
     const RayBatch& b = random_batch();
     const auto r = run(*s.reflector, layout, b);
     // The reference as reference.hpp writes it: ref::reflect<float>, after ref::normalize<float>
-    // for f32-normalize, (float)ref::reflect<double> for f64. Unit D keeps the range guard
-    // inactive.
+    // for f32-normalize, (float)ref::reflect<double> for f64; for f16 and oct32 the float API's
+    // round trip through the host codecs and the kernel's arithmetic (docs/ACCURACY.md §13, §14).
+    // Unit D keeps the range guard inactive.
     std::size_t mismatches = 0, first = npos;
     for (std::size_t i = 0; i < b.size(); ++i) {
         if (!same_bits(at(r, i), scalar_reference(s.model, b.dir(i), b.normal(i)))) {
@@ -185,8 +233,9 @@ TEST_CASE("reflect kernels equal the scalar formula bit for bit", "[reflect][ker
 }
 
 TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][kernel][accuracy]") {
-    const std::string name = GENERATE(from_range(variant_names()));
-    const Layout layout = GENERATE(Layout::aos, Layout::soa);
+    const Case c = GENERATE(from_range(cases()));
+    const std::string& name = c.name;
+    const Layout layout = c.layout;
     Setup s = setup(name);
     if (!s.reflector) {
         WARN("skipped: " << s.skip);
@@ -200,10 +249,14 @@ TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][ker
         sum.add(i, t, compare(t, at(r, i)));
     }
     const double bound = component_bound_ulp(s.model), angle_bound = angle_bound_deg(s.model);
-    WARN(name << " " << layout_text(layout) << ": max error " << sum.max_err_ulp
-              << " ulp(|D|) (bound " << bound << "), mean " << sum.mean_err_ulp()
+    WARN(name << " " << layout_text(layout) << ": max error " << sum.max_err_ulp << " "
+              << error_unit(s.model) << " (bound " << bound << "), mean " << sum.mean_err_ulp()
               << "; largest error / per-ray bound " << sum.max_ratio << "; max angle "
-              << sum.max_angle_deg << " deg (bound " << angle_bound << ")");
+              << sum.max_angle_deg << " deg (bound " << angle_bound << "), mean "
+              << sum.mean_angle_deg() << ", largest angle / per-ray bound " << sum.max_angle_ratio
+              << (s.model == Model::oct32 ? "; the issue's target is 0.01 deg, which the derived "
+                                            "worst case exceeds (docs/ACCURACY.md §14)"
+                                          : ""));
     const std::size_t f = sum.first_failure();
     INFO(b.size() << " random rays, " << seed_text());
     INFO((f == npos ? std::string("no failing ray")
@@ -220,13 +273,16 @@ TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][ker
     CHECK(sum.wrong_side_safe == 0);
     // The per-ray bound is tight (docs/ACCURACY.md §12): on a million rays some ray comes within a
     // factor of two of it. A bound this test could not approach would be a defect of the
-    // derivation.
-    CHECK(sum.max_ratio > 0.5);
+    // derivation. oct32 is bounded by its angle (its component bound is the angle's chord, which
+    // an error along one axis alone reaches); the compact variants' angle bounds are tight too.
+    if (s.model != Model::oct32) CHECK(sum.max_ratio > 0.5);
+    if (compact(s.model)) CHECK(sum.max_angle_ratio > 0.5);
 }
 
 TEST_CASE("reflected rays keep the seed's properties", "[reflect][kernel][properties]") {
-    const std::string name = GENERATE(from_range(variant_names()));
-    const Layout layout = GENERATE(Layout::aos, Layout::soa);
+    const Case c = GENERATE(from_range(cases()));
+    const std::string& name = c.name;
+    const Layout layout = c.layout;
     Setup s = setup(name);
     if (!s.reflector) {
         WARN("skipped: " << s.skip);
@@ -259,8 +315,8 @@ TEST_CASE("reflected rays keep the seed's properties", "[reflect][kernel][proper
     }
     std::ostringstream table;
     table << name << " " << layout_text(layout)
-          << ": property, max measured / max per-ray bound in "
-          << "ulp(|D|), largest measured/bound";
+          << ": property, max measured / max per-ray bound in " << error_unit(s.model)
+          << ", largest measured/bound";
     for (int k = 0; k < Properties::count; ++k)
         table << "\n  " << Properties::kNames[k] << ": " << max_value[k] << " / " << max_bound[k]
               << ", " << max_ratio[k];
@@ -293,30 +349,48 @@ TEST_CASE("reflected rays keep the seed's properties", "[reflect][kernel][proper
 }
 
 TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
-    const std::string name = GENERATE(from_range(variant_names()));
-    const Layout layout = GENERATE(Layout::aos, Layout::soa);
+    const Case c = GENERATE(from_range(cases()));
+    const std::string& name = c.name;
+    const Layout layout = c.layout;
     Setup s = setup(name);
     if (!s.reflector) {
         WARN("skipped: " << s.skip);
         return;
     }
     INFO(name << " " << layout_text(layout));
-    const bool f32_family = s.model != Model::f64;
+    const bool float_storage = !compact(s.model);
+    const bool f32_family = float_storage && s.model != Model::f64;
+    const bool f16 = s.model == Model::f16, oct32 = s.model == Model::oct32;
+    // oct32's contract excludes zero, non-finite and out-of-range vectors (docs/ACCURACY.md §14):
+    // such rays are counted, not compared.
+    const auto outside_all = [&](const FamilyRun& fr) {
+        CHECK(fr.summary.outside_contract == fr.summary.rays);
+    };
+    const auto inside_all = [&](const FamilyRun& fr) { CHECK(fr.summary.outside_contract == 0); };
+    // Every ray NaN in all three components and counted (f16: a component beyond half's range is
+    // Inf in storage, §13).
+    const auto all_nan = [&](const FamilyRun& fr) {
+        CHECK(fr.stats.non_finite == fr.summary.rays);
+        std::size_t not_nan = 0;
+        for (float x : fr.r) not_nan += !std::isnan(x);
+        CHECK(not_nan == 0);
+    };
 
     SECTION("grazing incidence: no wrong side above the derived threshold") {
         const double k = grazing_threshold_ulp(s.model);
         std::ostringstream table;
         table << name << " " << layout_text(layout) << ", " << kGrazingRays
               << " rays a level, unit N.\nwrong side: sign(R.N) == sign(D.N) or R.N = 0; "
-              << "threshold |D.N| > " << k << " ulp(|D|)\n"
-              << "level  measured |D.N|        below per-ray   wrong side      max |D.N|/ulp\n"
+              << "threshold |D.N| > " << k << " " << error_unit(s.model) << "\n"
+              << "level  measured |D.N|        below per-ray   wrong side      max |D.N|/unit\n"
               << "                             threshold                       when wrong";
-        const auto levels = grazing_levels();
-        for (std::size_t li = 0; li < levels.size(); ++li) {
-            const double g = levels[li];
-            const RayBatch& b = grazing_batch(li);
+        // The unit at |D| ~ 1 (the grazing rays' D, within 2^-20 of unit length): ulp(1), ulp_h(1).
+        const double unit_at_one = f16 ? 0x1p-10 : 0x1p-23;
+        for (const double g : grazing_levels(s.model)) {
+            const RayBatch& b = grazing_batch(g);
             const FamilyRun fr = run_family(s, layout, b);
             check_family(grazing_family_name(g), fr);
+            inside_all(fr);
             // Above the headline threshold, literally as docs/ACCURACY.md §8 states it:
             // sign(r.N) = -sign(D.N).
             std::size_t literal = 0, first_literal = npos, inconsistent = 0;
@@ -347,8 +421,11 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                                  fr.truths[first_literal], at(fr.r, first_literal))));
             CHECK(literal == 0);
             CHECK(inconsistent == 0);
-            // Well above the threshold (1e-6 > 9 ulp(|D|) for |D| ~ 1) every ray is safe.
-            if (g >= 1e-6) CHECK(fr.summary.grazing_rays == 0);
+            // Well above the threshold every ray is safe: for the float variants 1e-6 > 9 ulp(|D|)
+            // at |D| ~ 1; for the compact ones a level whose smallest |D.N| (2^-5 below it) clears
+            // the headline threshold at |D| ~ 1.
+            const bool above = float_storage ? g >= 1e-6 : g * (1 - 0x1p-5) > k * unit_at_one;
+            if (above) CHECK(fr.summary.grazing_rays == 0);
             char row[200];
             std::snprintf(
                 row, sizeof row, "\n%5.0e  [%.2e, %.2e]  %5zu %6.2f%%  %5zu %7.3f%%  %.3f", g, lo,
@@ -365,12 +442,14 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
             const RayBatch& b = family(fam);
             const FamilyRun fr = run_family(s, layout, b);
             check_family(fam, fr);
+            inside_all(fr);
             // |r + D| <= |r - R_exact| + |R_exact + D|, the second term the formula's 2(|N|^2 -
-            // 1)(D.N)N.
+            // 1)(D.N)N (D/|D| for oct32, whose R_exact is -D/|D| here).
             std::size_t bad = 0, first = npos, axis_bad = 0;
             for (std::size_t i = 0; i < b.size(); ++i) {
                 const Truth& t = fr.truths[i];
-                const V3l R = static_cast<V3l>(at(fr.r, i)), D = static_cast<V3l>(t.d);
+                if (t.expect != Expect::finite) continue;  // f16: 2^60 D is beyond half's range
+                const V3l R = static_cast<V3l>(at(fr.r, i)), D = t.d_ref;
                 const V3l sum = {R.x + D.x, R.y + D.y, R.z + D.z},
                           ex = {t.exact.x + D.x, t.exact.y + D.y, t.exact.z + D.z};
                 const long double value = std::sqrt(sum.x * sum.x + sum.y * sum.y + sum.z * sum.z);
@@ -379,12 +458,12 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                                             kSlack * t.ulp_d;
                 if (!(value <= allowed) && first == npos) first = i;
                 bad += !(value <= allowed);
-                // Axis normals are exact: R = -D (in value: a zero component of D comes back +0,
-                // 6*0 + 0 in round to nearest, where -D has -0).
-                const V3f n = t.n, rv = at(fr.r, i);
+                // Axis normals are exact: R = -D as stored (in value: a zero component of D comes
+                // back +0, 6*0 + 0 in round to nearest, where -D has -0).
+                const V3f n = t.n, rv = at(fr.r, i), ds = stored(s.model, t.d);
                 const bool axis =
                     (n.x == 0) + (n.y == 0) + (n.z == 0) == 2 && std::fabs(n.x + n.y + n.z) == 1.0f;
-                if (axis) axis_bad += !(rv.x == -t.d.x && rv.y == -t.d.y && rv.z == -t.d.z);
+                if (axis) axis_bad += !(rv.x == -ds.x && rv.y == -ds.y && rv.z == -ds.z);
             }
             INFO(fam << ", " << seed_text());
             INFO((first == npos ? std::string("R = -D within bound for every ray")
@@ -398,44 +477,91 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const RayBatch& b = family("axis-aligned N");
         const FamilyRun fr = run_family(s, layout, b);
         check_family("axis-aligned N", fr);
-        // With N = +-e_k every operation is exact: R is D with component k negated, error 0.
-        CHECK(fr.summary.max_err_ulp == 0);
-        check_family("nearly axis-aligned N",
-                     run_family(s, layout, family("nearly axis-aligned N")));
+        inside_all(fr);
+        // With N = +-e_k every operation is exact: R is D as stored with component k negated (error
+        // 0 for float storage; for f16 and oct32 the error is D's quantization alone).
+        std::size_t first = npos;
+        const std::size_t differ = not_negated_stored(s.model, b, fr.r, first);
+        INFO((first == npos ? std::string("R = D with one component negated, every ray")
+                            : ray_text("R is not D with one component negated", first,
+                                       fr.truths[first], at(fr.r, first))));
+        CHECK(differ == 0);
+        if (float_storage) CHECK(fr.summary.max_err_ulp == 0);
+        const FamilyRun near = run_family(s, layout, family("nearly axis-aligned N"));
+        check_family("nearly axis-aligned N", near);
+        inside_all(near);
     }
 
     SECTION("tiny and subnormal D: denormals are kept") {
         for (const std::string fam :
-             {"tiny D |D| = 1e-30", "subnormal D |D| = 1e-40", "subnormal D |D| = 1e-44"})
-            check_family(fam, run_family(s, layout, family(fam)));
+             {"tiny D |D| = 1e-30", "subnormal D |D| = 1e-40", "subnormal D |D| = 1e-44"}) {
+            const FamilyRun fr = run_family(s, layout, family(fam));
+            check_family(fam, fr);
+            if (f16) {  // below half's smallest subnormal (6e-8): D and R are zero in storage
+                std::size_t nonzero = 0;
+                for (float x : fr.r) nonzero += x != 0;
+                CHECK(nonzero == 0);
+            }
+            // oct32 encodes |x| + |y| + |z| down to about 1e-34 (§14).
+            if (oct32 && fam == "tiny D |D| = 1e-30") inside_all(fr);
+            if (oct32 && fam != "tiny D |D| = 1e-30") outside_all(fr);
+        }
         // An axis normal makes R exact: a device that flushed denormals would return zeros here.
-        const std::string fam = "subnormal D, axis-aligned N";
-        const RayBatch& b = family(fam);
-        const FamilyRun fr = run_family(s, layout, b);
-        check_family(fam, fr);
-        CHECK(fr.summary.max_err_ulp == 0);
-        std::size_t subnormal_out = 0;
-        for (float x : fr.r) subnormal_out += std::fpclassify(x) == FP_SUBNORMAL;
-        CHECK(subnormal_out > b.size());
+        // Float storage with float subnormals, f16 with half subnormals (|D| = 2e-5 < 6.1e-5).
+        for (const std::string fam : {"subnormal D, axis-aligned N", "half-subnormal D |D| = 2e-5",
+                                      "half-subnormal D, axis-aligned N"}) {
+            const RayBatch& b = family(fam);
+            const FamilyRun fr = run_family(s, layout, b);
+            check_family(fam, fr);
+            if (oct32) {
+                if (fam == "subnormal D, axis-aligned N")
+                    outside_all(fr);
+                else
+                    inside_all(fr);
+            }
+            const bool exact = (fam == "subnormal D, axis-aligned N" && float_storage) ||
+                               (fam == "half-subnormal D, axis-aligned N" && !oct32);
+            if (!exact) continue;
+            std::size_t first = npos;
+            CHECK(not_negated_stored(s.model, b, fr.r, first) == 0);
+            if (float_storage) CHECK(fr.summary.max_err_ulp == 0);
+            // Float subnormals from float storage, half subnormals (below 2^-14) from f16.
+            const bool half_family = fam != "subnormal D, axis-aligned N";
+            if (half_family && !f16) continue;
+            std::size_t subnormal_out = 0;
+            for (float x : fr.r)
+                subnormal_out += half_family ? (x != 0 && std::fabs(x) < 0x1p-14f)
+                                             : std::fpclassify(x) == FP_SUBNORMAL;
+            CHECK(subnormal_out > b.size());
+        }
     }
 
     SECTION("huge D, near FLT_MAX and the range guard") {
-        for (const std::string fam : {"huge D |D| = 1e30", "range guard edge"})
-            check_family(fam, run_family(s, layout, family(fam)));
+        for (const std::string fam : {"huge D |D| = 1e30", "range guard edge"}) {
+            const FamilyRun fr = run_family(s, layout, family(fam));
+            check_family(fam, fr);
+            if (f16) all_nan(fr);
+            if (oct32 && fam == "huge D |D| = 1e30") inside_all(fr);
+        }
         // Near FLT_MAX, 2(D.N) overflows float for |cos| > 1/2: the unguarded formula returns Inf
         // or NaN, the kernel (f32 variants: the guard; f64: double range) a finite R within its
-        // bound.
+        // bound. f16: beyond half's range, NaN. oct32: a direction like any other, unless its
+        // 1-norm overflows float (outside the contract).
         const std::string fam = "near FLT_MAX |D| = 0.999 FLT_MAX";
         const RayBatch& b = family(fam);
         const FamilyRun fr = run_family(s, layout, b);
         check_family(fam, fr);
-        CHECK(fr.summary.non_finite == 0);
+        if (f16) all_nan(fr);
+        if (!f16) CHECK(fr.summary.non_finite == 0);
+        // oct32: |x| + |y| + |z| of such a D overflows float (outside the contract, §14) unless D
+        // lies within a few degrees of an axis.
+        if (oct32) CHECK(fr.summary.outside_contract > fr.summary.rays / 2);
         std::size_t unguarded_overflow = 0;
         for (std::size_t i = 0; i < b.size(); ++i)
             unguarded_overflow += !ref::finite(scalar_reference(s.model, b.dir(i), b.normal(i)));
         if (f32_family)
             CHECK(unguarded_overflow > b.size() / 4);
-        else
+        else if (s.model == Model::f64)
             CHECK(unguarded_overflow == 0);
         // Huge D with subnormal components: the guard's 1/4 drops their last bits, so the kernel
         // differs from the unguarded formula there, by less than 2^-146 (ulp(|D|) > 2^100).
@@ -443,20 +569,62 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const RayBatch& hb = family(sub);
         const FamilyRun hr = run_family(s, layout, hb);
         check_family(sub, hr);
+        if (f16) all_nan(hr);
+        if (oct32) inside_all(hr);
         std::size_t differs = 0;
         for (std::size_t i = 0; i < hb.size(); ++i)
             differs += !same_bits(at(hr.r, i), scalar_reference(s.model, hb.dir(i), hb.normal(i)));
         if (f32_family)
             CHECK(differs > 0);
-        else
+        else if (!f16)
             CHECK(differs == 0);
+    }
+
+    SECTION("half's range: overflow to Inf, NaN beyond it") {
+        const FamilyRun edge = run_family(s, layout, family("half range edge"));
+        check_family("half range edge", edge);
+        inside_all(edge);
+        // Every |D_i| < 65504 but |D| > 1.1 * 65520: in f16 the component of R along the axis is
+        // Inf, the others finite. For the other variants an ordinary ray.
+        const std::string fam = "overflowing half R";
+        const FamilyRun fr = run_family(s, layout, family(fam));
+        check_family(fam, fr);
+        inside_all(fr);
+        if (f16) {
+            CHECK(fr.summary.expected_non_finite == fr.summary.rays);
+            CHECK(fr.stats.non_finite == fr.summary.rays);
+            std::size_t none_finite = 0;
+            for (std::size_t i = 0; i < fr.summary.rays; ++i) {
+                const V3f r = at(fr.r, i);
+                none_finite += !(std::isfinite(r.x) || std::isfinite(r.y) || std::isfinite(r.z));
+            }
+            CHECK(none_finite == 0);
+            // At the edge: 65504 and the largest float below 65520 are finite in half, 65520 is
+            // Inf (NaN out).
+            CHECK(edge.summary.expected_non_finite > 0);
+            CHECK(edge.summary.expected_non_finite < edge.summary.rays);
+        } else {
+            CHECK(fr.summary.non_finite == 0);
+        }
+    }
+
+    SECTION("octahedral face centres and seams") {
+        for (const std::string fam : {"octahedron face centres", "octahedral seams"}) {
+            const FamilyRun fr = run_family(s, layout, family(fam));
+            check_family(fam, fr);
+            inside_all(fr);
+            WARN(name << " " << layout_text(layout) << ", " << fam << ": max angle "
+                      << fr.summary.max_angle_deg << " deg, largest angle / per-ray bound "
+                      << fr.summary.max_angle_ratio);
+        }
     }
 
     SECTION("non-unit normals") {
         const std::string fam = "non-unit N";
         const RayBatch& b = family(fam);
         const FamilyRun fr = run_family(s, layout, b);
-        check_family(fam, fr);  // f32, f64: the formula bit for bit; f32-normalize: the true mirror
+        // f32, f64, f16: the formula bit for bit; f32-normalize, oct32: the true mirror
+        check_family(fam, fr);
         RayBatch back;
         back.d = fr.r;
         back.n = b.n;
@@ -464,8 +632,9 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         std::size_t bad = 0, first = npos, far_from_mirror = 0, strongly_non_unit = 0;
         for (std::size_t i = 0; i < b.size(); ++i) {
             const Truth& t = fr.truths[i];
-            if (t.expect != Expect::finite)
-                continue;  // |N| = 3e38: the formula overflows (f32, f64)
+            // |N| = 3e38: the formula overflows (f32, f64); f16: |N| >= 65520 is NaN; oct32: the
+            // 1-norm of 3e38 N can overflow and that of 1e-40 N is below its range (§14).
+            if (t.expect != Expect::finite) continue;
             const Properties p = properties(t, at(fr.r, i), at(r2, i));
             if (!p.ok() && first == npos) first = i;
             bad += !p.ok();
@@ -488,10 +657,14 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                   : ray_text("a property fails", first, fr.truths[first], at(fr.r, first))));
         CHECK(bad == 0);
         REQUIRE(strongly_non_unit > 0);
-        if (s.model == Model::f32_normalize)
-            CHECK(far_from_mirror == 0);
-        else
+        if (is_formula(s.model))
             CHECK(far_from_mirror == strongly_non_unit);
+        else
+            CHECK(far_from_mirror == 0);
+        if (oct32) {
+            CHECK(fr.summary.outside_contract > 0);
+            CHECK(fr.summary.outside_contract < fr.summary.rays / 4);
+        }
     }
 
     SECTION("zero normal") {
@@ -506,10 +679,13 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                 const V3f r = at(fr.r, i);
                 CHECK((std::isnan(r.x) && std::isnan(r.y) && std::isnan(r.z)));
             }
+        } else if (oct32) {
+            outside_all(fr);  // a zero vector has no direction to encode
         } else {
-            // The formula with N = 0 is D, bit for bit.
+            // The formula with N = 0 is D (as stored), bit for bit.
             std::size_t differ = 0;
-            for (std::size_t i = 0; i < b.size(); ++i) differ += !same_bits(at(fr.r, i), b.dir(i));
+            for (std::size_t i = 0; i < b.size(); ++i)
+                differ += !same_bits(at(fr.r, i), stored(s.model, b.dir(i)));
             CHECK(differ == 0);
             CHECK(fr.stats.non_finite == 0);
         }
@@ -518,15 +694,23 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
     SECTION("zero direction") {
         const FamilyRun fr = run_family(s, layout, family("zero D"));
         check_family("zero D", fr);
-        CHECK(fr.summary.max_err_ulp == 0);
+        if (oct32)
+            outside_all(fr);
+        else
+            CHECK(fr.summary.max_err_ulp == 0);
     }
 
     SECTION("result beyond FLT_MAX overflows") {
         const std::string fam = "overflowing R";
         const FamilyRun fr = run_family(s, layout, family(fam));
         check_family(fam, fr);
-        CHECK(fr.summary.expected_non_finite == fr.summary.rays);
-        CHECK(fr.stats.non_finite == fr.summary.rays);
+        if (oct32) {
+            outside_all(fr);  // |x| + |y| + |z| > FLT_MAX: outside the contract
+        } else {
+            CHECK(fr.summary.expected_non_finite == fr.summary.rays);
+            CHECK(fr.stats.non_finite == fr.summary.rays);
+        }
+        if (f16) all_nan(fr);  // |D_i| ~ 1e38 is Inf in half: NaN, not just an overflowing R
     }
 
     SECTION("NaN and Inf inputs give NaN in every component") {
@@ -534,29 +718,34 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const RayBatch& b = family(fam);
         const FamilyRun fr = run_family(s, layout, b);
         check_family(fam, fr);
-        CHECK(fr.stats.non_finite == b.size());
-        std::size_t not_nan = 0;
-        for (float x : fr.r) not_nan += !std::isnan(x);
-        CHECK(not_nan == 0);
+        if (oct32)
+            outside_all(fr);  // no NaN policy: such input is outside the contract (§14)
+        else
+            all_nan(fr);
     }
 }
 
 TEST_CASE("chunked streaming gives the bits of one launch", "[reflect][chunking]") {
-    const std::string name = GENERATE(from_range(variant_names()));
-    const Layout layout = GENERATE(Layout::aos, Layout::soa);
-    constexpr std::size_t chunk = 1000;
+    const Case c = GENERATE(from_range(cases()));
+    const std::string& name = c.name;
+    const Layout layout = c.layout;
     Setup one = setup(name);
     if (!one.reflector) {
         WARN("skipped: " << one.skip);
         return;
     }
     // 3 chunks and 5 rays, every 97th ray with a NaN input so that non-finite counting crosses
-    // chunks.
+    // chunks (not for oct32, whose contract has no NaN: §14).
+    Setup chunked = setup(name, ReflectOptions{1000, 256});
+    // The chunk Reflector uses: a whole number of work-items (992 for 16 rays a work-item).
+    const std::size_t chunk = chunked.reflector->options().chunk_rays;
+    const bool nan_rays_in = has_nan_policy(one.model);
+    const auto is_nan_ray = [&](std::size_t i) { return nan_rays_in && i % 97 == 13; };
     RayBatch b;
     const RayBatch& src = random_batch();
     for (std::size_t i = 0; i < 3 * chunk + 5; ++i) {
         V3f d = src.dir(i);
-        if (i % 97 == 13) d.y = std::numeric_limits<float>::quiet_NaN();
+        if (is_nan_ray(i)) d.y = std::numeric_limits<float>::quiet_NaN();
         b.push(d, src.normal(i));
     }
     ReflectStats whole_stats;
@@ -577,13 +766,14 @@ TEST_CASE("chunked streaming gives the bits of one launch", "[reflect][chunking]
         return differ;
     };
     const auto nan_rays = [&](std::size_t n) {
-        std::size_t c = 0;
-        for (std::size_t i = 0; i < n; ++i) c += i % 97 == 13;
-        return c;
+        std::size_t k = 0;
+        for (std::size_t i = 0; i < n; ++i) k += is_nan_ray(i);
+        return k;
     };
-    Setup chunked = setup(name, ReflectOptions{chunk, 256});
-    for (std::size_t n : {std::size_t(0), std::size_t(1), std::size_t(7), chunk - 1, chunk,
-                          chunk + 1, 3 * chunk + 5}) {
+    // Tails of the 16-ray work-items (15, 17, 31, 33, ...) and chunk edges.
+    for (std::size_t n : {std::size_t(0), std::size_t(1), std::size_t(7), std::size_t(15),
+                          std::size_t(16), std::size_t(17), std::size_t(31), std::size_t(33),
+                          chunk - 1, chunk, chunk + 1, 3 * chunk + 5}) {
         INFO(name << " " << layout_text(layout) << ", " << n << " rays in chunks of " << chunk);
         ReflectStats st;
         const auto r = run(*chunked.reflector, layout, prefix(n), &st);
@@ -593,10 +783,11 @@ TEST_CASE("chunked streaming gives the bits of one launch", "[reflect][chunking]
         CHECK(same_prefix(r, n) == 0);
     }
     // Work-group sizes that do not divide the chunk or the batch: the remainder runs as a tail
-    // launch. And chunks copied through device buffers whatever the alignment of the caller's.
-    for (ReflectOptions o : {ReflectOptions{chunk, 96}, ReflectOptions{chunk, 7},
+    // launch. Chunks of a few work-items (48: three of 16 rays). And chunks copied through device
+    // buffers whatever the alignment of the caller's.
+    for (ReflectOptions o : {ReflectOptions{1000, 96}, ReflectOptions{1000, 7},
                              ReflectOptions{std::size_t(1) << 20, 100}, ReflectOptions{333, 64},
-                             ReflectOptions{chunk, 256, false}}) {
+                             ReflectOptions{48, 64}, ReflectOptions{1000, 256, false}}) {
         INFO(name << " " << layout_text(layout) << ", chunks of " << o.chunk_rays
                   << ", work-groups of " << o.local_size << (o.zero_copy ? "" : ", copied"));
         Setup odd = setup(name, o);
@@ -639,6 +830,22 @@ TEST_CASE("reflect rejects misuse of the C++ API with bad_input", "[reflect][api
     std::vector<float> out;
     CHECK(exit_of([&] { reflect_batch(r, Layout::soa, d10, n10, out); }) == Exit::bad_input);
 
+    // The compact variants: oct32 has no SoA form; stored data goes with its own variant, in whole
+    // rays.
+    Reflector oct(rt, "oct32"), half(rt, "f16");
+    CHECK(!supports(oct.variant(), Layout::soa));
+    CHECK(exit_of([&] { oct.reflect(in3, in3, Planes{p3, p3, p3}); }) == Exit::bad_input);
+    std::vector<std::uint16_t> h9(9), h8(8), h6(6);
+    std::vector<std::uint32_t> w3(3), w2(2);
+    CHECK(exit_of([&] { r.reflect(h9, h9, h9); }) == Exit::bad_input);     // f32 takes no halves
+    CHECK(exit_of([&] { oct.reflect(h9, h9, h9); }) == Exit::bad_input);   // nor does oct32
+    CHECK(exit_of([&] { half.reflect(w3, w3, w3); }) == Exit::bad_input);  // f16 takes no words
+    CHECK(exit_of([&] { half.reflect(h8, h8, h8); }) == Exit::bad_input);  // not 3 halves a ray
+    CHECK(exit_of([&] { half.reflect(h9, h6, h9); }) == Exit::bad_input);  // lengths differ
+    CHECK(exit_of([&] { oct.reflect(w3, w2, w3); }) == Exit::bad_input);
+    CHECK(exit_of([&] { half.reflect(h9, h9, h9); }) == Exit::ok);
+    CHECK(exit_of([&] { oct.reflect(w3, w3, w3); }) == Exit::ok);
+
     // In place (out is the very span of dirs) is allowed and gives the formula's bits.
     for (int i = 0; i < 3; ++i) n[3 * i + i] = 1;
     std::vector<float> inplace = d;
@@ -658,15 +865,345 @@ TEST_CASE("bounce check passes and reports every variant and layout", "[reflect]
     std::ostringstream table;
     print_check_report(table, report);
     WARN(table.str());
-    CHECK(report.rows.size() == 2 * reflect_variants().size());
+    // One row per (variant, layout) pair the variant supports: oct32 has no SoA row.
+    CHECK(report.rows.size() == cases().size());
     for (const auto& row : report.rows) {
         INFO(row.variant << " " << layout_text(row.layout)
                          << (row.skipped ? " skipped: " + row.skip_reason : ""));
+        CHECK(supports(find_reflect_variant(row.variant), row.layout));
         if (row.skipped) continue;
+        const Model model = *model_for(row.variant);
         CHECK(row.pass);
         CHECK(row.rays == report.random_rays + report.hard_rays);
-        CHECK(row.summary.expected_non_finite > 0);
+        // The hard cases hold non-finite inputs; oct32's contract excludes them (§14).
+        if (has_nan_policy(model))
+            CHECK(row.summary.expected_non_finite > 0);
+        else
+            CHECK(row.summary.outside_contract > 0);
         CHECK(row.non_finite_ok);
+        CHECK(row.angle_primary == (model == Model::oct32));
+        CHECK(row.unit == (model == Model::oct32 ? "deg" : error_unit(model)));
     }
     CHECK(report.pass());
+    // The text says each row's unit.
+    for (const char* unit : {"ulp(|D|)", "ulp_h(|D|)", "deg"})
+        CHECK(table.str().find(unit) != std::string::npos);
+
+    // --variant: the named variants only, in the layouts they support.
+    o.variants = {"oct32", "f16"};
+    o.hard_cases = false;
+    const CheckReport some = run_check(*test::runtime(), o);
+    REQUIRE(some.rows.size() == 3);
+    CHECK(some.rows[0].variant == "oct32");
+    CHECK(some.rows[1].variant == "f16");
+    CHECK(some.pass());
+    o.variants = {"no-such-variant"};
+    CHECK_THROWS_AS(run_check(*test::runtime(), o), Error);
+}
+
+// ---------------------------------------------------------------------------------------------------
+// The compact codecs and the stored-data overloads (docs/ACCURACY.md §13, §14).
+
+namespace {
+
+// Rays of random stored data (each test); the chunk of the tail runs.
+constexpr std::size_t kStoredRays = std::size_t(1) << 18;
+constexpr std::size_t kSmallChunk = 64;
+
+template <class T>
+ReflectStats run_stored(Reflector& r, const std::vector<T>& d, const std::vector<T>& n,
+                        std::vector<T>& out) {
+    out.assign(d.size(), T(0xbeef));  // not a result: rays not written show
+    return r.reflect(std::span<const T>(d), std::span<const T>(n), std::span<T>(out));
+}
+
+// Rays of a stored batch whose three halves are not all finite (exponent all ones).
+std::size_t non_finite_halves(const std::vector<std::uint16_t>& r) {
+    std::size_t k = 0;
+    for (std::size_t i = 0; i < r.size() / 3; ++i) {
+        bool bad = false;
+        for (int c = 0; c < 3; ++c) bad = bad || (r[3 * i + c] & 0x7c00u) == 0x7c00u;
+        k += bad;
+    }
+    return k;
+}
+
+std::string halves_text(const std::vector<std::uint16_t>& v, std::size_t i) {
+    char b[64];
+    std::snprintf(b, sizeof b, "(0x%04x, 0x%04x, 0x%04x)", v[3 * i], v[3 * i + 1], v[3 * i + 2]);
+    return b;
+}
+
+std::array<std::uint16_t, 3> ray3(const std::vector<std::uint16_t>& v, std::size_t i) {
+    return {v[3 * i], v[3 * i + 1], v[3 * i + 2]};
+}
+
+// f16 stored rays against f16_kernel_halves, bit for bit (NaN included: the policy's NaN is the
+// quiet half 0x7e00); the first mismatch in `first`.
+std::size_t f16_mismatches(const std::vector<std::uint16_t>& d, const std::vector<std::uint16_t>& n,
+                           const std::vector<std::uint16_t>& r, std::size_t& first) {
+    std::size_t bad = 0;
+    first = npos;
+    for (std::size_t i = 0; i < d.size() / 3; ++i)
+        if (f16_kernel_halves(ray3(d, i), ray3(n, i)) != ray3(r, i)) {
+            ++bad;
+            if (first == npos) first = i;
+        }
+    return bad;
+}
+
+}  // namespace
+
+TEST_CASE("the host half codec is IEEE binary16 with round to nearest even",
+          "[reflect][f16][codec]") {
+#if defined(__FLT16_MAX__)
+    // half -> float, all 65536 patterns, against the compiler's _Float16. NaNs keep sign and
+    // payload (shifted into place; a conversion may quiet a signaling NaN, ref::half_to_float
+    // does not).
+    std::size_t bad = 0, first = npos;
+    for (std::uint32_t h = 0; h < 0x10000; ++h) {
+        const float got = ref::half_to_float(std::uint16_t(h));
+        const float want = float(std::bit_cast<_Float16>(std::uint16_t(h)));
+        const std::uint32_t nan_bits = ((h & 0x8000u) << 16) | 0x7f800000u | ((h & 0x3ffu) << 13);
+        const bool ok = std::isnan(want) ? std::bit_cast<std::uint32_t>(got) == nan_bits
+                                         : std::bit_cast<std::uint32_t>(got) ==
+                                               std::bit_cast<std::uint32_t>(want);
+        if (!ok && first == npos) first = h;
+        bad += !ok;
+    }
+    INFO("first wrong half 0x" << std::hex << first);
+    CHECK(bad == 0);
+
+    // float -> half: every half's value, the midpoints between neighbours (ties: to even) and the
+    // floats next to them, both signs, the overflow edge 65520, and 2^24 random bit patterns (every
+    // class). NaN gives the quiet NaN 0x7e00 with the sign kept.
+    std::size_t fbad = 0;
+    float first_float = 0;
+    bool any = false;
+    const auto check = [&](float x) {
+        const std::uint16_t got = ref::float_to_half(x);
+        const std::uint16_t want = std::isnan(x)
+                                       ? std::uint16_t(0x7e00u | (std::signbit(x) ? 0x8000u : 0u))
+                                       : std::bit_cast<std::uint16_t>(_Float16(x));
+        if (got != want) {
+            if (!any) first_float = x, any = true;
+            ++fbad;
+        }
+    };
+    constexpr float kInfF = std::numeric_limits<float>::infinity();
+    for (std::uint32_t h = 0; h < 0x7c00; ++h) {
+        const float v = ref::half_to_float(std::uint16_t(h));
+        const float next = h + 1 < 0x7c00 ? ref::half_to_float(std::uint16_t(h + 1)) : 65536.0f;
+        const float mid = (v + next) / 2;  // 12 significant bits: exact in float
+        for (float x : {v, std::nextafter(v, 0.0f), std::nextafter(v, kInfF), mid,
+                        std::nextafter(mid, 0.0f), std::nextafter(mid, kInfF)}) {
+            check(x);
+            check(-x);
+        }
+    }
+    for (float x :
+         {kHalfOverflow, std::nextafter(kHalfOverflow, 0.0f), 65536.0f, 1e10f,
+          std::numeric_limits<float>::max(), kInfF, -kInfF, std::numeric_limits<float>::quiet_NaN(),
+          -std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::signaling_NaN(),
+          0x1p-25f, 0x1.000002p-25f, 0x1p-26f, 1e-40f, -1e-45f, 0.0f, -0.0f})
+        check(x);
+    std::mt19937_64 rng(test::seed());
+    for (int i = 0; i < (1 << 24); ++i) check(std::bit_cast<float>(std::uint32_t(rng())));
+    INFO("first wrong float " << first_float << " (" << std::hexfloat << first_float << ")");
+    CHECK(fbad == 0);
+#else
+    WARN("skipped: this compiler has no _Float16 to compare the half codec with");
+#endif
+}
+
+TEST_CASE("f16 kernels on stored halves equal the scalar definition", "[reflect][f16][stored]") {
+    auto rt = test::runtime();
+    Reflector r(rt, "f16");
+    INFO(seed_text());
+    SECTION("every half pattern through the kernel's decode and encode") {
+        // Each of the 65536 halves in each of the three positions of D, the rest +0, N = 0: R = D
+        // (s = +-0), so a finite nonzero half must come back unchanged, and a non-finite one makes
+        // the ray NaN (0x7e00 in all three).
+        std::vector<std::uint16_t> d, n, out;
+        for (int c = 0; c < 3; ++c)
+            for (std::uint32_t h = 0; h < 0x10000; ++h) {
+                for (int k = 0; k < 3; ++k) d.push_back(k == c ? std::uint16_t(h) : 0);
+                n.insert(n.end(), {0, 0, 0});
+            }
+        const ReflectStats st = run_stored(r, d, n, out);
+        std::size_t first = npos;
+        const std::size_t bad = f16_mismatches(d, n, out, first);
+        INFO((first == npos ? std::string("every ray as defined")
+                            : "first mismatch: ray " + std::to_string(first) + ", D " +
+                                  halves_text(d, first) + ", kernel " + halves_text(out, first)));
+        CHECK(bad == 0);
+        std::size_t not_identity = 0, non_finite = 0;
+        for (std::size_t i = 0; i < d.size() / 3; ++i) {
+            const std::uint16_t h = d[3 * i + i / 0x10000], o = out[3 * i + i / 0x10000];
+            if ((h & 0x7c00u) == 0x7c00u)
+                ++non_finite;
+            else if ((h & 0x7fffu) != 0)
+                not_identity += o != h;
+        }
+        CHECK(not_identity == 0);
+        CHECK(non_finite == 3 * 2048);
+        CHECK(st.non_finite == non_finite);
+        CHECK(non_finite_halves(out) == non_finite);
+    }
+    SECTION("random bit patterns: subnormals, Inf, NaN, and perturbed unit vectors") {
+        std::mt19937_64 rng(test::seed() + 16);
+        std::vector<std::uint16_t> d, n, out;
+        for (std::size_t i = 0; i < kStoredRays; ++i) {
+            for (int k = 0; k < 6; ++k) {
+                std::uint16_t h = std::uint16_t(rng());
+                // Half the rays: halves of magnitude below 2 (unit vectors' range), so that the
+                // arithmetic, not the policy, decides most results.
+                if (i % 2) h = std::uint16_t(h & 0xbfffu);
+                (k < 3 ? d : n).push_back(h);
+            }
+        }
+        const ReflectStats st = run_stored(r, d, n, out);
+        std::size_t first = npos;
+        const std::size_t bad = f16_mismatches(d, n, out, first);
+        INFO((first == npos ? std::string("every ray as defined")
+                            : "first mismatch: ray " + std::to_string(first) + ", D " +
+                                  halves_text(d, first) + ", N " + halves_text(n, first) +
+                                  ", kernel " + halves_text(out, first)));
+        CHECK(bad == 0);
+        CHECK(st.non_finite == non_finite_halves(out));
+        CHECK(st.non_finite > 0);
+        CHECK(st.non_finite < kStoredRays);
+    }
+    SECTION("tails and chunk edges") {
+        Reflector small(rt, "f16", ReflectOptions{kSmallChunk, 256});
+        const std::size_t chunk = small.options().chunk_rays;
+        REQUIRE(chunk == kSmallChunk);
+        std::mt19937_64 rng(test::seed() + 17);
+        std::vector<std::uint16_t> d, n;
+        for (std::size_t i = 0; i < 3 * (3 * chunk + 5); ++i)
+            d.push_back(std::uint16_t(rng())), n.push_back(std::uint16_t(rng() & 0xbfffu));
+        for (std::size_t rays :
+             {std::size_t(1), std::size_t(15), std::size_t(16), std::size_t(17), std::size_t(31),
+              std::size_t(33), chunk - 1, chunk, chunk + 1, 3 * chunk + 5}) {
+            INFO(rays << " rays in chunks of " << chunk);
+            const std::vector<std::uint16_t> dp(d.begin(), d.begin() + std::ptrdiff_t(3 * rays)),
+                np(n.begin(), n.begin() + std::ptrdiff_t(3 * rays));
+            std::vector<std::uint16_t> out;
+            const ReflectStats st = run_stored(small, dp, np, out);
+            std::size_t first = npos;
+            CHECK(f16_mismatches(dp, np, out, first) == 0);
+            CHECK(st.chunks == (rays + chunk - 1) / chunk);
+            CHECK(st.non_finite == non_finite_halves(out));
+        }
+    }
+}
+
+TEST_CASE("oct32 kernel on stored words equals the scalar definition", "[reflect][oct32][stored]") {
+    auto rt = test::runtime();
+    Reflector r(rt, "oct32");
+    INFO(seed_text());
+    // Words: uniform bits; half-words from the edges (-32768, which decodes as -32767, -32767, -1,
+    // 0, 1, 32767); and (u, v) on and next to the fold |u| + |v| = 32767.
+    std::mt19937_64 rng(test::seed() + 32);
+    const std::int16_t edges[] = {-32768, -32767, -1, 0, 1, 32767};
+    const auto word = [&](std::size_t i) -> std::uint32_t {
+        const std::uint32_t bits = std::uint32_t(rng());
+        switch (i % 3) {
+            case 0:
+                return bits;
+            case 1: {
+                std::int16_t u = std::int16_t(bits), v = std::int16_t(bits >> 16);
+                if (bits & 0x80000000u) u = edges[(bits >> 3) % 6];
+                if (bits & 0x40) v = edges[(bits >> 7) % 6];
+                return ref::oct_pack(u, v);
+            }
+            default: {
+                const int u = int(bits % 65535) - 32767, delta = int((bits >> 17) % 5) - 2;
+                int v = 32767 - std::abs(u) + delta;
+                v = std::clamp(v, -32768, 32767) * ((bits >> 30) & 1 ? -1 : 1);
+                return ref::oct_pack(u, std::clamp(v, -32768, 32767));
+            }
+        }
+    };
+    const auto mismatches = [&](const std::vector<std::uint32_t>& d,
+                                const std::vector<std::uint32_t>& n,
+                                const std::vector<std::uint32_t>& out) {
+        std::size_t bad = 0, first = npos;
+        for (std::size_t i = 0; i < d.size(); ++i)
+            if (out[i] != oct32_kernel(d[i], n[i])) {
+                ++bad;
+                if (first == npos) first = i;
+            }
+        if (first != npos) {
+            char b[160];
+            std::snprintf(b, sizeof b,
+                          "first mismatch: ray %zu, D 0x%08x, N 0x%08x: kernel 0x%08x, "
+                          "defined 0x%08x",
+                          first, d[first], n[first], out[first], oct32_kernel(d[first], n[first]));
+            WARN(b);
+        }
+        return bad;
+    };
+    SECTION("random and edge words") {
+        std::vector<std::uint32_t> d, n, out;
+        for (std::size_t i = 0; i < kStoredRays; ++i)
+            d.push_back(word(i)), n.push_back(word(i + 1));
+        const ReflectStats st = run_stored(r, d, n, out);
+        CHECK(mismatches(d, n, out) == 0);
+        CHECK(st.non_finite == 0);  // every word is a finite direction
+        // -32768 is -32767: the scalar definition says so, and the kernel agrees.
+        std::vector<std::uint32_t> d2 = d;
+        std::size_t changed = 0;
+        for (auto& w : d2) {
+            if ((w & 0xffffu) == 0x8000u) w = (w & 0xffff0000u) | 0x8001u, ++changed;
+            if ((w >> 16) == 0x8000u) w = (w & 0xffffu) | 0x80010000u, ++changed;
+        }
+        REQUIRE(changed > 100);
+        std::vector<std::uint32_t> out2;
+        run_stored(r, d2, n, out2);
+        CHECK(out2 == out);
+    }
+    SECTION("tails and chunk edges") {
+        Reflector small(rt, "oct32", ReflectOptions{kSmallChunk, 256});
+        const std::size_t chunk = small.options().chunk_rays;
+        REQUIRE(chunk == kSmallChunk);
+        std::vector<std::uint32_t> d, n;
+        for (std::size_t i = 0; i < 3 * chunk + 5; ++i)
+            d.push_back(word(i)), n.push_back(word(i + 2));
+        for (std::size_t rays :
+             {std::size_t(1), std::size_t(15), std::size_t(16), std::size_t(17), std::size_t(31),
+              std::size_t(33), chunk - 1, chunk, chunk + 1, 3 * chunk + 5}) {
+            INFO(rays << " rays in chunks of " << chunk);
+            const std::vector<std::uint32_t> dp(d.begin(), d.begin() + std::ptrdiff_t(rays)),
+                np(n.begin(), n.begin() + std::ptrdiff_t(rays));
+            std::vector<std::uint32_t> out;
+            const ReflectStats st = run_stored(small, dp, np, out);
+            CHECK(mismatches(dp, np, out) == 0);
+            CHECK(st.chunks == (rays + chunk - 1) / chunk);
+        }
+    }
+}
+
+TEST_CASE("oct32 exceeds 0.01 degrees on some rays, within its derived bound",
+          "[reflect][oct32][target]") {
+    // The issue asks for at most 0.01 degrees. The derived worst case (docs/ACCURACY.md §14,
+    // kOct32AngleDeg) is above it, and this ray, found by a search over the bit-exact scalar model,
+    // reaches 0.0105 degrees: N's and R's octahedral cells both near their worst points, the errors
+    // aligned. Should this test start failing because the angle dropped below 0.01, the encoding
+    // changed: update §14.
+    REQUIRE(kOct32AngleDeg > kOct32TargetDeg);
+    const V3f d{0x1.72fbc2p-2f, -0x1.683d0ep-2f, -0x1.b9ebbp-1f};
+    const V3f n{-0x1.1c7c16p-1f, 0x1.007376p-1f, 0x1.53c5c2p-1f};
+    Reflector r(test::runtime(), "oct32");
+    std::vector<float> dv{d.x, d.y, d.z}, nv{n.x, n.y, n.z}, out(3);
+    r.reflect(dv, nv, out);
+    const Truth t = truth(Model::oct32, d, n);
+    const RayResult res = compare(t, at(out, 0));
+    INFO(describe(t, at(out, 0)));
+    CHECK(res.bit_exact);
+    CHECK(res.angle_deg > kOct32TargetDeg);
+    CHECK(res.angle_ok);
+    CHECK(res.within_bound);
+    CHECK(t.headline);
+    CHECK(res.angle_deg <= kOct32AngleDeg);
 }

@@ -95,16 +95,73 @@ std::optional<Model> model_for(std::string_view variant) {
     if (variant == "f32") return Model::f32;
     if (variant == "f32-normalize") return Model::f32_normalize;
     if (variant == "f64") return Model::f64;
+    if (variant == "f16") return Model::f16;
+    if (variant == "oct32") return Model::oct32;
     return std::nullopt;
 }
 
+long double ulp_f16(long double x) {
+    x = std::fabs(x);
+    if (!(x >= 0x1p-14L)) return 0x1p-24L;  // half's subnormal spacing (and zero, NaN)
+    int e = 0;
+    std::frexp(x, &e);  // x = f 2^e, f in [0.5, 1): the binade starts at 2^(e-1), 11 bits
+    return std::ldexp(1.0L, e - 1 - 10);
+}
+
+V3f half_round_trip(V3f v) {
+    const auto rt = [](float x) { return ref::half_to_float(ref::float_to_half(x)); };
+    return {rt(v.x), rt(v.y), rt(v.z)};
+}
+
+namespace {
+
+// §14: ref::oct_project's scale 32767 / (|x| + |y| + |z|), summed in float as it sums, is finite
+// and nonzero.
+bool oct_encodable(V3f v) {
+    if (!ref::finite(v)) return false;
+    const float l1 = std::fabs(v.x) + std::fabs(v.y) + std::fabs(v.z);
+    return l1 > 0 && std::isfinite(l1) && std::isfinite(ref::kOctScale / l1);
+}
+
+// f16 (§13): the float API's round trip; with `policy`, the kernel's NaN for a non-finite half
+// input.
+V3f f16_round_trip(V3f d, V3f n, bool policy) {
+    const V3f hd = half_round_trip(d), hn = half_round_trip(n);
+    if (policy && (!ref::finite(hd) || !ref::finite(hn))) return {kNaN, kNaN, kNaN};
+    return half_round_trip(ref::reflect<float>(hd, hn));
+}
+
+// oct32 (§14): the kernel's word for the stored D and N.
+std::uint32_t oct32_kernel_word(std::uint32_t ed, std::uint32_t en) {
+    return ref::oct_encode(ref::reflect_unnormalized(ref::oct_decode(ed), ref::oct_decode(en)));
+}
+
+}  // namespace
+
+V3f oct_unit(std::uint32_t e) {
+    const V3f v = ref::oct_decode(e);
+    const float inv = 1.0f / std::sqrt(ref::dot(v, v));
+    return {v.x * inv, v.y * inv, v.z * inv};
+}
+
+V3f oct_round_trip(V3f v) { return oct_unit(ref::oct_encode_precise(v)); }
+
+bool in_contract(Model model, V3f d, V3f n) {
+    return model != Model::oct32 || (oct_encodable(d) && oct_encodable(n));
+}
+
 V3l exact_reflect(Model model, V3f d, V3f n) {
-    const V3l D = wide(d);
+    V3l D = wide(d);
     V3l N = wide(n);
-    if (model == Model::f32_normalize) {
+    if (model == Model::f32_normalize || model == Model::oct32) {
         const L len = norml(N);
         if (len == 0) return {NAN, NAN, NAN};
         N = {N.x / len, N.y / len, N.z / len};
+    }
+    if (model == Model::oct32) {  // directions only: the mirror of D/|D|
+        const L len = norml(D);
+        if (len == 0) return {NAN, NAN, NAN};
+        D = {D.x / len, D.y / len, D.z / len};
     }
     const L c = dotl(D, N);
     return {D.x - 2 * c * N.x, D.y - 2 * c * N.y, D.z - 2 * c * N.z};
@@ -118,17 +175,36 @@ V3f scalar_reference(Model model, V3f d, V3f n) {
             return ref::reflect<float>(d, ref::normalize<float>(n));
         case Model::f64:
             return static_cast<V3f>(ref::reflect<double>(V3d(d), V3d(n)));
+        case Model::f16:
+            return f16_round_trip(d, n, false);
+        case Model::oct32:
+            if (!in_contract(model, d, n)) return {kNaN, kNaN, kNaN};
+            return oct_unit(
+                oct32_kernel_word(ref::oct_encode_precise(d), ref::oct_encode_precise(n)));
     }
     return {};
 }
 
 V3f kernel_model(Model model, V3f d, V3f n) {
+    if (model == Model::f16) return f16_round_trip(d, n, true);         // §13
+    if (model == Model::oct32) return scalar_reference(model, d, n);    // §14: no policy, no guard
     if (!ref::finite(d) || !ref::finite(n)) return {kNaN, kNaN, kNaN};  // §10
     if (model == Model::f64) return scalar_reference(model, d, n);      // double needs no guard
     const V3f nn = model == Model::f32_normalize ? ref::normalize<float>(n) : n;
     if (max_abs(d) >= kGuardThreshold) return 4.0f * ref::reflect<float>(0.25f * d, nn);  // §7
     return ref::reflect<float>(d, nn);
 }
+
+std::array<std::uint16_t, 3> f16_kernel_halves(const std::array<std::uint16_t, 3>& d,
+                                               const std::array<std::uint16_t, 3>& n) {
+    const V3f hd{ref::half_to_float(d[0]), ref::half_to_float(d[1]), ref::half_to_float(d[2])};
+    const V3f hn{ref::half_to_float(n[0]), ref::half_to_float(n[1]), ref::half_to_float(n[2])};
+    if (!ref::finite(hd) || !ref::finite(hn)) return {0x7e00, 0x7e00, 0x7e00};
+    const V3f r = ref::reflect<float>(hd, hn);
+    return {ref::float_to_half(r.x), ref::float_to_half(r.y), ref::float_to_half(r.z)};
+}
+
+std::uint32_t oct32_kernel(std::uint32_t d, std::uint32_t n) { return oct32_kernel_word(d, n); }
 
 bool same_bits(float a, float b) {
     return std::bit_cast<std::uint32_t>(a) == std::bit_cast<std::uint32_t>(b) ||
@@ -161,13 +237,97 @@ RayBound ray_bound(Model model, V3f d, V3f n) {
 
 namespace {
 
-RayBound bound_of(Model model, V3f d, V3f n, L ulp_d) {
+RayBound unbounded() {
     RayBound out;
-    if (!ref::finite(d) || !ref::finite(n) || (model == Model::f32_normalize && is_zero(n))) {
-        out.component = {kInf, kInf, kInf};
-        out.vector = out.along_normal = kInf;
-        return out;
+    out.component = {kInf, kInf, kInf};
+    out.vector = out.along_normal = kInf;
+    out.angle_deg = 180;
+    return out;
+}
+
+// The angle bound from the vector bound: a vector within V of R makes at most asin(V/|R|) with it.
+L angle_from_vector(L vector, V3l exact) {
+    const L rlen = norml(exact);
+    return vector < rlen ? std::asin(vector / rlen) * (180 / kPi) * (1 + L(kSlack)) + 1e-15L : 180;
+}
+
+L l1(V3l v) { return std::fabs(v.x) + std::fabs(v.y) + std::fabs(v.z); }
+L norm3(std::array<L, 3> a) { return std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]); }
+
+// §13 f16. d = D + dD, n = N + dN (the halves) with |dD_j| <= qD_j = ulp_h(D_j)/2, |dN_j| <= qN_j.
+// Exactly, R(d, n) - R(D, N) = dD - 2(d.n) dN - 2(dD.n + D.dN) N; then the float arithmetic on d
+// and n (§3) and the final rounding to half.
+RayBound bound_f16(V3f d, V3f n, L ulp_d) {
+    if (!ref::finite(half_round_trip(d)) || !ref::finite(half_round_trip(n))) return unbounded();
+    RayBound out;
+    const V3l D = wide(d), N = wide(n);
+    std::array<L, 3> qd{}, qn{}, q{}, h{}, b{};
+    V3l dmag{}, nmag{};  // bounds on |d_j|, |n_j|
+    for (int i = 0; i < 3; ++i) {
+        qd[i] = 0.5L * ulp_f16(std::fabs(get(D, i)) * kPad);
+        qn[i] = 0.5L * ulp_f16(std::fabs(get(N, i)) * kPad);
     }
+    dmag = {std::fabs(D.x) + qd[0], std::fabs(D.y) + qd[1], std::fabs(D.z) + qd[2]};
+    nmag = {std::fabs(N.x) + qn[0], std::fabs(N.y) + qn[1], std::fabs(N.z) + qn[2]};
+    const L sd = (qd[0] * nmag.x + qd[1] * nmag.y + qd[2] * nmag.z) * kPad;  // >= |dD.n|
+    const L sn = (std::fabs(D.x) * qn[0] + std::fabs(D.y) * qn[1] + std::fabs(D.z) * qn[2]) *
+                 kPad;                                      // >= |D.dN|
+    const L cn = (std::fabs(dotl(D, N)) + sd + sn) * kPad;  // >= |d.n|
+    const V3l R = exact_reflect(Model::f16, d, n);
+    std::array<L, 3> rmag{};
+    for (int i = 0; i < 3; ++i) {
+        q[i] = (qd[i] + 2 * cn * qn[i] + 2 * (sd + sn) * std::fabs(get(N, i))) * kPad;
+        rmag[i] = std::fabs(get(R, i)) + q[i];
+    }
+    const auto f = f32_arith(dmag, nmag, rmag);
+    for (int i = 0; i < 3; ++i) {
+        h[i] = 0.5L * ulp_f16((rmag[i] + f[i]) * kPad);
+        b[i] = h[i] + f[i] + q[i];
+    }
+    out.component = finish(b, ulp_d);
+    // The vector: dD - 2(dD.n)N = H dD - 2(dD.dN)N with ||H|| = max(1, |1 - 2|N|^2|).
+    const L nlen = norml(N), qdl = norm3(qd), qnl = norm3(qn);
+    const L hn = std::max(L(1), std::fabs(1 - 2 * nlen * nlen));
+    const L qv = (hn * qdl + 2 * qdl * qnl * nlen + 2 * cn * qnl + 2 * sn * nlen) * kPad;
+    const L v1 = (norm3(h) + norm3(f) + qv) * kPad * (1 + L(kSlack)) + L(kSlack) * ulp_d;
+    out.vector = std::min(v1, norm3(out.component) * kPad);
+    const V3l m = nlen > 0 ? V3l{N.x / nlen, N.y / nlen, N.z / nlen} : V3l{0, 0, 1};
+    const auto& c = out.component;
+    out.along_normal = std::min(
+        out.vector, (c[0] * std::fabs(m.x) + c[1] * std::fabs(m.y) + c[2] * std::fabs(m.z)) * kPad);
+    out.angle_deg = angle_from_vector(out.vector, R);
+    return out;
+}
+
+// §14 oct32: angle(r, R) <= theta_D + 2 theta_N + theta_arith + theta_R + theta_norm, each
+// encoding's angle at most asin(dist |P|_1 / S) for a vector of 1-norm |P|_1 over unit length.
+RayBound bound_oct32(V3f d, V3f n) {
+    if (!in_contract(Model::oct32, d, n)) return unbounded();
+    RayBound out;
+    const V3l D = wide(d), N = wide(n);
+    const L th_d = std::asin(std::min(L(1), kOctPreciseDist * l1(D) / norml(D) * kPad / kOctS)) +
+                   L(kOctSelectRad);
+    const L th_n = std::asin(std::min(L(1), kOctPreciseDist * l1(N) / norml(N) * kPad / kOctS)) +
+                   L(kOctSelectRad);
+    const L th_in = (th_d + 2 * th_n + L(kOctArithRad)) * kPad;  // angle(kernel's R', R)
+    const V3l R = exact_reflect(Model::oct32, d, n);
+    // The 1-norm of R' / |R'|: within sqrt(3) |R'/|R'| - R| <= sqrt(3) th_in of R's.
+    const L l1r = std::min(L(kSqrt3), (l1(R) + L(kSqrt3) * th_in) * kPad);
+    const L th_r = std::asin(std::min(L(1), kOctNearestDist * l1r * kPad / kOctS));
+    const L th = (th_in + th_r + L(kOctNormalizeRad)) * kPad;
+    const L v = th + L(kOct32LengthAbs);  // |r - R| <= |r - v^| + |v^ - R|, v^ = v/|v|
+    out.component = finish({v, v, v}, L(kUlpOne));
+    out.vector = out.along_normal = out.component[0];
+    out.angle_deg = th * (180 / kPi) * (1 + L(kSlack));
+    return out;
+}
+
+RayBound bound_of(Model model, V3f d, V3f n, L ulp_d) {
+    if (model == Model::f16) return bound_f16(d, n, ulp_d);
+    if (model == Model::oct32) return bound_oct32(d, n);
+    RayBound out;
+    if (!ref::finite(d) || !ref::finite(n) || (model == Model::f32_normalize && is_zero(n)))
+        return unbounded();
     const V3l D = wide(d), N = wide(n);
     const L nlen = norml(N);
     const V3l m = nlen > 0 ? V3l{N.x / nlen, N.y / nlen, N.z / nlen} : V3l{0, 0, 1};
@@ -209,16 +369,32 @@ RayBound bound_of(Model model, V3f d, V3f n, L ulp_d) {
             }
             break;
         }
+        case Model::f16:
+        case Model::oct32:
+            break;  // above
     }
     out.component = finish(b, ulp_d);
     const auto& c = out.component;
     out.vector = std::sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]) * kPad;
     out.along_normal =
         (c[0] * std::fabs(m.x) + c[1] * std::fabs(m.y) + c[2] * std::fabs(m.z)) * kPad;
+    out.angle_deg = angle_from_vector(out.vector, R);
     return out;
 }
 
 }  // namespace
+
+long double unit_size(Model model, V3f d) {
+    const L dlen = length_of(d);
+    switch (model) {
+        case Model::oct32:
+            return kUlpOne;
+        case Model::f16:
+            return std::isfinite(dlen) ? ulp_f16(dlen) : 0x1p-24L;
+        default:
+            return ref::ulp_f32(dlen);
+    }
+}
 
 Truth truth(Model model, V3f d, V3f n) {
     Truth t;
@@ -227,49 +403,87 @@ Truth truth(Model model, V3f d, V3f n) {
     t.n = n;
     t.model_r = kernel_model(model, d, n);
     t.exact = exact_reflect(model, d, n);
-    t.len_d = length_of(d);
-    t.ulp_d = ref::ulp_f32(t.len_d);
+    t.in_contract = in_contract(model, d, n);
+    const L dlen = length_of(d);
+    t.ulp_d = unit_size(model, d);
+    if (model == Model::oct32) {  // §14: the direction D/|D| is what is reflected
+        t.d_ref = dlen > 0 && std::isfinite(dlen) ? V3l{d.x / dlen, d.y / dlen, d.z / dlen}
+                                                  : V3l{NAN, NAN, NAN};
+        t.len_d = 1;
+    } else {
+        t.d_ref = wide(d);
+        t.len_d = dlen;
+    }
     t.bound = bound_of(model, d, n, t.ulp_d);
-    if (!ref::finite(d) || !ref::finite(n) || (model == Model::f32_normalize && is_zero(n))) {
+    t.angle_bound_deg = t.bound.angle_deg;
+    if (!t.in_contract) {  // §14: no defined encoding, nothing expected
+        t.expect = Expect::either;
+        return t;
+    }
+    bool nan_input = false;
+    switch (model) {
+        case Model::f16:  // §13: a component beyond half's range is Inf in storage
+            nan_input = !ref::finite(half_round_trip(d)) || !ref::finite(half_round_trip(n));
+            break;
+        case Model::oct32:  // every input in the contract encodes to a finite direction
+            break;
+        default:
+            nan_input =
+                !ref::finite(d) || !ref::finite(n) || (model == Model::f32_normalize && is_zero(n));
+    }
+    if (nan_input) {
         t.expect = Expect::non_finite;
         t.all_nan = true;
         t.angle_bound_deg = 180;
         return t;
     }
-    // §7: the result overflows where the exact one is beyond float's range by more than its bound;
-    // an intermediate (2 D.N) may overflow for a non-unit N so large that the guard cannot help.
+    // §7, §13: the result overflows where the exact one is beyond the storage's range by more than
+    // its bound; an intermediate (2 D.N) may overflow for a non-unit N so large that the guard
+    // cannot help.
     bool must = false, may = false;
-    for (int i = 0; i < 3; ++i) {
-        const L r = std::fabs(get(t.exact, i)), b = t.bound.component[i];
-        must = must || r - b >= kOverflow;
-        may = may || r + b >= kOverflow;
+    if (model != Model::oct32) {
+        const L limit = model == Model::f16 ? L(kHalfOverflow) : kOverflow;
+        for (int i = 0; i < 3; ++i) {
+            const L r = std::fabs(get(t.exact, i)), b = t.bound.component[i];
+            must = must || r - b >= limit;
+            may = may || r + b >= limit;
+        }
     }
-    if (model != Model::f64) {  // |s| <= 2 g sum |D_i N_i| (1 + gamma_3); |n^| <= 1 + sigma + u
+    if (model == Model::f32 || model == Model::f32_normalize) {
+        // |s| <= 2 g sum |D_i N_i| (1 + gamma_3); |n^| <= 1 + sigma + u
         const L dn = model == Model::f32 ? dotl(absl(wide(d)), absl(wide(n))) : t.len_d;
         may = may || 2 * guard_scale(d) * dn * (1 + 8 * kUL) >= kOverflow;
     }
     t.expect = must ? Expect::non_finite : may ? Expect::either : Expect::finite;
 
-    const L rlen = norml(t.exact);
-    t.angle_bound_deg =
-        t.bound.vector < rlen
-            ? std::asin(t.bound.vector / rlen) * (180 / kPi) * (1 + L(kSlack)) + 1e-15L
-            : 180;
     const V3l N = wide(n);
     const L nlen = norml(N);
-    t.headline = t.expect == Expect::finite &&
-                 (model == Model::f32_normalize || std::fabs(nlen - 1) <= L(kUnitNormalDelta));
+    const bool unit_n = std::fabs(nlen - 1) <= L(kUnitNormalDelta);
+    switch (model) {
+        case Model::f32:
+        case Model::f64:
+            t.headline = unit_n;
+            break;
+        case Model::f16:
+            t.headline = unit_n && t.len_d >= L(kF16MinD) && t.len_d <= L(kF16MaxD);
+            break;
+        case Model::f32_normalize:
+        case Model::oct32:
+            t.headline = true;
+            break;
+    }
+    t.headline = t.headline && t.expect == Expect::finite;
     t.headline_angle = t.headline && t.len_d >= std::numeric_limits<float>::min();
     if (nlen > 0) {
         const V3l m = {N.x / nlen, N.y / nlen, N.z / nlen};
         t.exact_along = dotl(t.exact, m);
-        t.d_along = dotl(wide(d), m);
+        t.d_along = dotl(t.d_ref, m);
         t.grazing_safe = std::fabs(t.exact_along) > t.bound.along_normal;
         // R_exact.m = (D.m)(1 - 2|N|^2) for the formula, -(D.m) for the mirror. The long double sum
         // of three exact products errs by at most 2^-62 of their magnitudes: a smaller D.N has no
         // sure sign.
         const V3l D = wide(d);
-        const L dn = dotl(D, N), k = model == Model::f32_normalize ? -1 : 1 - 2 * nlen * nlen;
+        const L dn = dotl(D, N), k = is_formula(model) ? 1 - 2 * nlen * nlen : -1;
         if (std::fabs(dn) > 0x1p-60L * dotl(absl(D), absl(N)) && std::fabs(k) > 0x1p-50L)
             t.side = (dn > 0) == (k > 0) ? 1 : -1;
     }
@@ -278,8 +492,12 @@ Truth truth(Model model, V3f d, V3f n) {
 
 RayResult compare(const Truth& t, V3f r) {
     RayResult res;
-    res.bit_exact = same_bits(r, t.model_r);
     res.non_finite = !ref::finite(r);
+    if (!t.in_contract) {  // §14: nothing defined, nothing compared
+        res.bit_exact = res.expectation_met = true;
+        return res;
+    }
+    res.bit_exact = same_bits(r, t.model_r);
     const bool all_nan = std::isnan(r.x) && std::isnan(r.y) && std::isnan(r.z);
     switch (t.expect) {
         case Expect::finite:
@@ -312,6 +530,7 @@ RayResult compare(const Truth& t, V3f r) {
     const L angle = angle_of(R, t.exact);
     res.angle_deg = double(angle);
     res.angle_ok = angle <= t.angle_bound_deg;
+    res.angle_ratio = double(angle / t.angle_bound_deg);
 
     // §8: the side of the surface r lands on, against the side of R_exact; an r.N too small for its
     // sign to be certain counts as wrong (on the surface).
@@ -333,7 +552,7 @@ bool Properties::ok() const {
 
 Properties properties(const Truth& t, V3f r, V3f r2) {
     Properties p;
-    const V3l D = wide(t.d), N = wide(t.n), R = wide(r), R2 = wide(r2);
+    const V3l D = t.d_ref, N = wide(t.n), R = wide(r), R2 = wide(r2);
     const L nlen = norml(N);
     const V3l m = nlen > 0 ? V3l{N.x / nlen, N.y / nlen, N.z / nlen} : V3l{0, 0, 1};
     const L u = t.ulp_d, slack = L(kSlack) * u;
@@ -352,21 +571,25 @@ Properties properties(const Truth& t, V3f r, V3f r2) {
     put(Properties::normal_flip, std::fabs(dotl(R, m) + t.d_along),
         t.bound.along_normal + std::fabs(t.exact_along + t.d_along));
     // Length: ||r| - |D||, at most |r - R_exact| plus ||R_exact| - |D|| (4 delta cos^2 |D| for
-    // f32/f64).
-    put(Properties::length, std::fabs(norml(R) - t.len_d),
-        t.bound.vector + std::fabs(norml(t.exact) - t.len_d));
+    // f32/f64/f16). oct32: ||r| - 1|, the host's normalization of the decoded R (§14).
+    if (t.model == Model::oct32)
+        put(Properties::length, std::fabs(norml(R) - 1), L(kOct32LengthAbs) * (1 + L(kSlack)));
+    else
+        put(Properties::length, std::fabs(norml(R) - t.len_d),
+            t.bound.vector + std::fabs(norml(t.exact) - t.len_d));
     // Twice: r2 - D = (r2 - F(r)) + F(r - R) + (F(F(D)) - D), F the exact map of the model: the
     // mirror (orthogonal, F(F(D)) = D) or H = I - 2NN^T (norm max(1, |1 - 2|N|^2|), F(F(D)) - D =
-    // 4c(|N|^2-1)N).
+    // 4c(|N|^2-1)N). oct32 reflects r/|r| the second time: ||r| - 1| more.
     const Truth back = truth(t.model, r, t.n);
     if (back.expect != Expect::finite) return p;
     p.twice_applies = true;
     const L second = back.bound.vector;
     L h = 1, dev = 0;
-    if (t.model != Model::f32_normalize) {
+    if (is_formula(t.model)) {
         h = std::max(L(1), std::fabs(1 - 2 * nlen * nlen));
         dev = std::fabs(4 * dotl(D, N) * (nlen * nlen - 1)) * nlen;
     }
+    if (t.model == Model::oct32) dev = L(kOct32LengthAbs);
     put(Properties::twice, norml({R2.x - D.x, R2.y - D.y, R2.z - D.z}),
         second + h * t.bound.vector + dev);
     return p;
@@ -385,16 +608,37 @@ std::string describe(const Truth& t, V3f r) {
     std::string s;
     s += "D       = " + hex(t.d) + "\n";
     s += "N       = " + hex(t.n) + "\n";
+    if (t.model == Model::f16) {
+        const auto halves = [](V3f v) {
+            char b[64];
+            std::snprintf(b, sizeof b, "(0x%04x, 0x%04x, 0x%04x)", ref::float_to_half(v.x),
+                          ref::float_to_half(v.y), ref::float_to_half(v.z));
+            return std::string(b);
+        };
+        s += "stored  D = " + halves(t.d) + ", N = " + halves(t.n) + ", kernel R = " + halves(r) +
+             ", model R = " + halves(t.model_r) + "\n";
+    } else if (t.model == Model::oct32 && t.in_contract) {
+        const std::uint32_t ed = ref::oct_encode_precise(t.d), en = ref::oct_encode_precise(t.n);
+        const V3f pd = ref::oct_decode(ed), pn = ref::oct_decode(en);
+        std::snprintf(buf, sizeof buf,
+                      "stored  D = 0x%08x (%g, %g, %g), N = 0x%08x (%g, %g, %g), model R = "
+                      "0x%08x\n",
+                      ed, double(pd.x), double(pd.y), double(pd.z), en, double(pn.x), double(pn.y),
+                      double(pn.z), oct32_kernel_word(ed, en));
+        s += buf;
+    } else if (!t.in_contract) {
+        s += "outside the variant's contract (accuracy::in_contract): not compared\n";
+    }
     s += "kernel  = " + hex(r) + "\n";
     s += "model   = " + hex(t.model_r) + (res.bit_exact ? "  (same bits)" : "  (BITS DIFFER)") +
          "\n";
     std::snprintf(
         buf, sizeof buf,
         "exact   = (%.21Lg, %.21Lg, %.21Lg)\n"
-        "ulp(|D|) = %La; error %.4g ulp(|D|), bound %.4g ulp(|D|) (ratio %.4g); angle %.4g deg, "
-        "bound %.4Lg deg",
-        t.exact.x, t.exact.y, t.exact.z, t.ulp_d, res.err_ulp, res.bound_ulp, res.ratio,
-        res.angle_deg, t.angle_bound_deg);
+        "%s = %La; error %.4g %s, bound %.4g %s (ratio %.4g); angle %.4g deg, bound %.4Lg deg",
+        t.exact.x, t.exact.y, t.exact.z, error_unit(t.model), t.ulp_d, res.err_ulp,
+        error_unit(t.model), res.bound_ulp, error_unit(t.model), res.ratio, res.angle_deg,
+        t.angle_bound_deg);
     s += buf;
     return s;
 }
@@ -409,6 +653,7 @@ void Summary::add(std::size_t index, const Truth& t, const RayResult& r) {
     if (t.expect == Expect::either) ++either;
     if (r.non_finite) ++non_finite;
     if (!r.expectation_met) ++unexpected, first(first_unexpected);
+    if (!t.in_contract) ++outside_contract;
     if (!r.measured) return;
     ++measured;
     if (!r.within_bound) ++bound_violations, first(first_violation);
@@ -419,6 +664,9 @@ void Summary::add(std::size_t index, const Truth& t, const RayResult& r) {
     max_bound_ulp = std::max(max_bound_ulp, r.bound_ulp);
     max_angle_deg = std::max(max_angle_deg, r.angle_deg);
     max_angle_bound_deg = std::max(max_angle_bound_deg, double(t.angle_bound_deg));
+    sum_angle_deg += r.angle_deg;
+    if (r.angle_ratio > max_angle_ratio || worst_angle_ratio == npos)
+        max_angle_ratio = r.angle_ratio, worst_angle_ratio = index;
     if (t.headline) {
         ++headline_rays;
         headline_sum_err_ulp += r.err_ulp;
@@ -427,6 +675,9 @@ void Summary::add(std::size_t index, const Truth& t, const RayResult& r) {
         bool exceeded =
             r.err_ulp > component_bound_ulp(t.model) || r.bound_ulp > component_bound_ulp(t.model);
         if (t.headline_angle) {
+            ++headline_angle_rays;
+            headline_sum_angle_deg += r.angle_deg;
+            if (r.angle_deg > headline_max_angle_deg || worst_angle == npos) worst_angle = index;
             headline_max_angle_deg = std::max(headline_max_angle_deg, r.angle_deg);
             exceeded = exceeded || r.angle_deg > angle_bound_deg(t.model);
         }
@@ -574,6 +825,17 @@ RayBatch grazing_rays(std::size_t count, std::uint64_t seed, double cos_theta) {
 }
 
 std::vector<double> grazing_levels() { return {1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9}; }
+
+std::vector<double> grazing_levels(Model model) {
+    switch (model) {
+        case Model::f16:
+            return {1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 1e-5};
+        case Model::oct32:
+            return {1e-2, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6};
+        default:
+            return grazing_levels();
+    }
+}
 
 std::string grazing_family_name(double cos_theta) {
     char buf[64];
@@ -733,6 +995,94 @@ std::vector<HardCase> hard_cases(std::uint64_t seed, std::size_t rays_per_family
             V3d nn = scale(1 / len, dd);
             (k == 0 ? nn.x : k == 1 ? nn.y : nn.z) -= 1;
             b.push(d, to_float(unit_of(nn)));
+        }
+    }
+    // §13, §14: the compact variants' own edges. They are ordinary rays for the float variants.
+    {  // Half's range: largest |D_i| at 65504 (the largest half), just below 65520 (rounds to it),
+       // at 65520 (rounds to Inf) and 2^15; N along that axis (R_j = -D_j) or random.
+        auto& b = family("half range edge");
+        Rng rng = rng_for();
+        const float edges[] = {65504.0f, std::nextafter(kHalfOverflow, 0.0f), kHalfOverflow,
+                               32768.0f, 1000.0f};
+        for (std::size_t i = 0; i < few; ++i) {
+            const float edge = edges[i % std::size(edges)];
+            V3f d = to_float(rng.unit());
+            int j = 0;
+            for (int k = 1; k < 3; ++k)
+                if (std::fabs(get(d, k)) > std::fabs(get(d, j))) j = k;
+            for (int k = 0; k < 3; ++k)
+                if (k != j) at(d, k) = float(double(get(d, k)) / std::fabs(get(d, j)) * edge);
+            at(d, j) = std::copysign(edge, get(d, j));
+            b.push(d, i % 2 ? axis(j, 1.0f) : to_float(rng.unit()));
+        }
+    }
+    {  // Every |D_i| < 65504 but |D| > 1.1 * 65520, N mapping D onto an axis: R_k = |D| is Inf in
+       // half, the other components finite.
+        auto& b = family("overflowing half R");
+        Rng rng = rng_for();
+        while (b.size() < few) {
+            const V3d u = rng.unit();
+            const double m = std::max({std::fabs(u.x), std::fabs(u.y), std::fabs(u.z)});
+            const V3f d = to_float(scale(60000.0 / m, u));
+            const V3d dd = static_cast<V3d>(d);
+            const double len = std::sqrt(dd.x * dd.x + dd.y * dd.y + dd.z * dd.z);
+            if (len < 1.1 * double(kHalfOverflow)) continue;
+            const int k = rng.below(3);
+            V3d nn = scale(1 / len, dd);
+            (k == 0 ? nn.x : k == 1 ? nn.y : nn.z) -= 1;
+            b.push(d, to_float(unit_of(nn)));
+        }
+    }
+    // |D| = 2e-5: every component below half's smallest normal (6.1e-5), so a half subnormal.
+    out.push_back({"half-subnormal D |D| = 2e-5", random_rays(n, mix(seed, ++stream), 2e-5)});
+    {  // With an axis normal R is D with one sign flipped: f16 returns the half-subnormal D
+       // exactly.
+        auto& b = family("half-subnormal D, axis-aligned N");
+        Rng rng = rng_for();
+        for (std::size_t i = 0; i < few; ++i)
+            b.push(to_float(scale(2e-5, rng.unit())), axis(int(i % 3), i % 6 < 3 ? 1.0f : -1.0f));
+    }
+    {  // The worst points of the octahedral map, its face centres (+-1, +-1, +-1)/sqrt(3): D, N or
+       // both within 1e-3 of one, the other random; and normal incidence there.
+        auto& b = family("octahedron face centres");
+        Rng rng = rng_for();
+        const auto near_centre = [&](double spread) {
+            const V3d c = {rng.uniform() < 0.5 ? -1.0 : 1.0, rng.uniform() < 0.5 ? -1.0 : 1.0,
+                           rng.uniform() < 0.5 ? -1.0 : 1.0};
+            const V3d e = scale(spread, rng.unit());
+            return to_float(unit_of({c.x + e.x, c.y + e.y, c.z + e.z}));
+        };
+        for (std::size_t i = 0; i < n; ++i) {
+            const V3f c = near_centre(1e-3);  // one draw after another: a fixed sequence
+            const V3f other = i % 4 == 2 ? near_centre(1e-3) : to_float(rng.unit());
+            if (i % 4 == 0) b.push(c, other);
+            if (i % 4 == 1) b.push(other, c);
+            if (i % 4 == 2) b.push(c, other);
+            if (i % 4 == 3) {  // D = -N up to 1e-4: D and N in nearby cells
+                const V3d e = scale(1e-4, rng.unit()), cd = static_cast<V3d>(c);
+                b.push(neg(to_float(unit_of({cd.x + e.x, cd.y + e.y, cd.z + e.z}))), c);
+            }
+        }
+    }
+    {  // The octahedral map's seams: the equator z = 0 (the fold), the lower half's x = 0 and y =
+       // 0 (where the folded coordinates jump), signed zeros there, and the vertices +-e_k.
+        auto& b = family("octahedral seams");
+        Rng rng = rng_for();
+        const double eps[] = {0.0, 1e-9, 1e-6, 1e-4, 1e-2};
+        for (std::size_t i = 0; i < n; ++i) {
+            const double e = eps[i % std::size(eps)] * (rng.uniform() < 0.5 ? -1 : 1);
+            V3d v = rng.unit();
+            const std::size_t kind = (i / std::size(eps)) % 4;
+            if (kind == 0) v.z = e;                         // equator
+            if (kind == 1) v.x = e, v.z = -std::fabs(v.z);  // lower half, x = 0
+            if (kind == 2) v.y = e, v.z = -std::fabs(v.z);  // lower half, y = 0
+            if (kind == 3) {                                // a vertex
+                v = scale(e, v);
+                (i % 3 == 0 ? v.x : i % 3 == 1 ? v.y : v.z) = i % 2 ? -1 : 1;
+            }
+            V3f d = to_float(unit_of(v));
+            if (e == 0 && i % 2 && kind < 3) at(d, kind == 0 ? 2 : kind == 1 ? 0 : 1) = -0.0f;
+            b.push(i % 8 < 4 ? d : to_float(rng.unit()), i % 8 < 4 ? to_float(rng.unit()) : d);
         }
     }
     {  // Policy: any Inf or NaN among the six inputs gives NaN in all three components.

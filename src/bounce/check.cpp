@@ -101,10 +101,18 @@ CheckReport run_check(Runtime& runtime, const CheckOptions& options) {
     // Reflector shares ownership of its runtime; this one is the caller's, alive for the whole
     // call.
     const std::shared_ptr<Runtime> rt(std::shared_ptr<Runtime>(), &runtime);
-    const Layout layouts[2] = {Layout::aos, Layout::soa};
-    for (const auto& variant : reflect_variants()) {
-        CheckRow rows[2];
-        for (int l = 0; l < 2; ++l) {
+    std::vector<const ReflectVariant*> chosen;
+    for (const auto& name : options.variants) chosen.push_back(&find_reflect_variant(name));
+    if (options.variants.empty())
+        for (const auto& variant : reflect_variants()) chosen.push_back(&variant);
+    for (const ReflectVariant* vp : chosen) {
+        const ReflectVariant& variant = *vp;
+        std::vector<Layout> layouts;
+        for (Layout l : {Layout::aos, Layout::soa})
+            if (supports(variant, l)) layouts.push_back(l);
+        const int nl = int(layouts.size());
+        std::vector<CheckRow> rows(layouts.size());
+        for (int l = 0; l < nl; ++l) {
             rows[l].variant = std::string(variant.name);
             rows[l].layout = layouts[l];
             rows[l].rays = batch.size();
@@ -124,17 +132,19 @@ CheckReport run_check(Runtime& runtime, const CheckOptions& options) {
             continue;
         }
         Reflector reflector(rt, variant.name, options.reflect);
-        std::vector<float> out[2];
-        ReflectStats stats[2];
-        for (int l = 0; l < 2; ++l)
+        std::vector<std::vector<float>> out(layouts.size());
+        std::vector<ReflectStats> stats(layouts.size());
+        for (int l = 0; l < nl; ++l)
             stats[l] = reflect_batch(reflector, layouts[l], batch.d, batch.n, out[l]);
         for (std::size_t i = 0; i < batch.size(); ++i) {
             const Truth t = truth(*model, batch.dir(i), batch.normal(i));
-            for (int l = 0; l < 2; ++l) rows[l].summary.add(i, t, compare(t, ray_at(out[l], i)));
+            for (int l = 0; l < nl; ++l) rows[l].summary.add(i, t, compare(t, ray_at(out[l], i)));
         }
-        for (int l = 0; l < 2; ++l) {
+        for (int l = 0; l < nl; ++l) {
             CheckRow& row = rows[l];
             const Summary& s = row.summary;
+            row.angle_primary = angle_is_primary(*model);
+            row.unit = row.angle_primary ? "deg" : error_unit(*model);
             row.bound_ulp = component_bound_ulp(*model);
             row.angle_bound_deg = angle_bound_deg(*model);
             row.grazing_threshold_ulp = grazing_threshold_ulp(*model);
@@ -144,6 +154,9 @@ CheckReport run_check(Runtime& runtime, const CheckOptions& options) {
             row.pass = s.pass() && row.non_finite_ok;
             if (const std::size_t f = s.first_failure(); f != Summary::npos)
                 row.worst = worst_ray(families, batch, *model, out[l], f, s.first_failure_kind());
+            else if (row.angle_primary)
+                row.worst = worst_ray(families, batch, *model, out[l], s.worst_angle,
+                                      "largest angle where the headline bound applies");
             else
                 row.worst = worst_ray(families, batch, *model, out[l], s.worst,
                                       "largest error where the headline bound applies");
@@ -162,12 +175,11 @@ void print_check_report(std::ostream& out, const CheckReport& report, bool worst
                   ": %zu random rays (unit D, unit N) + %zu hard-case rays\n",
                   report.seed, report.random_rays, report.hard_rays);
     out << line;
-    out << "  errors in ulp(|D|) against the exact reflection in long double; bounds from "
-           "docs/ACCURACY.md\n\n";
+    out << "  errors against the exact reflection in long double; bounds from docs/ACCURACY.md\n\n";
     std::snprintf(line, sizeof line,
-                  "%-14s %-6s %9s %9s %7s %7s %11s %10s %10s %8s %14s %11s  %s\n", "variant",
-                  "layout", "rays", "max err", "mean", "bound", "max angle", "bound deg",
-                  "mismatches", "err/bnd", "wrong side*", "non-finite", "verdict");
+                  "%-14s %-6s %9s %9s %9s %9s %-10s %8s %11s %10s %10s %14s %11s  %s\n", "variant",
+                  "layout", "rays", "max err", "mean", "bound", "unit", "err/bnd", "max angle",
+                  "bound deg", "mismatches", "wrong side*", "non-finite", "verdict");
     out << line;
     for (const auto& row : report.rows) {
         if (row.skipped) {
@@ -182,22 +194,38 @@ void print_check_report(std::ostream& out, const CheckReport& report, bool worst
         std::snprintf(side, sizeof side, "%zu/%zu", s.wrong_side, s.grazing_rays);
         std::snprintf(nf, sizeof nf, "%zu %s", row.stats_non_finite,
                       row.non_finite_ok ? "ok" : "BAD");
+        // oct32 stores directions: its primary measure is the angle (its components: ulp(1)).
+        const double max = row.angle_primary ? s.headline_max_angle_deg : s.headline_max_err_ulp;
+        const double mean =
+            row.angle_primary ? s.headline_mean_angle_deg() : s.headline_mean_err_ulp();
+        const double bound = row.angle_primary ? row.angle_bound_deg : row.bound_ulp;
+        const double ratio = row.angle_primary ? s.max_angle_ratio : s.max_ratio;
         std::snprintf(line, sizeof line,
-                      "%-14s %-6s %9zu %9.3f %7.3f %7.3f %11.3e %10.3e %10zu %8.5f %14s %11s  %s\n",
+                      "%-14s %-6s %9zu %9.4g %9.4g %9.4g %-10s %8.5f %11.3e %10.3e %10zu %14s "
+                      "%11s  %s\n",
                       row.variant.c_str(), std::string(layout_name(row.layout)).c_str(), row.rays,
-                      s.headline_max_err_ulp, s.headline_mean_err_ulp(), row.bound_ulp,
-                      s.headline_max_angle_deg, row.angle_bound_deg, s.mismatches, s.max_ratio,
-                      side, nf, row.pass ? "PASS" : "FAIL");
+                      max, mean, bound, row.unit.c_str(), ratio, s.headline_max_angle_deg,
+                      row.angle_bound_deg, s.mismatches, side, nf, row.pass ? "PASS" : "FAIL");
         out << line;
     }
-    out << "\n  max err, mean, max angle: over rays with a unit normal (any normal for "
-           "f32-normalize), "
-           "against the headline bound;\n"
-           "  err/bnd: largest error over its per-ray bound, every ray (fails above 1);\n"
+    out << "\n  max err, mean, max angle: over rays where the headline bound applies (unit normal; "
+           "any normal for f32-normalize and oct32;\n"
+           "    f16: 2^-4 <= |D| <= 2^15), against the headline bound;\n"
+           "  unit: ulp(|D|) for float storage, ulp_h(|D|) (the spacing of halves at |D|) for "
+           "f16; oct32 is measured by its angle\n"
+           "    (deg; its components in ulp(1) = 2^-23 of the unit R);\n"
+           "  err/bnd: largest error (oct32: angle) over its per-ray bound, every ray (fails above "
+           "1);\n"
            "  * rays below their grazing threshold that land on the wrong side (or on the surface) "
-           "/ "
-           "rays below it;\n"
+           "/ rays below it;\n"
            "    above the threshold a wrong side fails the row.\n";
+    for (const auto& row : report.rows) {
+        if (row.skipped || row.summary.outside_contract == 0) continue;
+        out << "  " << row.variant << " " << layout_name(row.layout) << ": "
+            << row.summary.outside_contract
+            << " rays outside its contract (zero, non-finite or out-of-range vectors; "
+               "docs/ACCURACY.md §14), not compared\n";
+    }
     for (const auto& row : report.rows) {
         if (row.skipped || (row.pass && !worst_rays) || !row.worst.present) continue;
         const WorstRay& w = row.worst;

@@ -1,6 +1,6 @@
-// `bounce check`: every reflect variant, in both layouts, run through Reflector on seeded random
-// rays and the hard-case families, and measured against the bounds of docs/ACCURACY.md
-// (src/bounce/accuracy.hpp).
+// `bounce check`: every reflect variant, in every layout it supports, run through Reflector on
+// seeded random rays and the hard-case families, and measured against the bounds of
+// docs/ACCURACY.md (src/bounce/accuracy.hpp).
 #pragma once
 
 #include <cstddef>
@@ -22,6 +22,7 @@ struct CheckOptions {
     bool hard_cases = true;              // add accuracy::hard_cases()
     std::size_t rays_per_family = 4096;  // size of each random hard-case family
     ReflectOptions reflect{};            // chunking and work-group size of the runs
+    std::vector<std::string> variants;   // the variants to check; empty: every one
 };
 
 // The ray that set a row's verdict: the first failing one, else the one with the largest error.
@@ -43,7 +44,11 @@ struct CheckRow {
     std::string skip_reason;
     std::size_t rays = 0;
     accuracy::Summary summary;  // bit-exactness, errors, angles, non-finite, grazing, over all rays
-    double bound_ulp = 0;       // headline component bound (accuracy::component_bound_ulp)
+    // The primary measure: the component error in `unit` (accuracy::error_unit), or the angle in
+    // degrees for oct32 (accuracy::angle_is_primary), whose components are in ulp(1).
+    bool angle_primary = false;
+    std::string unit;
+    double bound_ulp = 0;        // headline component bound (accuracy::component_bound_ulp)
     double angle_bound_deg = 0;  // headline angle bound
     double grazing_threshold_ulp = 0;
     std::size_t stats_non_finite = 0;  // ReflectStats::non_finite of the runs
@@ -62,13 +67,15 @@ struct CheckReport {
     bool pass() const;
 };
 
-// Runs every variant of reflect_variants() in both layouts. Variants without fp64 on the device, or
-// without an accuracy model, are reported as skipped with the reason. Throws bounce::Error on
-// OpenCL failures only: a broken bound is a failed row, not an exception.
+// Runs every variant of reflect_variants() (or those CheckOptions::variants names; an unknown name
+// throws bad_input) in every layout it supports (reflect.hpp's supports()). Variants without fp64
+// on the device, or without an accuracy model, are reported as skipped with the reason. Throws
+// bounce::Error on OpenCL failures only: a broken bound is a failed row, not an exception.
 CheckReport run_check(Runtime& runtime, const CheckOptions& options = {});
 
-// The aligned table (variant, layout, rays, max err ulp(|D|), bound, max angle deg, mismatches,
-// verdict), then the failing ray of each failed row; with `worst_rays`, the worst ray of every row.
+// The aligned table (variant, layout, rays, the primary measure's max, mean, bound and unit, max
+// angle deg, mismatches, verdict), then the failing ray of each failed row; with `worst_rays`, the
+// worst ray of every row.
 void print_check_report(std::ostream& out, const CheckReport& report, bool worst_rays = false);
 
 // One run of `reflector` over a batch in `layout` (SoA planes are split and merged here); `out`

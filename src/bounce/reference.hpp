@@ -5,6 +5,7 @@
 #pragma once
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -72,6 +73,104 @@ Vec3<T> normalize(Vec3<T> n) {
     n = std::ldexp(T(1), k) * n;
     const T inv = T(1) / std::sqrt(dot(n, n));
     return inv * n;
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Compact storage (docs/ACCURACY.md, "compact variants"). The kernels in kernels/storage.cl perform the
+// same integer and float operations, so encodings agree bit for bit.
+
+// IEEE binary16 bits -> float, exactly (every half is a float). Inf and NaN keep their class.
+inline float half_to_float(std::uint16_t h) {
+    const std::uint32_t sign = std::uint32_t(h & 0x8000u) << 16;
+    const std::uint32_t mag = h & 0x7fffu;
+    // Normal and subnormal halves alike: the bits shifted into float position, scaled by 2^112.
+    const float scaled = std::bit_cast<float>(mag << 13) * 0x1p112f;
+    const std::uint32_t bits = mag >= 0x7c00u ? (mag << 13) | 0x7f800000u : std::bit_cast<std::uint32_t>(scaled);
+    return std::bit_cast<float>(bits | sign);
+}
+
+// float -> IEEE binary16 bits, rounded to nearest even; overflow gives Inf, NaN gives a quiet NaN.
+inline std::uint16_t float_to_half(float x) {
+    std::uint32_t f = std::bit_cast<std::uint32_t>(x);
+    const std::uint32_t sign = (f >> 16) & 0x8000u;
+    f &= 0x7fffffffu;
+    std::uint32_t h;
+    if (f >= 0x47800000u) {  // |x| >= 65536 (rounds to Inf), Inf or NaN
+        h = f > 0x7f800000u ? 0x7e00u : 0x7c00u;
+    } else if (f < 0x38800000u) {  // below half's normal range: let a float add round at 2^-24
+        h = std::bit_cast<std::uint32_t>(std::bit_cast<float>(f) + 0.5f) - std::bit_cast<std::uint32_t>(0.5f);
+    } else {  // rebias the exponent, round the 13 dropped bits to nearest even
+        const std::uint32_t odd = (f >> 13) & 1u;
+        h = (f + (std::uint32_t(15 - 127) << 23) + 0xfffu + odd) >> 13;
+    }
+    return std::uint16_t(h | sign);
+}
+
+// Octahedral unit vectors in 32 bits (Cigolle et al., JCGT 3(2), 2014): the vector projected onto the
+// octahedron |x| + |y| + |z| = 1, the lower half folded over, and (u, v) stored as two snorm16, u in the
+// low half-word. Directions only: the codec works in units of 1/32767 (the octahedron
+// |x| + |y| + |z| = 32767), which saves the scaling multiplies and changes no direction, and decoding
+// gives the point on that octahedron, not a unit vector.
+inline constexpr float kOctScale = 32767.0f;
+inline Vec3<float> oct_decode(std::uint32_t e) {
+    // snorm16 in units of 1/32767; -32768 means -1 as well.
+    float u = std::max(float(std::int16_t(e & 0xffffu)), -kOctScale);
+    float v = std::max(float(std::int16_t(e >> 16)), -kOctScale);
+    const float z = kOctScale - std::fabs(u) - std::fabs(v);
+    const float t = std::max(-z, 0.0f);
+    u += u >= 0.0f ? -t : t;
+    v += v >= 0.0f ? -t : t;
+    return {u, v, z};
+}
+// The folded octahedral coordinates of r (any nonzero finite vector) in units of 1/32767, before
+// quantization.
+inline void oct_project(Vec3<float> r, float& u, float& v) {
+    const float scale = kOctScale / (std::fabs(r.x) + std::fabs(r.y) + std::fabs(r.z));
+    u = r.x * scale;
+    v = r.y * scale;
+    if (r.z < 0.0f) {
+        const float fu = std::copysign(kOctScale - std::fabs(v), u);
+        const float fv = std::copysign(kOctScale - std::fabs(u), v);
+        u = fu;
+        v = fv;
+    }
+}
+inline std::uint32_t oct_pack(int qu, int qv) {
+    return (std::uint32_t(qu) & 0xffffu) | (std::uint32_t(qv) << 16);
+}
+// Round-to-nearest quantization of each coordinate, as the kernels encode R.
+inline std::uint32_t oct_encode(Vec3<float> r) {
+    float u, v;
+    oct_project(r, u, v);
+    return oct_pack(int(std::nearbyint(u)), int(std::nearbyint(v)));
+}
+// The "precise" encoder: of the four quantized neighbours of the projection, the one whose decoded
+// direction is closest in angle to r (Cigolle et al. sec. 3.1). The host encodes D and N with it.
+inline std::uint32_t oct_encode_precise(Vec3<float> r) {
+    float u, v;
+    oct_project(r, u, v);
+    const double len = std::sqrt(double(r.x) * r.x + double(r.y) * r.y + double(r.z) * r.z);
+    const int u0 = int(std::floor(u)), v0 = int(std::floor(v));
+    std::uint32_t best = oct_pack(u0, v0);
+    double best_cos = -2;
+    for (int du = 0; du <= 1; ++du)
+        for (int dv = 0; dv <= 1; ++dv) {
+            const int qu = std::min(u0 + du, 32767), qv = std::min(v0 + dv, 32767);
+            const std::uint32_t e = oct_pack(qu, qv);
+            const Vec3<float> c = oct_decode(e);
+            const double cl = std::sqrt(double(c.x) * c.x + double(c.y) * c.y + double(c.z) * c.z);
+            const double cos = (double(c.x) * r.x + double(c.y) * r.y + double(c.z) * r.z) / (cl * len);
+            if (cos > best_cos) best_cos = cos, best = e;
+        }
+    return best;
+}
+
+// The reflection the oct32 kernel computes. Neither d nor the decoded n is unit length, and only R's
+// direction is stored, so it computes (n.n) R = (n.n) D - 2(D.n) n: the mirror about n/|n| scaled by
+// n.n > 0, with no square root and no division.
+inline Vec3<float> reflect_unnormalized(Vec3<float> d, Vec3<float> n) {
+    const float s = 2.0f * dot(d, n), nn = dot(n, n);
+    return {std::fma(-s, n.x, nn * d.x), std::fma(-s, n.y, nn * d.y), std::fma(-s, n.z, nn * d.z)};
 }
 
 // The magnitude of one unit in the last place of float at |x|: the spacing of floats in x's binade,

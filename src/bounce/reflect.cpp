@@ -5,53 +5,88 @@
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <sstream>
 #include <string>
 
+#include "bounce/aligned.hpp"
 #include "bounce/error.hpp"
+#include "bounce/reference.hpp"
 
 namespace bounce {
 
 namespace {
 
-constexpr std::array<ReflectVariant, 3> kVariants{{
+constexpr std::array<ReflectVariant, 5> kVariants{{
     {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order"},
     {"f32-normalize", "reflect_f32_normalize", false, true,
      "float32, normalizes N first (for normals that are not unit length)"},
     {"f64", "reflect_f64", true, false,
      "double arithmetic on float storage: the on-device reference"},
+    {"f16", "reflect_f16", false, false, "IEEE half storage in and out, float arithmetic: 18 bytes a ray",
+     Storage::f16, true, 16},
+    {"oct32", "reflect_oct32", false, true,
+     "32-bit octahedral unit vectors in and out (unit D): 12 bytes a ray", Storage::oct32, false, 16},
 }};
 
-std::size_t count_non_finite(Layout layout, const std::vector<float*>& out, std::size_t first,
-                             std::size_t count) {
+// Rays of one chunk whose stored result is not finite.
+std::size_t count_non_finite(Storage storage, Layout layout, const std::vector<std::byte*>& out,
+                             std::size_t first, std::size_t count) {
     std::size_t bad = 0;
+    if (storage == Storage::oct32) return 0;  // every octahedral word is a finite direction
+    const std::size_t per_ray = layout == Layout::aos ? 3 : 1;
+    if (storage == Storage::f32) {
+        auto at = [&](std::size_t plane) { return reinterpret_cast<const float*>(out[plane]) + per_ray * first; };
+        if (layout == Layout::aos) {
+            const float* r = at(0);
+            for (std::size_t i = 0; i < count; ++i)
+                bad += !(std::isfinite(r[3 * i]) && std::isfinite(r[3 * i + 1]) && std::isfinite(r[3 * i + 2]));
+        } else {
+            const float *x = at(0), *y = at(1), *z = at(2);
+            for (std::size_t i = 0; i < count; ++i)
+                bad += !(std::isfinite(x[i]) && std::isfinite(y[i]) && std::isfinite(z[i]));
+        }
+        return bad;
+    }
+    // f16: a half is not finite when its exponent bits are all ones.
+    auto at = [&](std::size_t plane) { return reinterpret_cast<const std::uint16_t*>(out[plane]) + per_ray * first; };
+    auto nf = [](std::uint16_t h) { return (h & 0x7c00u) == 0x7c00u; };
     if (layout == Layout::aos) {
-        const float* r = out[0] + 3 * first;
-        for (std::size_t i = 0; i < count; ++i)
-            bad += !(std::isfinite(r[3 * i]) && std::isfinite(r[3 * i + 1]) &&
-                     std::isfinite(r[3 * i + 2]));
+        const std::uint16_t* r = at(0);
+        for (std::size_t i = 0; i < count; ++i) bad += nf(r[3 * i]) || nf(r[3 * i + 1]) || nf(r[3 * i + 2]);
     } else {
-        const float *x = out[0] + first, *y = out[1] + first, *z = out[2] + first;
-        for (std::size_t i = 0; i < count; ++i)
-            bad += !(std::isfinite(x[i]) && std::isfinite(y[i]) && std::isfinite(z[i]));
+        const std::uint16_t *x = at(0), *y = at(1), *z = at(2);
+        for (std::size_t i = 0; i < count; ++i) bad += nf(x[i]) || nf(y[i]) || nf(z[i]);
     }
     return bad;
 }
 
-template <class Span>
-bool same_or_disjoint(Span a, std::span<float> b) {
-    const auto* a0 = reinterpret_cast<const char*>(a.data());
-    const auto* b0 = reinterpret_cast<const char*>(b.data());
-    const auto* a1 = a0 + a.size_bytes();
-    const auto* b1 = b0 + b.size_bytes();
+bool same_or_disjoint(const void* a, std::size_t a_bytes, const void* b, std::size_t b_bytes) {
+    const auto* a0 = static_cast<const char*>(a);
+    const auto* b0 = static_cast<const char*>(b);
+    const auto *a1 = a0 + a_bytes, *b1 = b0 + b_bytes;
     return (a0 == b0 && a1 == b1) || a1 <= b0 || b1 <= a0;
 }
+
+// Rays a host block holds when a compact variant encodes float input: a bounded staging footprint.
+constexpr std::size_t kHostBlockRays = std::size_t(1) << 20;
 
 }  // namespace
 
 std::string_view layout_name(Layout layout) { return layout == Layout::aos ? "aos" : "soa"; }
 
+std::size_t storage_bytes(Storage storage) {
+    switch (storage) {
+        case Storage::f32: return 12;
+        case Storage::f16: return 6;
+        case Storage::oct32: return 4;
+    }
+    return 12;
+}
+
 std::span<const ReflectVariant> reflect_variants() { return kVariants; }
+
+bool supports(const ReflectVariant& variant, Layout layout) { return layout == Layout::aos || variant.has_soa; }
 
 const ReflectVariant& find_reflect_variant(std::string_view name) {
     for (const auto& v : kVariants)
@@ -59,6 +94,55 @@ const ReflectVariant& find_reflect_variant(std::string_view name) {
     std::string names;
     for (const auto& v : kVariants) names += (names.empty() ? "" : ", ") + std::string(v.name);
     bad_input("unknown reflect variant '" + std::string(name) + "'; expected one of: " + names);
+}
+
+std::vector<std::byte> encode_vectors(const ReflectVariant& variant, std::span<const float> values) {
+    switch (variant.storage) {
+        case Storage::f32: {
+            std::vector<std::byte> out(values.size_bytes());
+            std::memcpy(out.data(), values.data(), values.size_bytes());
+            return out;
+        }
+        case Storage::f16: {
+            std::vector<std::byte> out(values.size() * 2);
+            auto* h = reinterpret_cast<std::uint16_t*>(out.data());
+            for (std::size_t i = 0; i < values.size(); ++i) h[i] = ref::float_to_half(values[i]);
+            return out;
+        }
+        case Storage::oct32: {
+            if (values.size() % 3) bad_input("oct32 encoding takes xyz triples");
+            const std::size_t n = values.size() / 3;
+            std::vector<std::byte> out(n * 4);
+            auto* e = reinterpret_cast<std::uint32_t*>(out.data());
+            for (std::size_t i = 0; i < n; ++i)
+                e[i] = ref::oct_encode_precise({values[3 * i], values[3 * i + 1], values[3 * i + 2]});
+            return out;
+        }
+    }
+    return {};
+}
+
+void decode_vectors(const ReflectVariant& variant, std::span<const std::byte> stored, std::span<float> values) {
+    switch (variant.storage) {
+        case Storage::f32:
+            std::memcpy(values.data(), stored.data(), std::min(stored.size(), values.size_bytes()));
+            return;
+        case Storage::f16: {
+            const auto* h = reinterpret_cast<const std::uint16_t*>(stored.data());
+            for (std::size_t i = 0; i < values.size(); ++i) values[i] = ref::half_to_float(h[i]);
+            return;
+        }
+        case Storage::oct32: {
+            const auto* e = reinterpret_cast<const std::uint32_t*>(stored.data());
+            for (std::size_t i = 0; i < values.size() / 3; ++i) {
+                // Decoded and normalized: R keeps D's length only for unit D, the oct32 contract.
+                const auto v = ref::oct_decode(e[i]);
+                const float inv = 1.0f / std::sqrt(ref::dot(v, v));
+                values[3 * i] = v.x * inv, values[3 * i + 1] = v.y * inv, values[3 * i + 2] = v.z * inv;
+            }
+            return;
+        }
+    }
 }
 
 Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant,
@@ -70,26 +154,53 @@ Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant,
         throw Error(Exit::device_fault, "variant " + std::string(variant_->name) +
                                             " needs double precision (cl_khr_fp64), which " +
                                             runtime_->info().name + " does not support");
-    // Bound the chunk by what one allocation may hold (12 bytes a ray in the widest plane).
-    const std::size_t max_chunk = std::size_t(runtime_->info().max_alloc_bytes / 12);
-    options_.chunk_rays = std::max<std::size_t>(1, std::min(options_.chunk_rays, max_chunk));
+    // Bound the chunk by what one allocation may hold (the widest plane), and keep it a whole number
+    // of work-items so that only a batch's last chunk has a tail.
+    const std::size_t max_chunk =
+        std::size_t(runtime_->info().max_alloc_bytes / storage_bytes(variant_->storage));
+    const std::size_t step = variant_->rays_per_item;
+    options_.chunk_rays = std::min(options_.chunk_rays, max_chunk);
+    options_.chunk_rays = std::max(step, options_.chunk_rays / step * step);
     program_ = runtime_->program("reflect");
 }
 
-std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, cl::Kernel& k, std::size_t rays) {
-    // An exact launch with no bounds test in the kernel: full work-groups, then the remainder as
-    // one work-group at an offset (OpenCL C 1.2 has no non-uniform work-groups).
-    std::vector<cl::Event> events;
-    const std::size_t local = std::min(options_.local_size, rays);
-    const std::size_t main = rays / local * local;
-    if (main) {
-        events.emplace_back();
-        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(main), cl::NDRange(local), nullptr,
-                               &events.back());
+Reflector::Kernels Reflector::make_kernels(Layout layout, const std::vector<cl::Buffer>& buffers) {
+    const std::string name = std::string(variant_->kernel) + "_" + std::string(layout_name(layout));
+    Kernels k;
+    k.main = cl::Kernel(program_, name.c_str());
+    if (variant_->rays_per_item > 1) k.tail = cl::Kernel(program_, (name + "_tail").c_str());
+    for (std::size_t i = 0; i < buffers.size(); ++i) {
+        k.main.setArg(cl_uint(i), buffers[i]);
+        if (k.tail()) k.tail.setArg(cl_uint(i), buffers[i]);
     }
-    if (const std::size_t rest = rays - main) {
+    return k;
+}
+
+std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, Kernels& k, std::size_t rays) {
+    std::vector<cl::Event> events;
+    const std::size_t per_item = variant_->rays_per_item;
+    const std::size_t items = rays / per_item;
+    // An exact launch with no bounds test in the kernel: full work-groups, then the remaining items
+    // as one work-group at an offset (OpenCL C 1.2 has no non-uniform work-groups).
+    if (items) {
+        const std::size_t local = std::min(std::max<std::size_t>(1, options_.local_size / per_item), items);
+        const std::size_t main = items / local * local;
         events.emplace_back();
-        q.enqueueNDRangeKernel(k, cl::NDRange(main), cl::NDRange(rest), cl::NDRange(rest), nullptr,
+        q.enqueueNDRangeKernel(k.main, cl::NullRange, cl::NDRange(main), cl::NDRange(local), nullptr,
+                               &events.back());
+        if (const std::size_t rest = items - main) {
+            events.emplace_back();
+            q.enqueueNDRangeKernel(k.main, cl::NDRange(main), cl::NDRange(rest), cl::NDRange(rest),
+                                   nullptr, &events.back());
+        }
+    }
+    // Several rays a work-item: the last rays % per_item go to the tail kernel, one work-item.
+    if (const std::size_t rest = rays - items * per_item) {
+        const cl_uint nargs = k.tail.getInfo<CL_KERNEL_NUM_ARGS>();
+        k.tail.setArg(nargs - 2, cl_uint(items * per_item));
+        k.tail.setArg(nargs - 1, cl_uint(rest));
+        events.emplace_back();
+        q.enqueueNDRangeKernel(k.tail, cl::NullRange, cl::NDRange(1), cl::NDRange(1), nullptr,
                                &events.back());
     }
     return events;
@@ -97,14 +208,14 @@ std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, cl::Kernel& k, std
 
 double Reflector::run_resident(Layout layout, const std::vector<cl::Buffer>& buffers,
                                std::size_t rays) {
+    if (!supports(*variant_, layout))
+        bad_input("variant " + std::string(variant_->name) + " has no " + std::string(layout_name(layout)) +
+                  " layout");
     const std::size_t want = layout == Layout::aos ? 3 : 9;
     if (buffers.size() != want) bad_input("run_resident: wrong number of buffers for the layout");
     if (rays == 0) return 0;
     try {
-        cl::Kernel k(
-            program_,
-            (std::string(variant_->kernel) + "_" + std::string(layout_name(layout))).c_str());
-        for (std::size_t i = 0; i < buffers.size(); ++i) k.setArg(cl_uint(i), buffers[i]);
+        Kernels k = make_kernels(layout, buffers);
         auto& q = runtime_->queue(0);
         auto events = launch(q, k, rays);
         q.finish();
@@ -122,13 +233,14 @@ ReflectStats Reflector::reflect(std::span<const float> dirs, std::span<const flo
         bad_input("reflect: the direction buffer holds " + std::to_string(dirs.size()) +
                   " floats, not a multiple of 3");
     if (normals.size() != dirs.size() || out.size() != dirs.size())
-        bad_input("reflect: directions, normals and output must hold the same number of floats (" +
-                  std::to_string(dirs.size()) + ", " + std::to_string(normals.size()) + ", " +
-                  std::to_string(out.size()) + ")");
-    if (!same_or_disjoint(dirs, out) || !same_or_disjoint(normals, out))
+        bad_input(
+            "reflect: directions, normals and output must hold the same number of floats (" +
+            std::to_string(dirs.size()) + ", " + std::to_string(normals.size()) + ", " +
+            std::to_string(out.size()) + ")");
+    if (!same_or_disjoint(dirs.data(), dirs.size_bytes(), out.data(), out.size_bytes()) ||
+        !same_or_disjoint(normals.data(), normals.size_bytes(), out.data(), out.size_bytes()))
         bad_input("reflect: the output overlaps an input only in part");
-    Stream s{{dirs.data(), normals.data()}, {out.data()}, {3, 3}, {3}};
-    return stream(Layout::aos, s, dirs.size() / 3);
+    return reflect_floats(Layout::aos, {dirs.data(), normals.data()}, {out.data()}, dirs.size() / 3);
 }
 
 ReflectStats Reflector::reflect(const ConstPlanes& d, const ConstPlanes& n, const Planes& r) {
@@ -138,13 +250,90 @@ ReflectStats Reflector::reflect(const ConstPlanes& d, const ConstPlanes& n, cons
         if (size != rays) bad_input("reflect: all nine planes must hold the same number of rays");
     for (auto o : {r.x, r.y, r.z})
         for (auto i : {d.x, d.y, d.z, n.x, n.y, n.z})
-            if (!same_or_disjoint(i, o))
+            if (!same_or_disjoint(i.data(), i.size_bytes(), o.data(), o.size_bytes()))
                 bad_input("reflect: an output plane overlaps an input in part");
-    Stream s{{d.x.data(), d.y.data(), d.z.data(), n.x.data(), n.y.data(), n.z.data()},
-             {r.x.data(), r.y.data(), r.z.data()},
-             {1, 1, 1, 1, 1, 1},
-             {1, 1, 1}};
-    return stream(Layout::soa, s, rays);
+    return reflect_floats(Layout::soa, {d.x.data(), d.y.data(), d.z.data(), n.x.data(), n.y.data(), n.z.data()},
+                          {r.x.data(), r.y.data(), r.z.data()}, rays);
+}
+
+ReflectStats Reflector::reflect_floats(Layout layout, const std::vector<const float*>& in,
+                                       const std::vector<float*>& out, std::size_t rays) {
+    if (!supports(*variant_, layout))
+        bad_input("variant " + std::string(variant_->name) + " has no " + std::string(layout_name(layout)) +
+                  " layout; use packed xyz (aos)");
+    const std::size_t floats_per_ray = layout == Layout::aos ? 3 : 1;  // a plane's floats a ray
+    if (variant_->storage == Storage::f32) {
+        Stream s;
+        for (auto* p : in) s.in.push_back(reinterpret_cast<const std::byte*>(p));
+        for (auto* p : out) s.out.push_back(reinterpret_cast<std::byte*>(p));
+        s.width = floats_per_ray * sizeof(float);
+        return stream(layout, s, rays);
+    }
+    // Compact storage from float input: encode a block, reflect it, decode it, in bounded staging.
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::size_t width = storage_bytes(variant_->storage) / (layout == Layout::aos ? 1 : 3);
+    const std::size_t block = std::min(rays, kHostBlockRays);
+    std::vector<aligned_vector<std::byte>> sin(in.size(), aligned_vector<std::byte>(block * width));
+    std::vector<aligned_vector<std::byte>> sout(out.size(), aligned_vector<std::byte>(block * width));
+    ReflectStats total;
+    total.rays = rays;
+    for (std::size_t first = 0; first < rays; first += block) {
+        const std::size_t count = std::min(block, rays - first);
+        Stream s;
+        for (std::size_t p = 0; p < in.size(); ++p) {
+            auto enc = encode_vectors(*variant_, {in[p] + first * floats_per_ray, count * floats_per_ray});
+            std::memcpy(sin[p].data(), enc.data(), enc.size());
+            s.in.push_back(sin[p].data());
+        }
+        for (auto& o : sout) s.out.push_back(o.data());
+        s.width = width;
+        const ReflectStats part = stream(layout, s, count);
+        for (std::size_t p = 0; p < out.size(); ++p)
+            decode_vectors(*variant_, {sout[p].data(), count * width}, {out[p] + first * floats_per_ray, count * floats_per_ray});
+        total.chunks += part.chunks;
+        total.kernel_seconds += part.kernel_seconds;
+        total.zero_copy = part.zero_copy;
+    }
+    // Count on the decoded floats: the same rule as for float storage.
+    total.non_finite = 0;
+    for (std::size_t i = 0; i < rays; ++i) {
+        bool finite = true;
+        for (std::size_t p = 0; p < out.size(); ++p)
+            for (std::size_t c = 0; c < floats_per_ray; ++c) finite &= std::isfinite(out[p][i * floats_per_ray + c]);
+        total.non_finite += !finite;
+    }
+    total.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return total;
+}
+
+ReflectStats Reflector::reflect_stored(const void* d, const void* n, void* r, std::size_t rays) {
+    const std::size_t width = storage_bytes(variant_->storage);
+    if (!same_or_disjoint(d, rays * width, r, rays * width) || !same_or_disjoint(n, rays * width, r, rays * width))
+        bad_input("reflect: the output overlaps an input only in part");
+    Stream s{{static_cast<const std::byte*>(d), static_cast<const std::byte*>(n)}, {static_cast<std::byte*>(r)}, width};
+    return stream(Layout::aos, s, rays);
+}
+
+ReflectStats Reflector::reflect(std::span<const std::uint16_t> dirs, std::span<const std::uint16_t> normals,
+                                std::span<std::uint16_t> out) {
+    if (variant_->storage != Storage::f16)
+        bad_input("reflect: half storage goes with the f16 variant, not " + std::string(variant_->name));
+    if (dirs.size() % 3 != 0 || normals.size() != dirs.size() || out.size() != dirs.size())
+        bad_input("reflect: directions, normals and output must hold 3 halves a ray, as many each (" +
+                  std::to_string(dirs.size()) + ", " + std::to_string(normals.size()) + ", " +
+                  std::to_string(out.size()) + ")");
+    return reflect_stored(dirs.data(), normals.data(), out.data(), dirs.size() / 3);
+}
+
+ReflectStats Reflector::reflect(std::span<const std::uint32_t> dirs, std::span<const std::uint32_t> normals,
+                                std::span<std::uint32_t> out) {
+    if (variant_->storage != Storage::oct32)
+        bad_input("reflect: octahedral words go with the oct32 variant, not " + std::string(variant_->name));
+    if (normals.size() != dirs.size() || out.size() != dirs.size())
+        bad_input("reflect: directions, normals and output must hold one word a ray, as many each (" +
+                  std::to_string(dirs.size()) + ", " + std::to_string(normals.size()) + ", " +
+                  std::to_string(out.size()) + ")");
+    return reflect_stored(dirs.data(), normals.data(), out.data(), dirs.size());
 }
 
 bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const {
@@ -153,14 +342,14 @@ bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t 
     const std::size_t align = info.base_align_bytes;
     // Every chunk's first ray must be aligned in every plane: the base, and the chunk stride when
     // there is more than one chunk.
-    auto aligned = [&](const void* p, std::size_t width) {
+    auto aligned = [&](const void* p) {
         return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
-               (rays <= chunk || chunk * width * sizeof(float) % align == 0);
+               (rays <= chunk || chunk * s.width % align == 0);
     };
-    for (std::size_t i = 0; i < s.in.size(); ++i)
-        if (!aligned(s.in[i], s.in_width[i])) return false;
-    for (std::size_t i = 0; i < s.out.size(); ++i)
-        if (!aligned(s.out[i], s.out_width[i])) return false;
+    for (auto* p : s.in)
+        if (!aligned(p)) return false;
+    for (auto* p : s.out)
+        if (!aligned(p)) return false;
     return true;
 }
 
@@ -170,14 +359,13 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
     stats.rays = rays;
     if (rays == 0) return stats;
     const std::size_t chunk = std::min(options_.chunk_rays, rays);
-    const std::string kernel_name =
-        std::string(variant_->kernel) + "_" + std::string(layout_name(layout));
+    const std::size_t bytes = chunk * s.width;  // of each plane's chunk
 
-    // Two slots, each with its own queue, buffers and kernel object: while one slot's chunk
-    // computes, the other's is being written or read back.
+    // Two slots, each with its own queue, buffers and kernels: while one slot's chunk computes, the
+    // other's is being written or read back.
     struct Slot {
-        std::vector<cl::Buffer> in, out;
-        cl::Kernel kernel;
+        std::vector<cl::Buffer> buffers;  // inputs, then outputs
+        Kernels kernels;
         std::vector<cl::Event> kernel_events;
         cl::Event done;
         std::size_t first = 0, count = 0;
@@ -186,81 +374,59 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
     std::array<Slot, 2> slots;
     const bool in_place = can_run_in_place(s, rays, chunk);
     stats.zero_copy = in_place;
+    const std::size_t nslots = rays > chunk ? 2 : 1;
     try {
-        const std::size_t nslots = rays > chunk ? 2 : 1;
         for (std::size_t si = 0; si < nslots && !in_place; ++si) {
             Slot& slot = slots[si];
-            slot.kernel = cl::Kernel(program_, kernel_name.c_str());
-            cl_uint arg = 0;
-            for (std::size_t w : s.in_width) {
-                slot.in.emplace_back(runtime_->context(), CL_MEM_READ_ONLY,
-                                     chunk * w * sizeof(float));
-                slot.kernel.setArg(arg++, slot.in.back());
-            }
-            for (std::size_t w : s.out_width) {
-                slot.out.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY,
-                                      chunk * w * sizeof(float));
-                slot.kernel.setArg(arg++, slot.out.back());
-            }
+            for (std::size_t i = 0; i < s.in.size(); ++i)
+                slot.buffers.emplace_back(runtime_->context(), CL_MEM_READ_ONLY, bytes);
+            for (std::size_t i = 0; i < s.out.size(); ++i)
+                slot.buffers.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY, bytes);
+            slot.kernels = make_kernels(layout, slot.buffers);
         }
         auto retire = [&](Slot& slot) {
             if (!slot.busy) return;
             slot.done.wait();
             for (auto& e : slot.kernel_events) stats.kernel_seconds += event_seconds(e);
-            stats.non_finite += count_non_finite(layout, s.out, slot.first, slot.count);
+            stats.non_finite += count_non_finite(variant_->storage, layout, s.out, slot.first, slot.count);
             slot.busy = false;
         };
         for (std::size_t first = 0, c = 0; first < rays; first += chunk, ++c) {
-            Slot& slot = slots[c % (rays > chunk ? 2 : 1)];
+            Slot& slot = slots[c % nslots];
             // In place there is no transfer to overlap: one queue, so that kernels do not split the
             // cores between them (and their profiled times do not overlap).
             auto& q = runtime_->queue(in_place ? 0 : int(c % 2));
             retire(slot);
             slot.first = first;
             slot.count = std::min(chunk, rays - first);
+            const std::size_t offset = first * s.width, size = slot.count * s.width;
             if (in_place) {
-                // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards
-                // is the synchronisation point OpenCL requires before the host reads them.
-                slot.kernel = cl::Kernel(program_, kernel_name.c_str());
-                slot.in.clear();
-                slot.out.clear();
-                cl_uint arg = 0;
-                for (std::size_t i = 0; i < s.in.size(); ++i) {
-                    slot.in.emplace_back(runtime_->context(),
-                                         CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
-                                         slot.count * s.in_width[i] * sizeof(float),
-                                         const_cast<float*>(s.in[i] + first * s.in_width[i]));
-                    slot.kernel.setArg(arg++, slot.in.back());
-                }
+                // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards is
+                // the synchronisation point OpenCL requires before the host reads them.
+                slot.buffers.clear();
+                for (auto* p : s.in)
+                    slot.buffers.emplace_back(runtime_->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
+                                              size, const_cast<std::byte*>(p + offset));
+                for (auto* p : s.out)
+                    slot.buffers.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
+                                              size, p + offset);
+                slot.kernels = make_kernels(layout, slot.buffers);
+                slot.kernel_events = launch(q, slot.kernels, slot.count);
                 for (std::size_t i = 0; i < s.out.size(); ++i) {
-                    slot.out.emplace_back(runtime_->context(),
-                                          CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
-                                          slot.count * s.out_width[i] * sizeof(float),
-                                          s.out[i] + first * s.out_width[i]);
-                    slot.kernel.setArg(arg++, slot.out.back());
-                }
-                slot.kernel_events = launch(q, slot.kernel, slot.count);
-                for (std::size_t i = 0; i < s.out.size(); ++i) {
-                    const std::size_t bytes = slot.count * s.out_width[i] * sizeof(float);
-                    void* p = q.enqueueMapBuffer(slot.out[i], CL_FALSE, CL_MAP_READ, 0, bytes);
+                    cl::Buffer& buf = slot.buffers[s.in.size() + i];
+                    void* mapped = q.enqueueMapBuffer(buf, CL_FALSE, CL_MAP_READ, 0, size);
                     const bool last = i + 1 == s.out.size();
-                    q.enqueueUnmapMemObject(slot.out[i], p, nullptr, last ? &slot.done : nullptr);
+                    q.enqueueUnmapMemObject(buf, mapped, nullptr, last ? &slot.done : nullptr);
                 }
-                q.flush();
-                slot.busy = true;
-                ++stats.chunks;
-                continue;
-            }
-            for (std::size_t i = 0; i < s.in.size(); ++i)
-                q.enqueueWriteBuffer(slot.in[i], CL_FALSE, 0,
-                                     slot.count * s.in_width[i] * sizeof(float),
-                                     s.in[i] + first * s.in_width[i]);
-            slot.kernel_events = launch(q, slot.kernel, slot.count);
-            for (std::size_t i = 0; i < s.out.size(); ++i) {
-                const bool last = i + 1 == s.out.size();
-                q.enqueueReadBuffer(
-                    slot.out[i], CL_FALSE, 0, slot.count * s.out_width[i] * sizeof(float),
-                    s.out[i] + first * s.out_width[i], nullptr, last ? &slot.done : nullptr);
+            } else {
+                for (std::size_t i = 0; i < s.in.size(); ++i)
+                    q.enqueueWriteBuffer(slot.buffers[i], CL_FALSE, 0, size, s.in[i] + offset);
+                slot.kernel_events = launch(q, slot.kernels, slot.count);
+                for (std::size_t i = 0; i < s.out.size(); ++i) {
+                    const bool last = i + 1 == s.out.size();
+                    q.enqueueReadBuffer(slot.buffers[s.in.size() + i], CL_FALSE, 0, size, s.out[i] + offset,
+                                        nullptr, last ? &slot.done : nullptr);
+                }
             }
             q.flush();
             slot.busy = true;
@@ -270,13 +436,13 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
     } catch (const cl::Error& e) {
         for (int i = 0; i < 2; ++i) {
             try {
-                runtime_->queue(i)
-                    .finish();  // no transfer may still write into the caller's memory
+                runtime_->queue(i).finish();  // no transfer may still write into the caller's memory
             } catch (const cl::Error&) {
             }
         }
         std::ostringstream what;
-        what << "reflecting " << rays << " rays with " << kernel_name << " in chunks of " << chunk;
+        what << "reflecting " << rays << " rays with " << variant_->kernel << "_" << layout_name(layout)
+             << " in chunks of " << chunk;
         throw_cl_error(e, what.str());
     }
     stats.wall_seconds =

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstddef>
+#include <cstdint>
 #include <memory>
 #include <span>
 #include <string_view>
@@ -15,19 +16,35 @@ namespace bounce {
 enum class Layout { aos, soa };
 std::string_view layout_name(Layout layout);
 
+// How the kernel stores a vector: float32 (12 bytes), IEEE half (6 bytes, 3 halves), or one 32-bit
+// octahedral word (4 bytes; Cigolle et al. 2014). Defined in src/bounce/reference.hpp.
+enum class Storage { f32, f16, oct32 };
+std::size_t storage_bytes(Storage storage);  // bytes a stored vector
+
 // One row of the variant table: everything that differs between variants lives here, so a new
-// variant (compact storage: half, octahedral) is a new kernel pair in reflect.cl and a new row.
+// variant is a new kernel pair in reflect.cl and a new row.
 struct ReflectVariant {
     std::string_view name;         // what --variant takes
     std::string_view kernel;       // kernel name prefix in reflect.cl; _aos and _soa are appended
     bool needs_fp64;               // built only where cl_khr_fp64 is present
     bool normalizes;               // normalizes N before reflecting
     std::string_view description;  // one line for --help and `bounce check`
+    Storage storage = Storage::f32;
+    bool has_soa = true;            // an octahedral word is one value a vector: there is no SoA form
+    std::size_t rays_per_item = 1;  // rays a work-item; above 1, a _tail kernel takes the remainder
 };
 
 std::span<const ReflectVariant> reflect_variants();
 // The row named `name`; throws Error(Exit::bad_input) listing the valid names when there is none.
 const ReflectVariant& find_reflect_variant(std::string_view name);
+bool supports(const ReflectVariant& variant, Layout layout);
+
+// Host codecs between float values and a variant's storage, with the scalar definitions of
+// src/bounce/reference.hpp. f32 and f16 convert value by value (so packed xyz and a single plane
+// alike); oct32 takes xyz triples and encodes each with the precise encoder.
+std::vector<std::byte> encode_vectors(const ReflectVariant& variant, std::span<const float> values);
+void decode_vectors(const ReflectVariant& variant, std::span<const std::byte> stored,
+                    std::span<float> values);
 
 struct ReflectOptions {
     // Rays per device chunk. Two chunks are in flight (double buffering), so the device footprint
@@ -71,6 +88,15 @@ class Reflector {
                          std::span<float> out);
     // Structure of arrays: nine planes of n floats.
     ReflectStats reflect(const ConstPlanes& dirs, const ConstPlanes& normals, const Planes& out);
+    // Compact variants take float input too: blocks are encoded on the host (oct32 with the precise
+    // encoder), reflected by the kernel and decoded, so the error is that of the whole round trip.
+
+    // Compact storage as the kernels read it, for callers that keep their rays that way: the f16
+    // variant takes packed half3 (3 IEEE halves a ray), the oct32 variant one octahedral word a ray.
+    ReflectStats reflect(std::span<const std::uint16_t> dirs, std::span<const std::uint16_t> normals,
+                         std::span<std::uint16_t> out);
+    ReflectStats reflect(std::span<const std::uint32_t> dirs, std::span<const std::uint32_t> normals,
+                         std::span<std::uint32_t> out);
 
     // One launch over buffers already on the device (3 for AoS: d, n, r; 9 for SoA), without
     // transfers; returns the kernel's profiling time in seconds. For benchmarks.
@@ -82,14 +108,22 @@ class Reflector {
     const ReflectOptions& options() const { return options_; }
 
   private:
+    // Host planes in the variant's storage: `in` read, `out` written, each `width` bytes a ray.
     struct Stream {
-        std::vector<const float*> in;  // host planes read, each floats_per_ray[i] floats a ray
-        std::vector<float*> out;       // host planes written
-        std::vector<std::size_t> in_width, out_width;
+        std::vector<const std::byte*> in;
+        std::vector<std::byte*> out;
+        std::size_t width = 0;
+    };
+    struct Kernels {
+        cl::Kernel main, tail;  // tail: only for variants of several rays a work-item
     };
     ReflectStats stream(Layout layout, const Stream& s, std::size_t rays);
+    ReflectStats reflect_floats(Layout layout, const std::vector<const float*>& in,
+                                const std::vector<float*>& out, std::size_t rays);
+    ReflectStats reflect_stored(const void* d, const void* n, void* r, std::size_t rays);
     bool can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const;
-    std::vector<cl::Event> launch(cl::CommandQueue& q, cl::Kernel& k, std::size_t rays);
+    Kernels make_kernels(Layout layout, const std::vector<cl::Buffer>& buffers);
+    std::vector<cl::Event> launch(cl::CommandQueue& q, Kernels& k, std::size_t rays);
 
     std::shared_ptr<Runtime> runtime_;
     const ReflectVariant* variant_;

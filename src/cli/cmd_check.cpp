@@ -16,6 +16,7 @@ Command add_check(CLI::App& app) {
         double rays = 1 << 20;
         std::uint64_t seed = CheckOptions{}.seed;
         bool no_hard = false;
+        std::vector<std::string> variants;
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--device", a->device,
@@ -23,12 +24,14 @@ Command add_check(CLI::App& app) {
     cmd->add_option("--rays", a->rays, "Seeded random rays per variant and layout")->capture_default_str();
     cmd->add_option("--seed", a->seed, "Seed of the random rays")->capture_default_str();
     cmd->add_flag("--no-hard-cases", a->no_hard, "Only the random rays, not the hard-case families");
+    cmd->add_option("--variant", a->variants, "Check only this variant (repeatable; default: all)");
     return {cmd, [a] {
                 if (!(a->rays >= 1 && a->rays <= 1e9)) bad_input("--rays must be between 1 and 1e9");
                 CheckOptions opt;
                 opt.rays = std::size_t(a->rays);
                 opt.seed = a->seed;
                 opt.hard_cases = !a->no_hard;
+                opt.variants = a->variants;
                 auto rt = Runtime::open(a->device);
                 const CheckReport report = run_check(*rt, opt);
                 print_check_report(std::cout, report);

@@ -54,6 +54,7 @@ struct ErrorSummary {
     long double max_ulp = 0, max_angle_deg = 0;
     std::size_t finite_rays = 0;
     double bound_ulp = 0, bound_angle_deg = 0;  // the variant's headline bounds (docs/ACCURACY.md)
+    const char* unit = "ulp(|D|)";              // accuracy::error_unit() of the variant's model
 };
 
 ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d, std::span<const float> n,
@@ -71,8 +72,9 @@ ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d, st
             const accuracy::V3f nf{n[3 * i], n[3 * i + 1], n[3 * i + 2]};
             const accuracy::V3f rf{r[3 * i], r[3 * i + 1], r[3 * i + 2]};
             if (!ref::finite(df) || !ref::finite(nf) || !ref::finite(rf)) continue;
+            if (!accuracy::in_contract(*model, df, nf)) continue;  // oct32: no defined encoding
             const accuracy::V3l want = accuracy::exact_reflect(*model, df, nf), got(rf);
-            const long double ulp = ref::ulp_f32(ref::length(accuracy::V3l(df)));
+            const long double ulp = accuracy::unit_size(*model, df);
             for (long double err : {got.x - want.x, got.y - want.y, got.z - want.z})
                 local.max_ulp = std::max(local.max_ulp, std::fabs(err) / ulp);
             if (ref::length(want) > 0)
@@ -87,6 +89,7 @@ ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d, st
         }
     }
     e.bound_ulp = accuracy::component_bound_ulp(*model);
+    e.unit = accuracy::error_unit(*model);
     e.bound_angle_deg = accuracy::angle_bound_deg(*model);
     return e;
 }
@@ -108,7 +111,7 @@ void print_stats(const std::string& what, const Reflector& r, const ReflectStats
 void print_error(const ErrorSummary& e) {
     std::cout << "  error against the exact reflection (long double) over " << e.finite_rays
               << " finite rays: max " << std::fixed << std::setprecision(2) << double(e.max_ulp)
-              << " ulp(|D|) (bound " << e.bound_ulp << "), max angle " << std::scientific
+              << " " << e.unit << " (bound " << e.bound_ulp << "), max angle " << std::scientific
               << std::setprecision(2) << double(e.max_angle_deg) << " deg (bound " << e.bound_angle_deg
               << ")" << std::defaultfloat << "\n";
 }
@@ -194,6 +197,7 @@ int run_npy(const ReflectArgs& a, Reflector& reflector) {
             err.max_ulp = std::max(err.max_ulp, e.max_ulp);
             err.max_angle_deg = std::max(err.max_angle_deg, e.max_angle_deg);
             err.finite_rays += e.finite_rays;
+            err.bound_ulp = e.bound_ulp, err.bound_angle_deg = e.bound_angle_deg, err.unit = e.unit;
         }
         total.rays += s.rays;
         total.non_finite += s.non_finite;
