@@ -5,6 +5,7 @@
 #include <cmath>
 #include <memory>
 #include <random>
+#include <stdexcept>
 
 #include "bounce/reference.hpp"
 
@@ -57,44 +58,67 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt) {
             });
         },
         opt);
-    return {"stream-triad",       elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
-            omp_get_max_threads()};
+    return {"stream-triad",        elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
+            omp_get_max_threads(), ""};
 }
 
+namespace {
+
+using V = ref::Vec3<float>;
+
+// The scalar formula over packed xyz (aos) or three planes of `rays` floats (soa), all cores.
+void reflect_aos(const float* __restrict pd, const float* __restrict pn, float* __restrict pr,
+                 std::size_t rays) {
+#pragma omp parallel for simd schedule(static)
+    for (std::size_t i = 0; i < rays; ++i) {
+        V o = ref::reflect(V{pd[3 * i], pd[3 * i + 1], pd[3 * i + 2]},
+                           V{pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]});
+        pr[3 * i] = o.x, pr[3 * i + 1] = o.y, pr[3 * i + 2] = o.z;
+    }
+}
+
+void reflect_soa(const float* __restrict pd, const float* __restrict pn, float* __restrict pr,
+                 std::size_t rays) {
+#pragma omp parallel for simd schedule(static)
+    for (std::size_t i = 0; i < rays; ++i) {
+        V o = ref::reflect(V{pd[i], pd[i + rays], pd[i + 2 * rays]},
+                           V{pn[i], pn[i + rays], pn[i + 2 * rays]});
+        pr[i] = o.x, pr[i + rays] = o.y, pr[i + 2 * rays] = o.z;
+    }
+}
+
+}  // namespace
+
 PeerResult cpp_reflect(std::size_t rays, bool soa, const TimingOptions& opt) {
-    using V = ref::Vec3<float>;
     FloatArray d(3 * rays), n(3 * rays), r(3 * rays);
     // Planes x|y|z for soa, interleaved xyz for aos.
     const std::size_t stride = soa ? 1 : 3, plane = soa ? rays : 1;
     fill_unit(d.p, d.p + plane, d.p + 2 * plane, stride, rays, 1);
     fill_unit(n.p, n.p + plane, n.p + 2 * plane, stride, rays, 2);
-    const float* __restrict pd = d.p;
-    const float* __restrict pn = n.p;
-    float* __restrict pr = r.p;
-    auto once = [&] {
-        if (soa) {
-#pragma omp parallel for simd schedule(static)
-            for (std::size_t i = 0; i < rays; ++i) {
-                V o = ref::reflect(V{pd[i], pd[i + rays], pd[i + 2 * rays]},
-                                   V{pn[i], pn[i + rays], pn[i + 2 * rays]});
-                pr[i] = o.x, pr[i + rays] = o.y, pr[i + 2 * rays] = o.z;
-            }
-        } else {
-#pragma omp parallel for simd schedule(static)
-            for (std::size_t i = 0; i < rays; ++i) {
-                V o = ref::reflect(V{pd[3 * i], pd[3 * i + 1], pd[3 * i + 2]},
-                                   V{pn[3 * i], pn[3 * i + 1], pn[3 * i + 2]});
-                pr[3 * i] = o.x, pr[3 * i + 1] = o.y, pr[3 * i + 2] = o.z;
-            }
-        }
-    };
+    auto once = [&] { (soa ? reflect_soa : reflect_aos)(d.p, n.p, r.p, rays); };
     auto t = measure([&] { return wall_seconds(once); }, opt);
     return {soa ? "cpp-openmp-soa" : "cpp-openmp-aos",
             rays,
             t.median_s,
             36.0 * rays,
             t.repeats,
-            omp_get_max_threads()};
+            omp_get_max_threads(),
+            ""};
+}
+
+void cpp_reflect_batch(std::span<const float> d, std::span<const float> n, std::span<float> r) {
+    if (n.size() != d.size() || r.size() != d.size() || d.size() % 3 != 0)
+        throw std::invalid_argument("cpp_reflect_batch: d, n and r must hold the same 3n floats");
+    reflect_aos(d.data(), n.data(), r.data(), d.size() / 3);
+}
+
+std::string peer_build() {
+#if defined(__clang__)
+    const char* compiler = "clang ";
+#else
+    const char* compiler = "g++ ";
+#endif
+    return compiler + std::string(__VERSION__) + ", -O3 -march=native -fopenmp";
 }
 
 }  // namespace bounce::bench

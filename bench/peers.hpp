@@ -1,9 +1,11 @@
 // The peers that `bounce bench` measures in the same run as the kernels: a STREAM-triad loop (the
 // memory roofline) and the scalar formula as an optimised C++ OpenMP loop. Compiled with -O3
-// -march=native (bench/CMakeLists.txt), as a user would build their own loop.
+// -march=native (bench/CMakeLists.txt), as a user would build their own loop. The NumPy peer is in
+// numpy_peer.hpp.
 #pragma once
 
 #include <cstddef>
+#include <span>
 #include <string>
 
 #include "timing.hpp"
@@ -17,6 +19,7 @@ struct PeerResult {
     double bytes = 0;      // bytes moved per repetition, STREAM's way (no write-allocate)
     std::size_t repeats = 0;
     int threads = 0;
+    std::string note;  // how it was computed, where that needs saying (NumPy's form)
 };
 
 // a[i] = b[i] + s c[i] over float arrays of `elements`, all cores (OpenMP).
@@ -25,5 +28,12 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt);
 // R = D - 2(D.N)N with bounce::ref::reflect<float> over packed float3 (aos) or planes (soa), all
 // cores.
 PeerResult cpp_reflect(std::size_t rays, bool soa, const TimingOptions& opt);
+
+// The AoS loop that cpp_reflect times, run once over packed xyz (d, n, r of 3n floats each): what
+// is timed is what `bounce bench reflect` measures the error of.
+void cpp_reflect_batch(std::span<const float> d, std::span<const float> n, std::span<float> r);
+
+// How the peers were compiled: the compiler and the flags of bench/CMakeLists.txt.
+std::string peer_build();
 
 }  // namespace bounce::bench

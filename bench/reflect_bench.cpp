@@ -1,22 +1,81 @@
 #include "reflect_bench.hpp"
 
+#include <omp.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <cstring>
 #include <ctime>
-#include <iomanip>
+#include <fstream>
 #include <memory>
+#include <sstream>
+#include <tuple>
 
 #include "bounce/aligned.hpp"
-#include "bounce/reflect.hpp"
+#include "bounce/atomic_file.hpp"
+#include "bounce/check.hpp"
+#include "bounce/error.hpp"
+#include "numpy_peer.hpp"
 
 namespace bounce::bench {
 
+// ---------------------------------------------------------------------------------------------------
+// The variant's storage.
+
+std::size_t stored_vector_bytes(const ReflectVariant&) {
+    // Every variant stores float32 xyz until ReflectVariant says otherwise; point this at its
+    // storage field then, and the byte counts, the buffer sizes and the encoding below follow.
+    return 3 * sizeof(float);
+}
+
+std::size_t bytes_per_ray(const ReflectVariant& variant) {
+    return 3 * stored_vector_bytes(variant);
+}
+
+std::string layout_unsupported(const ReflectVariant&, Layout) {
+    // Every variant has both layouts until ReflectVariant says otherwise. A kernel that is missing
+    // all the same fails in run_resident, and that case becomes a skip with the OpenCL error.
+    return "";
+}
+
+std::vector<std::size_t> resident_buffer_bytes(const ReflectVariant& variant, Layout layout,
+                                               std::size_t rays) {
+    const std::size_t vector = rays * stored_vector_bytes(variant);
+    if (layout == Layout::aos) return std::vector<std::size_t>(3, vector);
+    return std::vector<std::size_t>(9, vector / 3);  // SoA: a plane holds one value of three
+}
+
+std::vector<std::byte> stored_vectors(const ReflectVariant& variant, std::span<const float> xyz) {
+    if (stored_vector_bytes(variant) == 3 * sizeof(float)) {
+        std::vector<std::byte> bytes(xyz.size_bytes());
+        std::memcpy(bytes.data(), xyz.data(), bytes.size());
+        return bytes;
+    }
+    // Compact storage: the one call site of the library's encoder, once it exists:
+    //     return bounce::encode_vectors(variant, xyz);
+    throw Error(Exit::device_fault, "variant " + std::string(variant.name) + " stores " +
+                                        std::to_string(stored_vector_bytes(variant)) +
+                                        " bytes a vector, and the bench has no encoder for it");
+}
+
+// ---------------------------------------------------------------------------------------------------
+
+std::vector<std::size_t> default_sizes() {
+    return {1'000, 10'000, 100'000, 1'000'000, 10'000'000, std::size_t(1) << 24};
+}
+
 namespace {
 
-// Uniform random unit vectors from a counter-based hash: fast, parallel and reproducible.
-void fill_unit_aos(aligned_vector<float>& v, std::uint64_t seed) {
-    const std::size_t n = v.size() / 3;
+// Uniform random unit vectors from a counter-based hash: fast, parallel and reproducible. Ray i's
+// components land at v[3i + k] (AoS) or v[k plane + i] (SoA).
+void fill_unit(aligned_vector<float>& v, std::size_t n, Layout layout, std::size_t plane,
+               std::uint64_t seed) {
+    const std::size_t stride = layout == Layout::aos ? 3 : 1;
+    if (layout == Layout::aos) plane = 1;
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         auto h = [&](std::uint64_t k) {
@@ -27,9 +86,9 @@ void fill_unit_aos(aligned_vector<float>& v, std::uint64_t seed) {
         };
         const double zc = 2 * h(2 * i) - 1, phi = 2 * M_PI * h(2 * i + 1);
         const double s = std::sqrt(std::max(0.0, 1 - zc * zc));
-        v[3 * i] = float(s * std::cos(phi));
-        v[3 * i + 1] = float(s * std::sin(phi));
-        v[3 * i + 2] = float(zc);
+        v[stride * i] = float(s * std::cos(phi));
+        v[stride * i + plane] = float(s * std::sin(phi));
+        v[stride * i + 2 * plane] = float(zc);
     }
 }
 
@@ -40,128 +99,753 @@ std::string now_utc() {
     return buf;
 }
 
+std::string gb(double bytes) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.1f GB", bytes * 1e-9);
+    return buf;
+}
+
+std::string case_name(const ReflectVariant& v, Layout layout) {
+    return std::string(v.name) + " " + std::string(layout_name(layout));
+}
+
+// Bytes the host holds for one size: D, N and R as float arrays, the stored D and N, and the
+// resident buffers where device memory is host memory.
+double host_bytes_for(const DeviceInfo& info, const ReflectVariant& v, Layout layout,
+                      std::size_t rays) {
+    const auto bufs = resident_buffer_bytes(v, layout, rays);
+    double resident = 0;
+    for (auto b : bufs) resident += double(b);
+    const double floats = 3.0 * 3 * sizeof(float) * double(rays);
+    return floats + resident * 2 / 3 + (info.host_unified_memory ? resident : 0);
+}
+
+// CPU time of the whole machine (all CPUs, busy) and of this process with its waited-for children,
+// in seconds, and the wall clock: what other processes took from the run is the difference.
+struct CpuSample {
+    double machine_busy = 0, self = 0, wall = 0;
+    bool ok = false;
+};
+
+CpuSample cpu_sample() {
+    CpuSample c;
+    const double tick = double(sysconf(_SC_CLK_TCK));
+    std::ifstream st("/proc/stat");
+    std::string cpu;
+    double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
+    st >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
+    std::ifstream self("/proc/self/stat");
+    std::string line;
+    std::getline(self, line);
+    // Fields after the command name, which is in parentheses and may hold spaces: state is 3rd.
+    std::istringstream rest(line.substr(line.rfind(')') + 2));
+    std::string field;
+    double t[4] = {};
+    for (int i = 3; i <= 17 && rest >> field; ++i)
+        if (i >= 14) t[i - 14] = std::atof(field.c_str());
+    c.machine_busy = (user + nice + system + irq + softirq + steal) / tick;
+    c.self = (t[0] + t[1] + t[2] + t[3]) / tick;
+    c.wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+    c.ok = cpu == "cpu" && st && !line.empty();
+    return c;
+}
+
+// NumPy's footprint for one size, generously: D, N, R and the expression form's two (n, 3)
+// temporaries of float32, plus c and 2c.
+double numpy_bytes_for(std::size_t rays) { return 6 * 12.0 * double(rays); }
+
 }  // namespace
+
+std::uint64_t available_host_memory() {
+    std::ifstream f("/proc/meminfo");
+    std::string key;
+    std::uint64_t value = 0;
+    std::string unit;
+    while (f >> key >> value) {
+        std::getline(f, unit);
+        if (key == "MemAvailable:") return value * 1024;
+    }
+    return 0;
+}
+
+std::string size_problem(const DeviceInfo& info, std::span<const ReflectVariant* const> variants,
+                         std::span<const Layout> layouts, std::size_t rays,
+                         std::uint64_t host_bytes) {
+    for (const ReflectVariant* v : variants) {
+        for (Layout layout : layouts) {
+            if (!layout_unsupported(*v, layout).empty()) continue;
+            const auto bufs = resident_buffer_bytes(*v, layout, rays);
+            double total = 0, largest = 0;
+            for (auto b : bufs) total += double(b), largest = std::max(largest, double(b));
+            const std::string who = case_name(*v, layout) + " needs ";
+            if (largest > double(info.max_alloc_bytes))
+                return who + "a buffer of " + gb(largest) +
+                       ", above CL_DEVICE_MAX_MEM_ALLOC_SIZE (" + gb(double(info.max_alloc_bytes)) +
+                       ")";
+            if (total > double(info.global_mem_bytes))
+                return who + gb(total) + " of resident buffers, above CL_DEVICE_GLOBAL_MEM_SIZE (" +
+                       gb(double(info.global_mem_bytes)) + ")";
+            const double host = host_bytes_for(info, *v, layout, rays);
+            // A tenth kept free for everything else on a shared machine.
+            if (host_bytes > 0 && host > 0.9 * double(host_bytes))
+                return who + gb(host) + " of host memory, and " + gb(double(host_bytes)) +
+                       " is available";
+        }
+    }
+    return "";
+}
+
+const ErrorStats* ReflectBenchReport::error_of(std::string_view variant,
+                                               std::string_view layout) const {
+    for (const auto& e : errors)
+        if (e.variant == variant && e.layout == layout) return &e.error;
+    return nullptr;
+}
+
+const ReflectBenchResult* ReflectBenchReport::result(std::string_view variant,
+                                                     std::string_view layout,
+                                                     std::size_t rays) const {
+    for (const auto& r : results)
+        if (r.variant == variant && r.layout == layout && r.rays == rays) return &r;
+    return nullptr;
+}
+
+const PeerResult* ReflectBenchReport::peer(std::string_view name, std::size_t rays) const {
+    for (const auto& p : peers)
+        if (p.name == name && p.rays == rays) return &p;
+    return nullptr;
+}
+
+std::size_t ReflectBenchReport::plot_rays() const {
+    std::size_t largest = 0;
+    for (const auto& r : results) {
+        if (r.rays == (std::size_t(1) << 24)) return r.rays;
+        largest = std::max(largest, r.rays);
+    }
+    return largest;
+}
 
 ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt,
                                      std::ostream& log) {
     ReflectBenchReport rep;
-    rep.device =
-        rt.info().name + " (" + rt.info().platform_name + ", " + rt.info().driver_version + ")";
+    const DeviceInfo& info = rt.info();
+    rep.device = info.name;
+    rep.platform = info.platform_name;
+    rep.driver = info.driver_version;
     rep.build_options = build_options();
+    rep.peer_build = peer_build();
+    rep.threads = omp_get_max_threads();
     rep.date = now_utc();
+    rep.options = opt;
+    const CpuSample cpu0 = cpu_sample();
+    // Reflector shares ownership of its runtime; this one is the caller's, alive for the call.
+    const std::shared_ptr<Runtime> shared(std::shared_ptr<Runtime>(), &rt);
 
+    // The cases: variant x layout, less those that cannot run here.
     std::vector<const ReflectVariant*> variants;
     for (const auto& v : reflect_variants()) {
         bool wanted = opt.variants.empty();
         for (const auto& w : opt.variants) wanted |= (w == v.name);
         if (!wanted) continue;
-        if (v.needs_fp64 && !rt.info().fp64) {
-            log << "skip " << v.name << ": the device has no cl_khr_fp64\n";
+        if (v.needs_fp64 && !info.fp64) {
+            rep.skips.push_back(
+                {std::string(v.name), 0,
+                 "needs double precision (cl_khr_fp64), which " + info.name + " does not support"});
+            log << "skip " << v.name << ": " << rep.skips.back().reason << "\n";
             continue;
         }
         variants.push_back(&v);
     }
+    struct Case {
+        const ReflectVariant* v;
+        Layout layout;
+        bool failed = false;
+    };
+    std::vector<Case> cases;
+    for (Layout layout : opt.layouts)
+        for (const ReflectVariant* v : variants) {
+            if (auto why = layout_unsupported(*v, layout); !why.empty()) {
+                rep.skips.push_back({case_name(*v, layout), 0, why});
+                continue;
+            }
+            cases.push_back({v, layout});
+        }
 
-    for (std::size_t rays : opt.sizes) {
+    std::vector<std::size_t> sizes = opt.sizes;
+    std::sort(sizes.begin(), sizes.end());
+    sizes.erase(std::unique(sizes.begin(), sizes.end()), sizes.end());
+    const std::uint64_t host =
+        opt.host_memory_bytes ? opt.host_memory_bytes : available_host_memory();
+    for (std::size_t rays : sizes) {
+        if (rays == 0) continue;
+        if (auto why = size_problem(info, variants, opt.layouts, rays, host); !why.empty()) {
+            rep.skips.push_back({"size", rays, why});
+            log << "skip " << rays << " rays: " << why << "\n";
+            continue;
+        }
+        rep.sizes_run.push_back(rays);
+    }
+
+    // Errors: once per variant and layout, not per size.
+    ErrorInputs inputs;
+    if (opt.accuracy_rays > 0) {
+        log << "error: " << opt.accuracy_rays << " random unit rays + " << opt.grazing_rays
+            << " grazing rays at each of " << opt.grazing_levels.size() << " levels\n";
+        inputs = error_inputs(opt.accuracy_rays, opt.grazing_rays, opt.grazing_levels, opt.seed);
+        for (auto& c : cases) {
+            log << "error " << case_name(*c.v, c.layout) << "\n";
+            try {
+                Reflector reflector(shared, c.v->name);
+                std::vector<float> out;
+                reflect_batch(reflector, c.layout, inputs.rays.d, inputs.rays.n, out);
+                rep.errors.push_back({std::string(c.v->name), std::string(layout_name(c.layout)),
+                                      measure_error(inputs, out, reference_for(*c.v))});
+            } catch (const Error& e) {
+                c.failed = true;
+                rep.skips.push_back({case_name(*c.v, c.layout), 0, e.what()});
+                log << "skip " << case_name(*c.v, c.layout) << ": " << e.what() << "\n";
+            }
+        }
+        if (opt.peers) {
+            std::vector<float> out(inputs.rays.d.size());
+            cpp_reflect_batch(inputs.rays.d, inputs.rays.n, out);
+            rep.cpp_error = measure_error(inputs, out, formula_reference());
+        }
+    }
+
+    // Speed: every size, the peers first, then every case.
+    const std::size_t total = rep.sizes_run.size() * cases.size();
+    std::size_t done = 0;
+    for (std::size_t rays : rep.sizes_run) {
         if (opt.peers) {
             log << "peer stream-triad, " << rays << " rays' worth of bytes\n";
-            // Three arrays of 3 floats a ray: the same bytes as a reflect launch (D, N in; R out).
+            // Three arrays of 3 floats a ray: the bytes of a float32 reflect (D, N in; R out).
             auto triad = stream_triad(3 * rays, opt.timing);
             triad.rays = rays;
-            rep.roofline_bytes_per_s =
-                std::max(rep.roofline_bytes_per_s, triad.bytes / triad.seconds);
             rep.peers.push_back(triad);
-            for (bool soa : {false, true}) {
-                log << "peer " << (soa ? "cpp-openmp-soa" : "cpp-openmp-aos") << ", " << rays
-                    << " rays\n";
-                rep.peers.push_back(cpp_reflect(rays, soa, opt.timing));
+            for (Layout layout : opt.layouts) {
+                log << "peer cpp-openmp-" << layout_name(layout) << ", " << rays << " rays\n";
+                rep.peers.push_back(cpp_reflect(rays, layout == Layout::soa, opt.timing));
             }
         }
-        aligned_vector<float> d(3 * rays), n(3 * rays);
-        fill_unit_aos(d, 1);
-        fill_unit_aos(n, 2);
-        for (const ReflectVariant* v : variants) {
-            Reflector reflector(rt.shared_from_this(), v->name);
-            for (Layout layout : {Layout::aos, Layout::soa}) {
-                log << "kernel " << v->name << " " << layout_name(layout) << ", " << rays
-                    << " rays\n";
-                const std::size_t planes = layout == Layout::aos ? 1 : 3;
-                const std::size_t bytes_per_plane = 3 * rays * sizeof(float) / planes;
-                std::vector<cl::Buffer> bufs;
-                auto& q = rt.queue(0);
-                for (const auto* src : {&d, &n}) {
-                    for (std::size_t p = 0; p < planes; ++p) {
-                        bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes_per_plane);
-                        // AoS data for both: the kernel's speed does not depend on the values.
-                        q.enqueueWriteBuffer(bufs.back(), CL_TRUE, 0, bytes_per_plane,
-                                             src->data() + p * (bytes_per_plane / sizeof(float)));
+        for (Layout layout : opt.layouts) {
+            // SoA planes start on page boundaries, as separately allocated aligned planes would,
+            // so that Reflector runs in place in both layouts (ReflectOptions::zero_copy).
+            const std::size_t stride = layout == Layout::aos ? rays : (rays + 1023) / 1024 * 1024;
+            aligned_vector<float> d(3 * stride), n(3 * stride), out(3 * stride);
+            fill_unit(d, rays, layout, stride, 1);
+            fill_unit(n, rays, layout, stride, 2);
+            auto plane = [&](aligned_vector<float>& v, std::size_t k) {
+                return std::span<float>(v.data() + k * stride, rays);
+            };
+            for (auto& c : cases) {
+                if (c.layout != layout || c.failed) continue;
+                const std::string name = case_name(*c.v, layout);
+                log << "[" << ++done << "/" << total << "] " << name << ", " << rays << " rays";
+                try {
+                    Reflector reflector(shared, c.v->name);
+                    ReflectBenchResult r;
+                    r.variant = std::string(c.v->name);
+                    r.layout = std::string(layout_name(layout));
+                    r.rays = rays;
+                    r.bytes_per_ray = bytes_per_ray(*c.v);
+                    r.bytes = double(r.bytes_per_ray) * double(rays);
+                    {  // Resident buffers in the variant's storage; the kernel alone is timed.
+                        const auto sizes_b = resident_buffer_bytes(*c.v, layout, rays);
+                        std::vector<cl::Buffer> bufs;
+                        auto& q = rt.queue(0);
+                        const std::size_t planes = layout == Layout::aos ? 1 : 3;
+                        for (auto* src : {&d, &n}) {
+                            for (std::size_t p = 0; p < planes; ++p) {
+                                const std::span<const float> values =
+                                    planes == 1 ? std::span<const float>(*src) : plane(*src, p);
+                                const auto stored = stored_vectors(*c.v, values);
+                                const std::size_t bytes = sizes_b[bufs.size()];
+                                if (stored.size() != bytes)
+                                    throw Error(Exit::device_fault,
+                                                "stored data of " + std::to_string(stored.size()) +
+                                                    " bytes for a buffer of " +
+                                                    std::to_string(bytes));
+                                bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes);
+                                q.enqueueWriteBuffer(bufs.back(), CL_TRUE, 0, bytes, stored.data());
+                            }
+                        }
+                        while (bufs.size() < sizes_b.size())
+                            bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE,
+                                              sizes_b[bufs.size()]);
+                        const Timing t = measure(
+                            [&] { return reflector.run_resident(layout, bufs, rays); }, opt.timing);
+                        r.kernel_s = t.median_s;
+                        r.repeats = t.repeats;
                     }
+                    // End to end: one streamed call from (page-aligned) host memory.
+                    TimingOptions e2e = opt.timing;
+                    e2e.min_repeats = 3;
+                    Timing t;
+                    if (layout == Layout::aos) {
+                        t = measure(
+                            [&] {
+                                const auto s = reflector.reflect(d, n, out);
+                                r.e2e_in_place = s.zero_copy;
+                                return s.wall_seconds;
+                            },
+                            e2e);
+                    } else {
+                        const ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};
+                        const ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
+                        const Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
+                        t = measure(
+                            [&] {
+                                const auto s = reflector.reflect(dp, np, op);
+                                r.e2e_in_place = s.zero_copy;
+                                return s.wall_seconds;
+                            },
+                            e2e);
+                    }
+                    r.end_to_end_s = t.median_s;
+                    r.e2e_repeats = t.repeats;
+                    char line[96];
+                    std::snprintf(line, sizeof line, ": %.1f Mrays/s kernel, %.1f end to end\n",
+                                  r.kernel_mrays_per_s(), r.e2e_mrays_per_s());
+                    log << line;
+                    rep.results.push_back(r);
+                } catch (const Error& e) {
+                    rep.skips.push_back({name, rays, e.what()});
+                    log << ": skipped: " << e.what() << "\n";
+                } catch (const cl::Error& e) {
+                    rep.skips.push_back({name, rays,
+                                         std::string("OpenCL call ") + e.what() +
+                                             " failed: " + cl_error_name(e.err())});
+                    log << ": skipped: " << rep.skips.back().reason << "\n";
                 }
-                for (std::size_t p = 0; p < planes; ++p)
-                    bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes_per_plane);
-                auto t =
-                    measure([&] { return reflector.run_resident(layout, bufs, rays); }, opt.timing);
-                ReflectBenchResult r{std::string(v->name),
-                                     std::string(layout_name(layout)),
-                                     rays,
-                                     t.median_s,
-                                     0,
-                                     t.repeats,
-                                     36.0 * double(rays)};
-                bufs.clear();
-                // End to end: a streamed call from host memory, transfers included.
-                aligned_vector<float> out(3 * rays);
-                TimingOptions e2e = opt.timing;
-                e2e.min_repeats = 3;
-                if (layout == Layout::aos) {
-                    r.end_to_end_s =
-                        measure([&] { return reflector.reflect(d, n, out).wall_seconds; }, e2e)
-                            .median_s;
-                } else {
-                    auto plane = [&](aligned_vector<float>& v, std::size_t k) {
-                        return std::span<float>(v.data() + k * rays, rays);
-                    };
-                    ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};
-                    ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
-                    Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
-                    r.end_to_end_s =
-                        measure([&] { return reflector.reflect(dp, np, op).wall_seconds; }, e2e)
-                            .median_s;
-                }
-                rep.results.push_back(r);
             }
         }
+    }
+    // Results in table order: size, then variant and layout as in the tables of variants.
+    auto rank = [&](const ReflectBenchResult& r) {
+        std::size_t v = 0, l = 0;
+        for (std::size_t i = 0; i < variants.size(); ++i)
+            if (variants[i]->name == r.variant) v = i;
+        for (std::size_t i = 0; i < opt.layouts.size(); ++i)
+            if (layout_name(opt.layouts[i]) == r.layout) l = i;
+        return std::tuple(r.rays, v, l);
+    };
+    std::stable_sort(rep.results.begin(), rep.results.end(),
+                     [&](const auto& a, const auto& b) { return rank(a) < rank(b); });
+
+    // The roofline: the triad at the largest size run, measured before its kernels and again after
+    // them; the faster of the two, since another load on a shared machine only ever slows it.
+    if (opt.peers && !rep.sizes_run.empty()) {
+        const std::size_t rays = rep.sizes_run.back();
+        log << "peer stream-triad-after, " << rays << " rays' worth of bytes\n";
+        auto after = stream_triad(3 * rays, opt.timing);
+        after.name = "stream-triad-after";
+        after.rays = rays;
+        rep.peers.push_back(after);
+        const PeerResult* before = rep.peer("stream-triad", rays);
+        const double b = before ? before->bytes / before->seconds : 0;
+        const double a = after.bytes / after.seconds;
+        rep.roofline_bytes_per_s = std::max(a, b);
+        rep.roofline_rays = rays;
+        rep.roofline_drift = b > 0 ? std::fabs(a - b) / std::max(a, b) : 0;
+    }
+
+    if (opt.peers && opt.numpy && !rep.sizes_run.empty()) {
+        std::vector<std::size_t> numpy_sizes;
+        for (std::size_t rays : rep.sizes_run) {
+            if (host > 0 && numpy_bytes_for(rays) > 0.9 * double(host))
+                rep.skips.push_back({"numpy", rays,
+                                     "needs about " + gb(numpy_bytes_for(rays)) +
+                                         " of host memory, and " + gb(double(host)) +
+                                         " is available"});
+            else
+                numpy_sizes.push_back(rays);
+        }
+        NumpyPeer np = run_numpy_peer(numpy_sizes, opt.timing, inputs.rays.d, inputs.rays.n, log);
+        if (!np.skip_reason.empty()) {
+            rep.skips.push_back({"numpy", 0, np.skip_reason});
+            log << "skip numpy: " << np.skip_reason << "\n";
+        } else {
+            rep.numpy_info = np.interpreter + ": Python " + np.python_version + ", NumPy " +
+                             np.numpy_version + ", one thread; forms timed: " + np.forms;
+            for (auto& p : np.results) rep.peers.push_back(p);
+            if (!np.accuracy_out.empty())
+                rep.numpy_error = measure_error(inputs, np.accuracy_out, formula_reference());
+        }
+    } else if (opt.peers && !opt.numpy) {
+        rep.skips.push_back({"numpy", 0, "not asked for (--no-numpy)"});
+    }
+    summarize_small_batches(rep);
+    if (const CpuSample cpu1 = cpu_sample(); cpu0.ok && cpu1.ok && cpu1.wall > cpu0.wall) {
+        const double others = (cpu1.machine_busy - cpu0.machine_busy) - (cpu1.self - cpu0.self);
+        rep.other_cpu_fraction =
+            std::max(0.0, others / ((cpu1.wall - cpu0.wall) * std::max(1, omp_get_num_procs())));
     }
     return rep;
 }
 
+void summarize_small_batches(ReflectBenchReport& rep) {
+    rep.small_batches.clear();
+    std::vector<std::pair<std::string, std::string>> seen;
+    for (const auto& r : rep.results) {
+        const std::pair key{r.variant, r.layout};
+        if (std::find(seen.begin(), seen.end(), key) != seen.end()) continue;
+        seen.push_back(key);
+        SmallBatch s;
+        s.variant = r.variant;
+        s.layout = r.layout;
+        bool kernel_ahead = false, e2e_ahead = false;
+        for (std::size_t rays : rep.sizes_run) {
+            const ReflectBenchResult* x = rep.result(r.variant, r.layout, rays);
+            if (!x) continue;
+            if (rays <= 10'000)
+                s.latency.push_back({rays, x->end_to_end_s * 1e6, x->kernel_s * 1e6});
+            const PeerResult* cpp = rep.peer("cpp-openmp-" + r.layout, rays);
+            if (!cpp) continue;
+            const double cpp_mrays = double(cpp->rays) / cpp->seconds * 1e-6;
+            auto track = [&](double mrays, bool& ahead, std::optional<std::size_t>& at,
+                             std::optional<std::size_t>& behind) {
+                const bool now = mrays >= cpp_mrays;
+                if (now && !at) at = rays;
+                if (!now && at && !behind) behind = rays;
+                ahead = now;
+            };
+            track(x->kernel_mrays_per_s(), kernel_ahead, s.kernel_overtakes_at,
+                  s.kernel_behind_again_at);
+            track(x->e2e_mrays_per_s(), e2e_ahead, s.e2e_overtakes_at, s.e2e_behind_again_at);
+        }
+        rep.small_batches.push_back(s);
+    }
+}
+
+// ---------------------------------------------------------------------------------------------------
+// Output.
+
+namespace {
+
+std::string fmt(const char* f, double x) {
+    char buf[64];
+    std::snprintf(buf, sizeof buf, f, x);
+    return buf;
+}
+
+std::string fmt(const char* f, const std::string& x) {
+    char buf[256];
+    std::snprintf(buf, sizeof buf, f, x.c_str());
+    return buf;
+}
+
+}  // namespace
+
 void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
-    out << "device:        " << rep.device << "\n"
+    char line[512];
+    out << "bounce bench reflect\n"
+        << "device:        " << rep.device << " (" << rep.platform << ", driver " << rep.driver
+        << ")\n"
         << "build options: " << rep.build_options << "\n"
-        << "date:          " << rep.date << "\n"
-        << "roofline:      " << std::fixed << std::setprecision(1)
-        << rep.roofline_bytes_per_s * 1e-9 << " GB/s (STREAM triad, all cores, same run)\n\n";
-    out << std::left << std::setw(16) << "variant" << std::setw(7) << "layout" << std::right
-        << std::setw(11) << "rays" << std::setw(12) << "Mrays/s" << std::setw(9) << "GB/s"
-        << std::setw(11) << "%roofline" << std::setw(14) << "e2e Mrays/s" << std::setw(6) << "reps"
-        << "\n";
+        << "peers built:   " << rep.peer_build << ", " << rep.threads << " OpenMP threads\n"
+        << "date:          " << rep.date << "\n";
+    if (rep.roofline_bytes_per_s > 0)
+        out << "roofline:      " << fmt("%.1f", rep.roofline_bytes_per_s * 1e-9)
+            << " GB/s (STREAM triad, all cores, at " << rep.roofline_rays
+            << " rays' worth of bytes: the faster of a run before and one after its kernels)\n";
+    else
+        out << "roofline:      not measured (--no-peers)\n";
+    if (rep.other_cpu_fraction >= 0)
+        out << "other load:    " << fmt("%.1f", 100 * rep.other_cpu_fraction)
+            << "% of the CPUs' time went to other processes during the run\n";
+    if (rep.other_cpu_fraction > 0.05)
+        out << "warning:       other processes were running: on a 2-core machine they slow the "
+               "OpenMP peers most (one late thread holds up a static loop); run again on an idle "
+               "machine\n";
+    if (rep.roofline_drift > 0.1)
+        out << "warning:       the triad before and after the largest size's kernels differs by "
+            << fmt("%.0f", 100 * rep.roofline_drift)
+            << "%: the machine was busy during the run; compare ratios only, or run again\n";
+    out << "timing:        median of repeats after a warm-up, repeats calibrated to "
+        << fmt("%g", rep.options.timing.target_s)
+        << " s; kernel: profiling events on resident buffers; end to end: wall time of one "
+           "Reflector::reflect call\n\n";
+
+    std::snprintf(line, sizeof line, "%-34s%-34s%s\n", "", "kernel, resident buffers",
+                  "end to end, Reflector::reflect");
+    out << line;
+    std::snprintf(line, sizeof line, "%-15s %-6s %9s  %9s %7s %7s %6s  %9s %10s %4s  %6s\n",
+                  "variant", "layout", "rays", "Mrays/s", "GB/s", "%roof", "reps", "Mrays/s", "us",
+                  "path", "x C++");
+    out << line;
+    auto peer_line = [&](const PeerResult& p) {
+        const double bw = p.bytes / p.seconds;
+        const std::string name = p.name + (p.note.empty() ? "" : " (" + p.note + ")");
+        std::snprintf(line, sizeof line, "  %-20s %9zu  %9.1f %7.1f %6.1f%% %6zu  peer, %d %s\n",
+                      name.c_str(), p.rays, double(p.rays) / p.seconds * 1e-6, bw * 1e-9,
+                      rep.roofline_bytes_per_s > 0 ? 100 * bw / rep.roofline_bytes_per_s : 0.0,
+                      p.repeats, p.threads, p.threads == 1 ? "thread" : "threads");
+        out << line;
+    };
+    for (std::size_t rays : rep.sizes_run) {
+        for (const auto& r : rep.results) {
+            if (r.rays != rays) continue;
+            const PeerResult* cpp = rep.peer("cpp-openmp-" + r.layout, rays);
+            const double bw = r.bytes / r.kernel_s;
+            std::snprintf(
+                line, sizeof line,
+                "%-15s %-6s %9zu  %9.1f %7.1f %6.1f%% %6zu  %9.1f %10.1f %4s  %6s\n",
+                r.variant.c_str(), r.layout.c_str(), r.rays, r.kernel_mrays_per_s(), bw * 1e-9,
+                rep.roofline_bytes_per_s > 0 ? 100 * bw / rep.roofline_bytes_per_s : 0.0, r.repeats,
+                r.e2e_mrays_per_s(), r.end_to_end_s * 1e6, r.e2e_in_place ? "inpl" : "copy",
+                cpp ? fmt("%.2f",
+                          r.kernel_mrays_per_s() / (double(cpp->rays) / cpp->seconds * 1e-6))
+                          .c_str()
+                    : "-");
+            out << line;
+        }
+        for (const auto& p : rep.peers)
+            if (p.rays == rays) peer_line(p);
+        for (const auto& s : rep.skips)
+            if (s.rays == rays) out << "  skipped " << s.what << ": " << s.reason << "\n";
+        out << "\n";
+    }
+    out << "  %roof: GB/s over the roofline; GB/s counts "
+        << "D, N read and R written in the "
+        << "variant's storage (STREAM's way); path: e2e ran in place on host memory (inpl) or "
+           "copied chunks (copy);\n  x C++: kernel Mrays/s over the C++ OpenMP loop's in the "
+           "same layout at the same size.\n\n";
+
+    // Errors, once per variant and layout.
+    if (!rep.errors.empty()) {
+        const auto& o = rep.options;
+        out << "error against the exact reflection in long double (" << o.accuracy_rays
+            << " seeded random unit rays; wrong side: of " << o.grazing_rays
+            << " grazing rays at each |D.N|)\n";
+        std::string head = fmt("%-15s", "variant") + " " + fmt("%-6s", "layout") + " ";
+        std::snprintf(line, sizeof line, "%-19s %9s %9s %13s %13s", "reference", "max ulp",
+                      "mean ulp", "max angle deg", "mean deg");
+        head += line;
+        for (double g : o.grazing_levels) head += fmt("  %13s", fmt("wrong@%.0e", g));
+        out << head << "\n";
+        auto row = [&](const std::string& v, const std::string& l, const ErrorStats& e,
+                       const std::string& reference) {
+            std::snprintf(line, sizeof line, "%-15s %-6s %-19s %9.3f %9.3f %13.3e %13.3e",
+                          v.c_str(), l.c_str(), reference.c_str(), e.max_ulp, e.mean_ulp,
+                          e.max_angle_deg, e.mean_angle_deg);
+            out << line;
+            for (const auto& g : e.grazing) {
+                const std::string count =
+                    std::to_string(g.wrong_side) + "/" + std::to_string(g.rays);
+                std::snprintf(line, sizeof line, "  %13s", count.c_str());
+                out << line;
+            }
+            if (e.non_finite) out << "  (" << e.non_finite << " non-finite)";
+            out << "\n";
+        };
+        for (const auto& ve : rep.errors) row(ve.variant, ve.layout, ve.error, ve.error.reference);
+        if (rep.cpp_error.measured)
+            row("cpp-openmp", "peer", rep.cpp_error, rep.cpp_error.reference + " (formula)");
+        if (rep.numpy_error.measured)
+            row("numpy", "peer", rep.numpy_error, rep.numpy_error.reference + " (formula)");
+        out << "  ulp: largest |r_i - R_i| over the components, in ulp(|D|); angle between r and "
+               "R_exact; wrong@x: grazing rays with |D.N| = x whose r lies on D's side of the "
+               "surface\n  (or on it). Reference: the variant's accuracy model "
+               "(accuracy::exact_reflect), or the exact mirror D - 2(D.m)m, m = N/|N|, for a "
+               "variant with none.\n\n";
+    }
+
+    // Small batches.
+    if (!rep.small_batches.empty()) {
+        std::vector<std::size_t> small;
+        for (const auto& sb : rep.small_batches)
+            for (const auto& x : sb.latency)
+                if (std::find(small.begin(), small.end(), x.rays) == small.end())
+                    small.push_back(x.rays);
+        std::sort(small.begin(), small.end());
+        out << "small batches: latency floor in us (e2e: one Reflector::reflect call, launch and "
+               "transfers included; kernel: its profiling time),\n"
+               "and the crossover: the smallest size where the Mrays/s are at least the C++ "
+               "OpenMP loop's in the same layout at that size\n";
+        std::string head = fmt("%-15s", "variant") + " " + fmt("%-6s", "layout");
+        for (std::size_t n : small)
+            head += fmt(" %12s", "e2e@" + std::to_string(n)) +
+                    fmt(" %12s", "kernel@" + std::to_string(n));
+        out << head << "   " << fmt("%-36s", "kernel >= C++ from") << "  e2e >= C++ from\n";
+        auto cross = [](const std::optional<std::size_t>& at,
+                        const std::optional<std::size_t>& behind) {
+            std::string c = at ? std::to_string(*at) + " rays" : "never in this sweep";
+            if (behind) c += " (behind at " + std::to_string(*behind) + ")";
+            return c;
+        };
+        for (const auto& sb : rep.small_batches) {
+            std::string l = fmt("%-15s", sb.variant) + " " + fmt("%-6s", sb.layout);
+            for (std::size_t n : small) {
+                const SmallBatch::Latency* x = nullptr;
+                for (const auto& y : sb.latency)
+                    if (y.rays == n) x = &y;
+                l += x ? fmt(" %12.1f", x->e2e_us) + fmt(" %12.1f", x->kernel_us)
+                       : fmt(" %12s", "-") + fmt(" %12s", "-");
+            }
+            out << l << "   "
+                << fmt("%-36s", cross(sb.kernel_overtakes_at, sb.kernel_behind_again_at)) << "  "
+                << cross(sb.e2e_overtakes_at, sb.e2e_behind_again_at) << "\n";
+        }
+        if (small.empty()) out << "  (no size <= 10000 rays in the sweep: no latency floor)\n";
+        out << "\n";
+    }
+
+    bool header = false;
+    for (const auto& s : rep.skips) {
+        if (s.rays != 0 && s.what != "numpy") continue;  // printed beside their size
+        if (!header) out << "skipped:\n", header = true;
+        out << "  " << s.what << (s.rays ? " at " + std::to_string(s.rays) + " rays" : "") << ": "
+            << s.reason << "\n";
+    }
+    if (!rep.numpy_info.empty()) out << "numpy peer: " << rep.numpy_info << "\n";
+}
+
+namespace {
+
+nlohmann::ordered_json error_json(const ErrorStats& e) {
+    nlohmann::ordered_json j{{"reference", e.reference},
+                             {"rays", e.rays},
+                             {"non_finite", e.non_finite},
+                             {"max_ulp", e.max_ulp},
+                             {"mean_ulp", e.mean_ulp},
+                             {"max_angle_deg", e.max_angle_deg},
+                             {"mean_angle_deg", e.mean_angle_deg},
+                             {"grazing", nlohmann::ordered_json::array()}};
+    for (const auto& g : e.grazing)
+        j["grazing"].push_back(
+            {{"cos_theta", g.cos_theta}, {"rays", g.rays}, {"wrong_side", g.wrong_side}});
+    return j;
+}
+
+nlohmann::ordered_json optional_json(const std::optional<std::size_t>& n) {
+    return n ? nlohmann::ordered_json(*n) : nlohmann::ordered_json(nullptr);
+}
+
+}  // namespace
+
+nlohmann::ordered_json reflect_bench_json(const ReflectBenchReport& rep) {
+    using json = nlohmann::ordered_json;
+    const auto& o = rep.options;
+    json j;
+    j["bench"] = "reflect";
+    j["device"] = rep.device;
+    j["platform"] = rep.platform;
+    j["driver"] = rep.driver;
+    j["build_options"] = rep.build_options;
+    j["peer_build"] = rep.peer_build;
+    j["threads"] = rep.threads;
+    j["date"] = rep.date;
+    json layouts = json::array();
+    for (Layout l : o.layouts) layouts.push_back(std::string(layout_name(l)));
+    j["options"] = {{"sizes", o.sizes},
+                    {"variants", o.variants},
+                    {"layouts", layouts},
+                    {"target_time_s", o.timing.target_s},
+                    {"min_repeats", o.timing.min_repeats},
+                    {"max_repeats", o.timing.max_repeats},
+                    {"peers", o.peers},
+                    {"numpy", o.numpy},
+                    {"accuracy_rays", o.accuracy_rays},
+                    {"grazing_rays", o.grazing_rays},
+                    {"grazing_levels", o.grazing_levels},
+                    {"seed", o.seed}};
+    j["sizes_run"] = rep.sizes_run;
+    j["roofline_gb_per_s"] = rep.roofline_bytes_per_s * 1e-9;
+    j["roofline_rays"] = rep.roofline_rays;
+    j["roofline_drift"] = rep.roofline_drift;
+    j["other_cpu_fraction"] =
+        rep.other_cpu_fraction >= 0 ? json(rep.other_cpu_fraction) : json(nullptr);
+    j["plot_rays"] = rep.plot_rays();
+    j["results"] = json::array();
     for (const auto& r : rep.results) {
         const double bw = r.bytes / r.kernel_s;
-        out << std::left << std::setw(16) << r.variant << std::setw(7) << r.layout << std::right
-            << std::setw(11) << r.rays << std::setw(12) << std::setprecision(1)
-            << r.rays / r.kernel_s * 1e-6 << std::setw(9) << bw * 1e-9 << std::setw(10)
-            << (rep.roofline_bytes_per_s > 0 ? 100 * bw / rep.roofline_bytes_per_s : 0) << "%"
-            << std::setw(14) << (r.end_to_end_s > 0 ? r.rays / r.end_to_end_s * 1e-6 : 0)
-            << std::setw(6) << r.repeats << "\n";
+        json x{{"variant", r.variant},
+               {"layout", r.layout},
+               {"rays", r.rays},
+               {"bytes_per_ray", r.bytes_per_ray},
+               {"kernel_s", r.kernel_s},
+               {"kernel_mrays_per_s", r.kernel_mrays_per_s()},
+               {"gb_per_s", r.gb_per_s()},
+               {"roofline_percent", rep.roofline_bytes_per_s > 0
+                                        ? json(100 * bw / rep.roofline_bytes_per_s)
+                                        : json(nullptr)},
+               {"repeats", r.repeats},
+               {"end_to_end_s", r.end_to_end_s},
+               {"end_to_end_us", r.end_to_end_s * 1e6},
+               {"end_to_end_mrays_per_s", r.e2e_mrays_per_s()},
+               {"end_to_end_repeats", r.e2e_repeats},
+               {"end_to_end_in_place", r.e2e_in_place}};
+        if (const PeerResult* cpp = rep.peer("cpp-openmp-" + r.layout, r.rays))
+            x["vs_cpp"] = r.kernel_mrays_per_s() / (double(cpp->rays) / cpp->seconds * 1e-6);
+        if (const ErrorStats* e = rep.error_of(r.variant, r.layout)) {
+            x["error_reference"] = e->reference;
+            x["max_ulp"] = e->max_ulp;
+            x["mean_ulp"] = e->mean_ulp;
+            x["max_angle_deg"] = e->max_angle_deg;
+            x["mean_angle_deg"] = e->mean_angle_deg;
+            x["wrong_side"] = error_json(*e)["grazing"];
+        }
+        j["results"].push_back(x);
     }
-    if (!rep.peers.empty()) {
-        out << "\npeers (same run):\n";
-        for (const auto& p : rep.peers)
-            out << "  " << std::left << std::setw(16) << p.name << std::right << std::setw(11)
-                << p.rays << std::setw(12) << std::setprecision(1) << p.rays / p.seconds * 1e-6
-                << " Mrays/s" << std::setw(9) << p.bytes / p.seconds * 1e-9 << " GB/s  ("
-                << p.threads << " threads, " << p.repeats << " reps)\n";
+    j["errors"] = json::array();
+    for (const auto& e : rep.errors) {
+        json x = error_json(e.error);
+        x["variant"] = e.variant;
+        x["layout"] = e.layout;
+        j["errors"].push_back(x);
     }
+    j["peers"] = json::array();
+    for (const auto& p : rep.peers) {
+        json x{{"name", p.name},
+               {"rays", p.rays},
+               {"seconds", p.seconds},
+               {"mrays_per_s", double(p.rays) / p.seconds * 1e-6},
+               {"gb_per_s", p.bytes / p.seconds * 1e-9},
+               {"repeats", p.repeats},
+               {"threads", p.threads}};
+        if (!p.note.empty()) x["form"] = p.note;
+        const ErrorStats* e = p.name.starts_with("cpp-openmp") ? &rep.cpp_error
+                              : p.name == "numpy"              ? &rep.numpy_error
+                                                               : nullptr;
+        if (e && e->measured) {
+            x["max_ulp"] = e->max_ulp;
+            x["max_angle_deg"] = e->max_angle_deg;
+            x["mean_angle_deg"] = e->mean_angle_deg;
+        }
+        j["peers"].push_back(x);
+    }
+    j["peer_errors"] = json::object();
+    if (rep.cpp_error.measured) j["peer_errors"]["cpp-openmp"] = error_json(rep.cpp_error);
+    if (rep.numpy_error.measured) j["peer_errors"]["numpy"] = error_json(rep.numpy_error);
+    if (!rep.numpy_info.empty()) j["numpy"] = rep.numpy_info;
+    j["small_batches"] = json::array();
+    for (const auto& s : rep.small_batches) {
+        json lat = json::array();
+        for (const auto& l : s.latency)
+            lat.push_back(
+                {{"rays", l.rays}, {"end_to_end_us", l.e2e_us}, {"kernel_us", l.kernel_us}});
+        j["small_batches"].push_back(
+            {{"variant", s.variant},
+             {"layout", s.layout},
+             {"latency", lat},
+             {"kernel_overtakes_cpp_at", optional_json(s.kernel_overtakes_at)},
+             {"kernel_behind_cpp_again_at", optional_json(s.kernel_behind_again_at)},
+             {"end_to_end_overtakes_cpp_at", optional_json(s.e2e_overtakes_at)},
+             {"end_to_end_behind_cpp_again_at", optional_json(s.e2e_behind_again_at)}});
+    }
+    j["skipped"] = json::array();
+    for (const auto& s : rep.skips)
+        j["skipped"].push_back({{"what", s.what}, {"rays", s.rays}, {"reason", s.reason}});
+    return j;
+}
+
+void write_reflect_bench_json(const std::filesystem::path& path, const ReflectBenchReport& rep) {
+    const std::string text = reflect_bench_json(rep).dump(2) + "\n";
+    AtomicFile f(path);
+    f.write(std::as_bytes(std::span(text)));
+    f.commit();
 }
 
 }  // namespace bounce::bench

@@ -4,6 +4,7 @@
 #include "bounce/error.hpp"
 #include "bounce/reflect.hpp"
 #include "commands.hpp"
+#include "plot.hpp"
 #include "reflect_bench.hpp"
 
 namespace bounce::cli {
@@ -12,25 +13,49 @@ Command add_bench(CLI::App& app) {
     auto* bench =
         app.add_subcommand("bench", "Benchmarks, each beside its peers measured in the same run");
     bench->require_subcommand(1);
-    auto* reflect =
-        bench->add_subcommand("reflect", "Reflect kernels against STREAM triad and C++ OpenMP");
+    auto* reflect = bench->add_subcommand(
+        "reflect",
+        "Speed against error of every reflect variant and layout over batch sizes, beside STREAM "
+        "triad, a C++ OpenMP loop and NumPy measured in the same run");
     struct Opts {
         std::string device;
         std::vector<double> sizes;
-        std::vector<std::string> variants;
-        double target = 1.0;
-        bool no_peers = false;
+        std::vector<std::string> variants, layouts;
+        double target = 0.3;
+        bool no_peers = false, no_numpy = false;
+        double accuracy_rays = double(std::size_t(1) << 20);
+        std::uint64_t seed = bench::ReflectBenchOptions{}.seed;
+        std::string json, plot;
     };
     auto o = std::make_shared<Opts>();
     reflect->add_option("--device", o->device,
                         "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
-    reflect->add_option("--sizes", o->sizes, "Batch sizes in rays (e.g. 1e3 1e6 16777216)")
-        ->default_str("16777216");
+    reflect
+        ->add_option("--sizes", o->sizes,
+                     "Batch sizes in rays (1e8 is opt-in: 3.6 GB of buffers; a size that does not "
+                     "fit the device or the host is skipped with the reason)")
+        ->default_str("1e3 1e4 1e5 1e6 1e7 16777216");
     reflect->add_option("--variant", o->variants, "Variants to time (default: all)");
+    reflect->add_option("--layout", o->layouts, "Layouts to time: aos, soa (default: both)")
+        ->check(CLI::IsMember({"aos", "soa"}));
     reflect->add_option("--target-time", o->target, "Seconds of repeats per measurement")
         ->check(CLI::PositiveNumber)
         ->capture_default_str();
-    reflect->add_flag("--no-peers", o->no_peers, "Skip the STREAM and C++ peers");
+    reflect->add_flag("--no-peers", o->no_peers,
+                      "Skip the peers (STREAM triad, C++ loop, NumPy): no roofline, no crossover");
+    reflect->add_flag("--no-numpy", o->no_numpy, "Skip the NumPy peer");
+    reflect
+        ->add_option("--accuracy-rays", o->accuracy_rays,
+                     "Seeded random unit rays the error is measured on, once per variant and "
+                     "layout (0: no error columns)")
+        ->capture_default_str();
+    reflect->add_option("--seed", o->seed, "Seed of the error inputs")->capture_default_str();
+    reflect->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
+    reflect
+        ->add_option("--plot", o->plot,
+                     "Write speed against error as SVG to FILE (at 16777216 rays, or the largest "
+                     "size run)")
+        ->type_name("FILE.svg");
     return {bench, [o] {
                 bench::ReflectBenchOptions opt;
                 if (!o->sizes.empty()) {
@@ -43,11 +68,32 @@ Command add_bench(CLI::App& app) {
                 }
                 opt.variants = o->variants;
                 for (const auto& v : o->variants) find_reflect_variant(v);
+                if (!o->layouts.empty()) {
+                    opt.layouts.clear();
+                    for (const auto& l : o->layouts)
+                        opt.layouts.push_back(l == "aos" ? Layout::aos : Layout::soa);
+                }
                 opt.timing.target_s = o->target;
                 opt.peers = !o->no_peers;
+                opt.numpy = !o->no_numpy;
+                if (!(o->accuracy_rays >= 0 && o->accuracy_rays <= 1e9))
+                    bad_input("--accuracy-rays: must be in [0, 1e9]");
+                opt.accuracy_rays = std::size_t(o->accuracy_rays);
+                if (opt.accuracy_rays == 0) opt.grazing_rays = 0;
+                opt.seed = o->seed;
+                if (!o->plot.empty() && opt.accuracy_rays == 0)
+                    bad_input("--plot: the plot needs the error measurement (--accuracy-rays > 0)");
                 auto rt = Runtime::open(o->device);
                 auto report = bench::run_reflect_bench(*rt, opt, std::cerr);
                 bench::print_reflect_bench(std::cout, report);
+                if (!o->json.empty()) {
+                    bench::write_reflect_bench_json(o->json, report);
+                    std::cerr << "wrote " << o->json << "\n";
+                }
+                if (!o->plot.empty()) {
+                    bench::write_speed_error_svg(o->plot, report);
+                    std::cerr << "wrote " << o->plot << "\n";
+                }
                 return 0;
             }};
 }
