@@ -26,20 +26,20 @@ namespace bounce::bench {
 // ---------------------------------------------------------------------------------------------------
 // The variant's storage.
 
-std::size_t stored_vector_bytes(const ReflectVariant&) {
-    // Every variant stores float32 xyz until ReflectVariant says otherwise; point this at its
-    // storage field then, and the byte counts, the buffer sizes and the encoding below follow.
-    return 3 * sizeof(float);
+// Bytes a stored vector in the variant's storage; the byte counts, buffer sizes and encoding
+// follow.
+std::size_t stored_vector_bytes(const ReflectVariant& variant) {
+    return storage_bytes(variant.storage);
 }
 
 std::size_t bytes_per_ray(const ReflectVariant& variant) {
     return 3 * stored_vector_bytes(variant);
 }
 
-std::string layout_unsupported(const ReflectVariant&, Layout) {
-    // Every variant has both layouts until ReflectVariant says otherwise. A kernel that is missing
-    // all the same fails in run_resident, and that case becomes a skip with the OpenCL error.
-    return "";
+std::string layout_unsupported(const ReflectVariant& variant, Layout layout) {
+    return supports(variant, layout)
+               ? ""
+               : "no " + std::string(layout_name(layout)) + " form of this storage";
 }
 
 std::vector<std::size_t> resident_buffer_bytes(const ReflectVariant& variant, Layout layout,
@@ -55,11 +55,7 @@ std::vector<std::byte> stored_vectors(const ReflectVariant& variant, std::span<c
         std::memcpy(bytes.data(), xyz.data(), bytes.size());
         return bytes;
     }
-    // Compact storage: the one call site of the library's encoder, once it exists:
-    //     return bounce::encode_vectors(variant, xyz);
-    throw Error(Exit::device_fault, "variant " + std::string(variant.name) + " stores " +
-                                        std::to_string(stored_vector_bytes(variant)) +
-                                        " bytes a vector, and the bench has no encoder for it");
+    return encode_vectors(variant, xyz);  // the library's host encoder (oct32: the precise one)
 }
 
 // ---------------------------------------------------------------------------------------------------

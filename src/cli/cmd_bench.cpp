@@ -48,7 +48,7 @@ Command add_bench(CLI::App& app) {
         ->add_option("--accuracy-rays", o->accuracy_rays,
                      "Seeded random unit rays the error is measured on, once per variant and "
                      "layout (0: no error columns)")
-        ->capture_default_str();
+        ->default_str("1048576");
     reflect->add_option("--seed", o->seed, "Seed of the error inputs")->capture_default_str();
     reflect->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
     reflect
