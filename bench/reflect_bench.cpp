@@ -19,6 +19,7 @@
 #include "bounce/atomic_file.hpp"
 #include "bounce/check.hpp"
 #include "bounce/error.hpp"
+#include "bounce/unit_vectors.hpp"
 #include "numpy_peer.hpp"
 
 namespace bounce::bench {
@@ -66,26 +67,13 @@ std::vector<std::size_t> default_sizes() {
 
 namespace {
 
-// Uniform random unit vectors from a counter-based hash: fast, parallel and reproducible. Ray i's
-// components land at v[3i + k] (AoS) or v[k plane + i] (SoA).
+// Ray i's components at v[3i + k] (AoS) or v[k plane + i] (SoA).
 void fill_unit(aligned_vector<float>& v, std::size_t n, Layout layout, std::size_t plane,
                std::uint64_t seed) {
-    const std::size_t stride = layout == Layout::aos ? 3 : 1;
-    if (layout == Layout::aos) plane = 1;
-#pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-        auto h = [&](std::uint64_t k) {
-            std::uint64_t z = seed * 0x9E3779B97F4A7C15ULL + k;
-            z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-            z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-            return double((z ^ (z >> 31)) >> 11) * 0x1p-53;
-        };
-        const double zc = 2 * h(2 * i) - 1, phi = 2 * M_PI * h(2 * i + 1);
-        const double s = std::sqrt(std::max(0.0, 1 - zc * zc));
-        v[stride * i] = float(s * std::cos(phi));
-        v[stride * i + plane] = float(s * std::sin(phi));
-        v[stride * i + 2 * plane] = float(zc);
-    }
+    if (layout == Layout::aos)
+        fill_unit_vectors(v, n, 3, 1, seed);
+    else
+        fill_unit_vectors(v, n, 1, plane, seed);
 }
 
 std::string now_utc() {

@@ -15,6 +15,7 @@
 #include "bounce/npy.hpp"
 #include "bounce/reference.hpp"
 #include "bounce/reflect.hpp"
+#include "bounce/unit_vectors.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {
@@ -57,8 +58,8 @@ struct ErrorSummary {
     const char* unit = "ulp(|D|)";              // accuracy::error_unit() of the variant's model
 };
 
-ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d, std::span<const float> n,
-                           std::span<const float> r) {
+ErrorSummary measure_error(const ReflectVariant& v, std::span<const float> d,
+                           std::span<const float> n, std::span<const float> r) {
     ErrorSummary e;
     const auto model = accuracy::model_for(v.name);
     if (!model) return e;  // no derived reference for this variant
@@ -112,27 +113,8 @@ void print_error(const ErrorSummary& e) {
     std::cout << "  error against the exact reflection (long double) over " << e.finite_rays
               << " finite rays: max " << std::fixed << std::setprecision(2) << double(e.max_ulp)
               << " " << e.unit << " (bound " << e.bound_ulp << "), max angle " << std::scientific
-              << std::setprecision(2) << double(e.max_angle_deg) << " deg (bound " << e.bound_angle_deg
-              << ")" << std::defaultfloat << "\n";
-}
-
-// Uniform random unit vectors (directions and normals alike), reproducible from the seed.
-void generate_unit(aligned_vector<float>& v, std::uint64_t seed) {
-    const std::size_t n = v.size() / 3;
-#pragma omp parallel for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-        auto u01 = [&](std::uint64_t k) {
-            std::uint64_t z = seed * 0x9E3779B97F4A7C15ULL + k;
-            z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
-            z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
-            return double((z ^ (z >> 31)) >> 11) * 0x1p-53;
-        };
-        const double z = 2 * u01(2 * i) - 1, phi = 2 * M_PI * u01(2 * i + 1),
-                     s = std::sqrt(1 - z * z);
-        v[3 * i] = float(s * std::cos(phi));
-        v[3 * i + 1] = float(s * std::sin(phi));
-        v[3 * i + 2] = float(z);
-    }
+              << std::setprecision(2) << double(e.max_angle_deg) << " deg (bound "
+              << e.bound_angle_deg << ")" << std::defaultfloat << "\n";
 }
 
 int run_generated(const ReflectArgs& a) {
@@ -142,8 +124,8 @@ int run_generated(const ReflectArgs& a) {
     opt.chunk_rays = a.chunk;
     Reflector reflector(Runtime::open(a.device), a.variant, opt);
     aligned_vector<float> d(3 * rays), n(3 * rays), r(3 * rays);
-    generate_unit(d, 2 * a.seed);
-    generate_unit(n, 2 * a.seed + 1);
+    fill_unit_vectors(d, rays, 3, 1, 2 * a.seed);  // uniform unit D and N alike
+    fill_unit_vectors(n, rays, 3, 1, 2 * a.seed + 1);
     ReflectStats s;
     if (a.layout == "aos") {
         reflector.reflect(d, n, r);  // warm-up: builds the kernel, faults the pages in
