@@ -24,6 +24,8 @@ using namespace bounce;
 using namespace bounce::bench;
 using Catch::Matchers::WithinRel;
 
+using bounce::test::TempDir;
+
 namespace {
 
 constexpr std::size_t kHuge = 4'000'000'000;  // 48 GB a buffer: fits no device here
@@ -55,16 +57,6 @@ std::size_t count(const std::string& text, const std::string& what) {
     for (auto p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
     return n;
 }
-
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        char tmpl[] = "/tmp/bounce-bench-XXXXXX";
-        REQUIRE(mkdtemp(tmpl));
-        path = tmpl;
-    }
-    ~TempDir() { fs::remove_all(path); }
-};
 
 std::string read_all(const fs::path& p) {
     std::ifstream f(p, std::ios::binary);

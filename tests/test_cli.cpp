@@ -15,6 +15,8 @@
 
 namespace fs = std::filesystem;
 
+using bounce::test::TempDir;
+
 namespace {
 
 struct Result {
@@ -35,18 +37,6 @@ Result run(const std::string& args, const std::string& env = "") {
     return r;
 }
 
-// A fresh directory per test case, removed afterwards.
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        char tmpl[] = "/tmp/bounce-cli-XXXXXX";
-        REQUIRE(mkdtemp(tmpl));
-        path = tmpl;
-    }
-    ~TempDir() { fs::remove_all(path); }
-    std::string operator/(const std::string& name) const { return (path / name).string(); }
-};
-
 std::vector<float> random_unit(std::size_t rays, std::mt19937_64& rng) {
     std::normal_distribution<double> g;
     std::vector<float> v(3 * rays);
@@ -59,13 +49,6 @@ std::vector<float> random_unit(std::size_t rays, std::mt19937_64& rng) {
 
 void write_bytes(const std::string& path, const std::string& bytes) {
     std::ofstream(path, std::ios::binary) << bytes;
-}
-
-std::vector<fs::path> entries(const fs::path& dir) {
-    std::vector<fs::path> out;
-    for (const auto& e : fs::directory_iterator(dir)) out.push_back(e.path().filename());
-    std::sort(out.begin(), out.end());
-    return out;
 }
 
 }  // namespace
@@ -150,8 +133,8 @@ TEST_CASE("bounce reflect refuses bad .npy input and leaves no output", "[cli][n
     // The previous output survived every failed run, and no temporary file was left anywhere.
     std::ifstream keep(dir / "keep.npy");
     CHECK(std::string((std::istreambuf_iterator<char>(keep)), {}) == "previous output");
-    CHECK(entries(dir.path) == std::vector<fs::path>{"d.npy", "garbage.npy", "keep.npy", "n4.npy",
-                                                     "n9.npy", "truncated.npy"});
+    CHECK(dir.entries() == std::vector<std::string>{"d.npy", "garbage.npy", "keep.npy", "n4.npy",
+                                                    "n9.npy", "truncated.npy"});
 }
 
 TEST_CASE("bounce reflect round-trips an EXR pair bit for bit, both layers in one file",
@@ -217,7 +200,7 @@ TEST_CASE("bounce reflect refuses every damaged EXR of the corpus and leaves no 
         CHECK_FALSE(fs::exists(dir / "r.exr"));
         fs::remove(input);
     }
-    CHECK(entries(dir.path).empty());
+    CHECK(dir.entries().empty());
 }
 
 TEST_CASE("bounce without an OpenCL platform names the package to install", "[cli][device]") {
@@ -250,12 +233,14 @@ TEST_CASE("an unknown device selector lists the devices there are", "[cli][devic
     CHECK(r.output.find(bounce::test::runtime()->info().name) != std::string::npos);
 }
 
-TEST_CASE("bounce check passes on this device and fails a broken kernel with exit code 1", "[cli][check]") {
+TEST_CASE("bounce check passes on this device and fails a broken kernel with exit code 1",
+          "[cli][check]") {
     auto ok = run("check --rays 20000");
     INFO(ok.output);
     CHECK(ok.code == 0);
     CHECK(ok.output.find("FAIL") == std::string::npos);
-    for (const char* v : {"f32 ", "f32-normalize ", "f64 "}) CHECK(ok.output.find(v) != std::string::npos);
+    for (const char* v : {"f32 ", "f32-normalize ", "f64 "})
+        CHECK(ok.output.find(v) != std::string::npos);
 
     // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
     TempDir dir;
@@ -278,10 +263,13 @@ TEST_CASE("devices are chosen by index, by name substring, or by BOUNCE_DEVICE",
     const std::string name = bounce::test::runtime()->info().name;
     // A substring of the device name, lower-cased: the match ignores case.
     std::string part = name.substr(0, std::min<std::size_t>(name.size(), 7));
-    std::transform(part.begin(), part.end(), part.begin(), [](unsigned char c) { return std::tolower(c); });
-    for (const auto& [args, env] : std::vector<std::pair<std::string, std::string>>{
-             {"--device 0", ""}, {"--device '" + part + "'", ""}, {"", "BOUNCE_DEVICE=0"},
-             {"", "BOUNCE_DEVICE='" + part + "'"}}) {
+    std::transform(part.begin(), part.end(), part.begin(),
+                   [](unsigned char c) { return std::tolower(c); });
+    for (const auto& [args, env] :
+         std::vector<std::pair<std::string, std::string>>{{"--device 0", ""},
+                                                          {"--device '" + part + "'", ""},
+                                                          {"", "BOUNCE_DEVICE=0"},
+                                                          {"", "BOUNCE_DEVICE='" + part + "'"}}) {
         auto r = run("reflect --rays 1000 " + args, env);
         INFO(args << " " << env << ": " << r.output);
         CHECK(r.code == 0);

@@ -33,22 +33,9 @@ namespace fs = std::filesystem;
 using bounce::Error;
 using bounce::Exit;
 
-namespace {
+using bounce::test::TempDir;
 
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        std::random_device rd;
-        path = fs::temp_directory_path() /
-               ("bounce-test-exr-" + std::to_string(::getpid()) + "-" + std::to_string(rd()));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-    fs::path operator/(const std::string& name) const { return path / name; }
-};
+namespace {
 
 std::string read_file(const fs::path& path) {
     std::ifstream in(path, std::ios::binary);
@@ -202,7 +189,7 @@ TEST_CASE("exr: one file holds several layers, each read back alone", "[exr]") {
 
 TEST_CASE("exr: a multipart file is read from the first part holding the layer", "[exr]") {
     TempDir dir;
-    const auto path = dir / "multi.exr";
+    const fs::path path = dir / "multi.exr";
     const int w = 8, h = 4;
     std::vector<float> rgb(3 * w * h, 0.5f), d(3 * w * h);
     for (std::size_t i = 0; i < d.size(); ++i) d[i] = float(i);
@@ -251,7 +238,7 @@ TEST_CASE("exr: a data window away from the origin is read whole", "[exr]") {
 
 TEST_CASE("exr: what cannot be read is refused, naming the file and what was expected", "[exr]") {
     TempDir dir;
-    const auto path = dir / "normals.exr";
+    const fs::path path = dir / "normals.exr";
     const std::string name = path.string() + ": ";
     const Imath::Box2i window({0, 0}, {63, 63});
 
@@ -312,7 +299,7 @@ TEST_CASE("exr: damaged copies of a valid file fail cleanly", "[exr]") {
     const auto xyz = random_floats(3 * w * h, seed);
     bounce::write_exr_vectors(dir / "good.exr", "D", w, h, xyz);
     const std::string good = read_file(dir / "good.exr");
-    const auto path = dir / "bad.exr";
+    const fs::path path = dir / "bad.exr";
 
     SECTION("truncated anywhere") {
         for (const std::size_t keep :
@@ -374,7 +361,7 @@ TEST_CASE("exr: damaged copies of a valid file fail cleanly", "[exr]") {
 
 TEST_CASE("exr: a write the disk refuses is an io error and leaves nothing", "[exr]") {
     TempDir dir;
-    const auto target = dir / "out.exr";
+    const fs::path target = dir / "out.exr";
     const std::vector<float> xyz = random_floats(3 * 512 * 512, 1);  // incompressible, 3 MiB
     void (*old_handler)(int) = ::signal(SIGXFSZ, SIG_IGN);
     rlimit saved{};

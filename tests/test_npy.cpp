@@ -24,29 +24,9 @@ namespace fs = std::filesystem;
 using bounce::Error;
 using bounce::Exit;
 
-namespace {
+using bounce::test::TempDir;
 
-// A fresh directory per test, removed with everything in it.
-struct TempDir {
-    fs::path path;
-    TempDir() {
-        std::random_device rd;
-        path = fs::temp_directory_path() /
-               ("bounce-test-npy-" + std::to_string(::getpid()) + "-" + std::to_string(rd()));
-        fs::create_directories(path);
-    }
-    ~TempDir() {
-        std::error_code ec;
-        fs::remove_all(path, ec);
-    }
-    fs::path operator/(const std::string& name) const { return path / name; }
-    std::vector<std::string> entries() const {
-        std::vector<std::string> names;
-        for (const auto& e : fs::directory_iterator(path)) names.push_back(e.path().filename());
-        std::sort(names.begin(), names.end());
-        return names;
-    }
-};
+namespace {
 
 void write_file(const fs::path& path, const std::string& bytes) {
     std::ofstream(path, std::ios::binary).write(bytes.data(), std::streamsize(bytes.size()));
@@ -301,7 +281,7 @@ TEST_CASE("npy: a header too long for version 1.0 is written as 2.0", "[npy]") {
 
 TEST_CASE("npy: every malformed input is refused, naming the file and what was expected", "[npy]") {
     TempDir dir;
-    const auto path = dir / "dirs.npy";
+    const fs::path path = dir / "dirs.npy";
     const std::string name = path.string();
     const auto open3 = [&] { bounce::open_npy_f32(path, 3); };
     const auto refuse = [&](const std::string& bytes, std::vector<std::string> parts) {
@@ -404,7 +384,7 @@ TEST_CASE("npy: every malformed input is refused, naming the file and what was e
 TEST_CASE("AtomicFile: a failed write leaves no file and an existing target untouched",
           "[npy][atomic]") {
     TempDir dir;
-    const auto target = dir / "out.bin";
+    const fs::path target = dir / "out.bin";
     const auto fail_midway = [&] {
         bounce::AtomicFile f(target);
         f.write(std::as_bytes(std::span("new", 3)));
@@ -445,11 +425,11 @@ TEST_CASE("AtomicFile: a failed write leaves no file and an existing target unto
     }
     SECTION("errors name the target and the system's reason") {
         try {
-            bounce::AtomicFile f(dir / "no-such-dir" / "out.bin");
+            bounce::AtomicFile f(fs::path(dir / "no-such-dir") / "out.bin");
             FAIL("no error");
         } catch (const Error& e) {
             CHECK(e.code() == Exit::io);
-            CHECK_THAT(e.what(), Catch::Contains((dir / "no-such-dir" / "out.bin").string()) &&
+            CHECK_THAT(e.what(), Catch::Contains((fs::path(dir / "no-such-dir") / "out.bin").string()) &&
                                      Catch::Contains("No such file or directory"));
         }
         fs::create_directory(dir / "sub");
@@ -475,7 +455,7 @@ TEST_CASE("AtomicFile: a write the disk refuses is an io error and leaves nothin
         }
     };
     TempDir dir;
-    const auto target = dir / "out.npy";
+    const fs::path target = dir / "out.npy";
     const std::vector<float> big(3 * 10000);
     const auto expect_io = [&](auto&& write) {
         try {
