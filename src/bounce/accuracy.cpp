@@ -979,24 +979,26 @@ std::vector<HardCase> hard_cases(std::uint64_t seed, std::size_t rays_per_family
         const V3f zeros[] = {{0, 0, 0}, {-0.0f, 0, -0.0f}};
         for (std::size_t i = 0; i < few; ++i) b.push(zeros[i % 2], to_float(rng.unit()));
     }
-    {  // |D| > FLT_MAX with every component finite, N chosen so that R lies along an axis: R_k =
-       // |D|
-        // overflows, as correct rounding demands.
-        auto& b = family("overflowing R");
+    // Every component of D finite (the largest at `largest`) but |D| above `min_length`, and N
+    // chosen so that R lies along an axis: R_k = |D| overflows the storage, as correct rounding
+    // demands.
+    auto overflowing_family = [&](const char* name, double largest, double min_length) {
+        auto& b = family(name);
         Rng rng = rng_for();
         while (b.size() < few) {
             const V3d u = rng.unit();
             const double m = std::max({std::fabs(u.x), std::fabs(u.y), std::fabs(u.z)});
-            const V3f d = to_float(scale(0.9 * double(kMax) / m, u));
+            const V3f d = to_float(scale(largest / m, u));
             const V3d dd = static_cast<V3d>(d);
             const double len = std::sqrt(dd.x * dd.x + dd.y * dd.y + dd.z * dd.z);
-            if (len < 1.1 * double(kMax)) continue;
+            if (len < min_length) continue;
             const int k = rng.below(3);
             V3d nn = scale(1 / len, dd);
             (k == 0 ? nn.x : k == 1 ? nn.y : nn.z) -= 1;
             b.push(d, to_float(unit_of(nn)));
         }
-    }
+    };
+    overflowing_family("overflowing R", 0.9 * double(kMax), 1.1 * double(kMax));  // |D| > FLT_MAX
     // §13, §14: the compact variants' own edges. They are ordinary rays for the float variants.
     {  // Half's range: largest |D_i| at 65504 (the largest half), just below 65520 (rounds to it),
        // at 65520 (rounds to Inf) and 2^15; N along that axis (R_j = -D_j) or random.
@@ -1016,23 +1018,8 @@ std::vector<HardCase> hard_cases(std::uint64_t seed, std::size_t rays_per_family
             b.push(d, i % 2 ? axis(j, 1.0f) : to_float(rng.unit()));
         }
     }
-    {  // Every |D_i| < 65504 but |D| > 1.1 * 65520, N mapping D onto an axis: R_k = |D| is Inf in
-       // half, the other components finite.
-        auto& b = family("overflowing half R");
-        Rng rng = rng_for();
-        while (b.size() < few) {
-            const V3d u = rng.unit();
-            const double m = std::max({std::fabs(u.x), std::fabs(u.y), std::fabs(u.z)});
-            const V3f d = to_float(scale(60000.0 / m, u));
-            const V3d dd = static_cast<V3d>(d);
-            const double len = std::sqrt(dd.x * dd.x + dd.y * dd.y + dd.z * dd.z);
-            if (len < 1.1 * double(kHalfOverflow)) continue;
-            const int k = rng.below(3);
-            V3d nn = scale(1 / len, dd);
-            (k == 0 ? nn.x : k == 1 ? nn.y : nn.z) -= 1;
-            b.push(d, to_float(unit_of(nn)));
-        }
-    }
+    // |D_i| < 65504 but |D| > 1.1 * 65520: R_k = |D| is Inf in half, the other components finite.
+    overflowing_family("overflowing half R", 60000.0, 1.1 * double(kHalfOverflow));
     // |D| = 2e-5: every component below half's smallest normal (6.1e-5), so a half subnormal.
     out.push_back({"half-subnormal D |D| = 2e-5", random_rays(n, mix(seed, ++stream), 2e-5)});
     {  // With an axis normal R is D with one sign flipped: f16 returns the half-subnormal D
