@@ -64,4 +64,20 @@ BOUNCE_INLINE int all_finite6(vec3f a, vec3f b) {
     return z == z;
 }
 
+// ---- mirror reflection, R = D - 2(D.N)N: the f32 variant of kernels/reflect.cl, shared with the
+// secondary rays of kernels/intersect.cl so that both reflect bit for bit alike.
+
+// Above this magnitude of the largest component of D, 2(D.N) can overflow float even for unit N
+// (|2 D.N| <= 2 sqrt(3) max|D_i| < 2^128 needs max|D_i| < 2^126.2). Scaling D by 1/4 there is exact
+// for every component that stays normal, and the result is scaled back by 4.
+#define BOUNCE_REFLECT_GUARD 0x1p125f
+
+BOUNCE_INLINE vec3f reflect_f32(vec3f d, vec3f n) {
+    const int big = max_abs_bits3(d) >= as_uint(BOUNCE_REFLECT_GUARD);
+    d = scale3(big ? 0x1p-2f : 1.0f, d);
+    const float s = 2.0f * dot3(d, n);
+    vec3f r = make_vec3f(fma(-s, n.x, d.x), fma(-s, n.y, d.y), fma(-s, n.z, d.z));
+    return scale3(big ? 0x1p2f : 1.0f, r);
+}
+
 #endif

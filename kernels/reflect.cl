@@ -10,18 +10,7 @@
 // components.
 #include "common.cl"
 
-// Above this magnitude of the largest component of D, 2(D.N) can overflow float even for unit N
-// (|2 D.N| <= 2 sqrt(3) max|D_i| < 2^128 needs max|D_i| < 2^126.2). Scaling D by 1/4 there is exact
-// for every component that stays normal, and the result is scaled back by 4.
-#define BOUNCE_REFLECT_GUARD 0x1p125f
-
-BOUNCE_INLINE vec3f reflect_f32(vec3f d, vec3f n) {
-    const int big = max_abs_bits3(d) >= as_uint(BOUNCE_REFLECT_GUARD);
-    d = scale3(big ? 0x1p-2f : 1.0f, d);
-    const float s = 2.0f * dot3(d, n);
-    vec3f r = make_vec3f(fma(-s, n.x, d.x), fma(-s, n.y, d.y), fma(-s, n.z, d.z));
-    return scale3(big ? 0x1p2f : 1.0f, r);
-}
+// reflect_f32, the f32 formula, lives in common.cl: kernels/intersect.cl reflects with it too.
 
 // N/|N| without overflow or underflow of |N|^2: N is first scaled by a power of two that brings its
 // largest component into [1, 2) (into [2, 4) at the very top of the range, and as far up as a
@@ -106,12 +95,26 @@ BOUNCE_INLINE void reflect_f16_core_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, 
 // direction is stored, so the kernel computes (n.n) R = (n.n) D - 2(D.n) n: no square root, no
 // division (a division costs as much as the rest of the reflection on this hardware). Every code
 // decodes to a finite nonzero vector.
-BOUNCE_INLINE uv reflect_oct32_v(uv ed, uv en) {
+BOUNCE_INLINE void reflect_unnormalized_v(uv ed, uv en, fv* rx, fv* ry, fv* rz) {
     fv dx, dy, dz, nx, ny, nz;
     oct_decode_v(ed, &dx, &dy, &dz);
     oct_decode_v(en, &nx, &ny, &nz);
     const fv s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx)), nn = fma(nz, nz, fma(ny, ny, nx * nx));
-    return oct_encode_v(fma(-s, nx, nn * dx), fma(-s, ny, nn * dy), fma(-s, nz, nn * dz));
+    *rx = fma(-s, nx, nn * dx);
+    *ry = fma(-s, ny, nn * dy);
+    *rz = fma(-s, nz, nn * dz);
+}
+BOUNCE_INLINE uv reflect_oct32_v(uv ed, uv en) {
+    fv x, y, z;
+    reflect_unnormalized_v(ed, en, &x, &y, &z);
+    return oct_encode_v(x, y, z);
+}
+// oct32-precise: the same reflection, R encoded to the nearest corner of its cell instead of
+// rounding each coordinate (docs/ACCURACY.md §14): the derived bound drops below 0.01 degrees.
+BOUNCE_INLINE uv reflect_oct32_precise_v(uv ed, uv en) {
+    fv x, y, z;
+    reflect_unnormalized_v(ed, en, &x, &y, &z);
+    return oct_encode_corner_v(x, y, z);
 }
 
 // Half conversions are vload_half16 / vstore_half16_rte, which PoCL lowers to the F16C instructions
@@ -173,11 +176,21 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
     vstore_half16_rte(z, i, rz);
 }
 
-__kernel void reflect_oct32_aos(__global const uint* restrict d, __global const uint* restrict n,
-                                __global uint* restrict r) {
-    const size_t i = get_global_id(0);
-    ((__global uv*)r)[i] = reflect_oct32_v(((__global const uv*)d)[i], ((__global const uv*)n)[i]);
-}
+#define BOUNCE_OCT_KERNELS(NAME, FN)                                                               \
+    __kernel void NAME##_aos(__global const uint* restrict d, __global const uint* restrict n,     \
+                             __global uint* restrict r) {                                          \
+        const size_t i = get_global_id(0);                                                         \
+        ((__global uv*)r)[i] = FN(((__global const uv*)d)[i], ((__global const uv*)n)[i]);         \
+    }                                                                                              \
+    __kernel void NAME##_aos_tail(__global const uint* restrict d,                                 \
+                                  __global const uint* restrict n, __global uint* restrict r,      \
+                                  uint first, uint count) {                                        \
+        uint td[16], tn[16], o[16];                                                                \
+        for (int k = 0; k < 16; ++k)                                                               \
+            td[k] = d[BOUNCE_TAIL_LANE(k)], tn[k] = n[BOUNCE_TAIL_LANE(k)];                        \
+        vstore16(FN(vload16(0, td), vload16(0, tn)), 0, o);                                        \
+        for (uint k = 0; k < count; ++k) r[first + k] = o[k];                                      \
+    }
 
 // Tails: the last count < 16 rays of a batch, starting at ray `first`, by one work-item. The lanes
 // past `count` repeat the last ray and are not stored. Results are converted to half with
@@ -229,11 +242,5 @@ __kernel void reflect_f16_soa_tail(
         bx[first + k] = o[0][k], by[first + k] = o[1][k], bz[first + k] = o[2][k];
 }
 
-__kernel void reflect_oct32_aos_tail(__global const uint* restrict d,
-                                     __global const uint* restrict n, __global uint* restrict r,
-                                     uint first, uint count) {
-    uint td[16], tn[16], o[16];
-    for (int k = 0; k < 16; ++k) td[k] = d[BOUNCE_TAIL_LANE(k)], tn[k] = n[BOUNCE_TAIL_LANE(k)];
-    vstore16(reflect_oct32_v(vload16(0, td), vload16(0, tn)), 0, o);
-    for (uint k = 0; k < count; ++k) r[first + k] = o[k];
-}
+BOUNCE_OCT_KERNELS(reflect_oct32, reflect_oct32_v)
+BOUNCE_OCT_KERNELS(reflect_oct32_precise, reflect_oct32_precise_v)

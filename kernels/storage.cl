@@ -35,28 +35,64 @@ BOUNCE_INLINE fv snorm16_v(uv b) {
     const iv s = as_int16(b << 16) >> 16;  // sign-extend the low half-word
     return max_v(convert_float16(s), (fv)(-BOUNCE_OCT_SCALE));
 }
-BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
-    fv u = snorm16_v(e & 0xffffu), v = snorm16_v(e >> 16);
-    const fv w = BOUNCE_OCT_SCALE - abs_v(u) - abs_v(v);
-    const fv t = max_v(-w, (fv)(0.0f));
-    u += select(t, -t, u >= 0.0f);
-    v += select(t, -t, v >= 0.0f);
-    *x = u;
-    *y = v;
-    *z = w;
-}
 BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
     return as_float16(as_uint16(mag) | (as_uint16(sign) & 0x80000000u));  // mag >= 0
 }
-BOUNCE_INLINE uv oct_encode_v(fv x, fv y, fv z) {
+// ref::oct_decode, reordered: every value is an integer below 2^17, so every float operation is
+// exact and any order gives the same bits. In the lower half (t > 0) the folded coordinate is
+// sign(u) (|u| - t) = sign(u) (S - |v|), with a non-negative magnitude: a sign-bit copy.
+BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
+    const fv u = snorm16_v(e & 0xffffu), v = snorm16_v(e >> 16);
+    const fv au = abs_v(u), av = abs_v(v), s = au + av;
+    const fv t = max_v(s - BOUNCE_OCT_SCALE, (fv)(0.0f));
+    *x = copysign_v(au - t, u);
+    *y = copysign_v(av - t, v);
+    *z = BOUNCE_OCT_SCALE - s;
+}
+// The folded octahedral coordinates of (x, y, z) in lattice units, before quantization, as
+// ref::oct_project.
+BOUNCE_INLINE void oct_project_v(fv x, fv y, fv z, fv* u, fv* v) {
     const fv scale = BOUNCE_OCT_SCALE / (abs_v(x) + abs_v(y) + abs_v(z));
-    fv u = x * scale, v = y * scale;
-    const fv fu = copysign_v(BOUNCE_OCT_SCALE - abs_v(v), u),
-             fw = copysign_v(BOUNCE_OCT_SCALE - abs_v(u), v);
+    fv pu = x * scale, pv = y * scale;
+    const fv fu = copysign_v(BOUNCE_OCT_SCALE - abs_v(pv), pu),
+             fw = copysign_v(BOUNCE_OCT_SCALE - abs_v(pu), pv);
     const iv lower = z < 0.0f;
-    u = select(u, fu, lower);
-    v = select(v, fw, lower);
-    return (as_uint16(rint_v(u)) & 0xffffu) | (as_uint16(rint_v(v)) << 16);
+    *u = select(pu, fu, lower);
+    *v = select(pv, fw, lower);
+}
+BOUNCE_INLINE uv oct_pack_v(iv qu, iv qv) {
+    return (as_uint16(qu) & 0xffffu) | (as_uint16(qv) << 16);
+}
+// Round to nearest, coordinate by coordinate: ref::oct_encode.
+BOUNCE_INLINE uv oct_encode_v(fv x, fv y, fv z) {
+    fv u, v;
+    oct_project_v(x, y, z, &u, &v);
+    return oct_pack_v(rint_v(u), rint_v(v));
+}
+// floor(x) for |x| < 2^22: round to nearest, one less where that rounded up.
+BOUNCE_INLINE fv floor_v(fv x) {
+    const fv magic = 0x1.8p23f;
+    const fv r = (x + magic) - magic;
+    return select(r, r - 1.0f, r > x);
+}
+// The corner of the projection's cell nearest to it on the octahedron: ref::oct_encode_corner,
+// which derives the rule (docs/ACCURACY.md §14, "nearest corner").
+BOUNCE_INLINE uv oct_encode_corner_v(fv x, fv y, fv z) {
+    fv u, v;
+    oct_project_v(x, y, z, &u, &v);
+    const fv fu = floor_v(u), fv0 = floor_v(v);
+    const iv mirror = (fu < 0.0f) ^ (fv0 < 0.0f);
+    const fv a0 = u - fu, b = v - fv0;
+    const fv a = select(a0, 1.0f - a0, mirror);
+    const fv p = fma(2.0f, a, b), q = fma(2.0f, b, a);
+    const iv ge = a >= b;
+    const iv du = (ge & (p >= 1.0f)) | (p > 2.0f), dv = (~ge & (q >= 1.0f)) | (q > 2.0f);
+    // The corner, an integer in float; u and v can exceed 32767 by their float error
+    // (kOctProjectionErr): the corner past the square's edge is the one on it.
+    fv cu = select(fu, fu + 1.0f, du ^ mirror), cv = select(fv0, fv0 + 1.0f, dv);
+    cu = select(cu, (fv)(BOUNCE_OCT_SCALE), cu > BOUNCE_OCT_SCALE);
+    cv = select(cv, (fv)(BOUNCE_OCT_SCALE), cv > BOUNCE_OCT_SCALE);
+    return oct_pack_v(rint_v(cu), rint_v(cv));
 }
 
 #endif

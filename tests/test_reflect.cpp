@@ -11,6 +11,7 @@
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <map>
 #include <memory>
@@ -98,9 +99,9 @@ V3f at(const std::vector<float>& v, std::size_t i) {
 // D as the variant stores it, read back: itself, rounded to half (f16), or the unit vector of its
 // octahedral word (oct32).
 V3f stored(Model model, V3f d) {
-    return model == Model::f16 ? half_round_trip(d) : model == Model::oct32 ? oct_round_trip(d) : d;
+    return model == Model::f16 ? half_round_trip(d) : is_oct(model) ? oct_round_trip(d) : d;
 }
-bool compact(Model model) { return model == Model::f16 || model == Model::oct32; }
+bool compact(Model model) { return model == Model::f16 || is_oct(model); }
 
 // Rays of an axis-normal batch (N = +-e_k) whose R is not D as stored with component k negated, in
 // value: with an axis normal every operation is exact (a zero component of D may come back +0,
@@ -256,7 +257,10 @@ TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][ker
               << sum.mean_angle_deg() << ", largest angle / per-ray bound " << sum.max_angle_ratio
               << (s.model == Model::oct32 ? "; the issue's target is 0.01 deg, which the derived "
                                             "worst case exceeds (docs/ACCURACY.md §14)"
-                                          : ""));
+                  : s.model == Model::oct32_precise
+                      ? "; the issue's target is 0.01 deg, which the derived worst case meets "
+                        "(docs/ACCURACY.md §14)"
+                      : ""));
     const std::size_t f = sum.first_failure();
     INFO(b.size() << " random rays, " << seed_text());
     INFO((f == npos ? std::string("no failing ray")
@@ -275,7 +279,7 @@ TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][ker
     // factor of two of it. A bound this test could not approach would be a defect of the
     // derivation. oct32 is bounded by its angle (its component bound is the angle's chord, which
     // an error along one axis alone reaches); the compact variants' angle bounds are tight too.
-    if (s.model != Model::oct32) CHECK(sum.max_ratio > 0.5);
+    if (!is_oct(s.model)) CHECK(sum.max_ratio > 0.5);
     if (compact(s.model)) CHECK(sum.max_angle_ratio > 0.5);
 }
 
@@ -360,12 +364,9 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
     INFO(name << " " << layout_text(layout));
     const bool float_storage = !compact(s.model);
     const bool f32_family = float_storage && s.model != Model::f64;
-    const bool f16 = s.model == Model::f16, oct32 = s.model == Model::oct32;
-    // oct32's contract excludes zero, non-finite and out-of-range vectors (docs/ACCURACY.md §14):
-    // such rays are counted, not compared.
-    const auto outside_all = [&](const FamilyRun& fr) {
-        CHECK(fr.summary.outside_contract == fr.summary.rays);
-    };
+    const bool f16 = s.model == Model::f16, oct32 = is_oct(s.model);
+    // Every ray is in every variant's contract: oct32's host encoder has a policy for any input
+    // (docs/ACCURACY.md §14).
     const auto inside_all = [&](const FamilyRun& fr) { CHECK(fr.summary.outside_contract == 0); };
     // Every ray NaN in all three components and counted (f16: a component beyond half's range is
     // Inf in storage, §13).
@@ -502,9 +503,9 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                 for (float x : fr.r) nonzero += x != 0;
                 CHECK(nonzero == 0);
             }
-            // oct32 encodes |x| + |y| + |z| down to about 1e-34 (§14).
-            if (oct32 && fam == "tiny D |D| = 1e-30") inside_all(fr);
-            if (oct32 && fam != "tiny D |D| = 1e-30") outside_all(fr);
+            // oct32 prescales any finite nonzero vector: a direction like any other (§14).
+            inside_all(fr);
+            if (oct32) CHECK(fr.stats.non_finite == 0);
         }
         // An axis normal makes R exact: a device that flushed denormals would return zeros here.
         // Float storage with float subnormals, f16 with half subnormals (|D| = 2e-5 < 6.1e-5).
@@ -513,12 +514,8 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
             const RayBatch& b = family(fam);
             const FamilyRun fr = run_family(s, layout, b);
             check_family(fam, fr);
-            if (oct32) {
-                if (fam == "subnormal D, axis-aligned N")
-                    outside_all(fr);
-                else
-                    inside_all(fr);
-            }
+            inside_all(fr);
+            if (oct32) CHECK(fr.stats.non_finite == 0);
             const bool exact = (fam == "subnormal D, axis-aligned N" && float_storage) ||
                                (fam == "half-subnormal D, axis-aligned N" && !oct32);
             if (!exact) continue;
@@ -541,21 +538,20 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
             const FamilyRun fr = run_family(s, layout, family(fam));
             check_family(fam, fr);
             if (f16) all_nan(fr);
-            if (oct32 && fam == "huge D |D| = 1e30") inside_all(fr);
+            inside_all(fr);
+            if (oct32) CHECK(fr.stats.non_finite == 0);
         }
         // Near FLT_MAX, 2(D.N) overflows float for |cos| > 1/2: the unguarded formula returns Inf
         // or NaN, the kernel (f32 variants: the guard; f64: double range) a finite R within its
-        // bound. f16: beyond half's range, NaN. oct32: a direction like any other, unless its
-        // 1-norm overflows float (outside the contract).
+        // bound. f16: beyond half's range, NaN. oct32: a direction like any other (prescaled, so
+        // that its 1-norm does not overflow float).
         const std::string fam = "near FLT_MAX |D| = 0.999 FLT_MAX";
         const RayBatch& b = family(fam);
         const FamilyRun fr = run_family(s, layout, b);
         check_family(fam, fr);
         if (f16) all_nan(fr);
         if (!f16) CHECK(fr.summary.non_finite == 0);
-        // oct32: |x| + |y| + |z| of such a D overflows float (outside the contract, §14) unless D
-        // lies within a few degrees of an axis.
-        if (oct32) CHECK(fr.summary.outside_contract > fr.summary.rays / 2);
+        inside_all(fr);
         std::size_t unguarded_overflow = 0;
         for (std::size_t i = 0; i < b.size(); ++i)
             unguarded_overflow += !ref::finite(scalar_reference(s.model, b.dir(i), b.normal(i)));
@@ -632,8 +628,8 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         std::size_t bad = 0, first = npos, far_from_mirror = 0, strongly_non_unit = 0;
         for (std::size_t i = 0; i < b.size(); ++i) {
             const Truth& t = fr.truths[i];
-            // |N| = 3e38: the formula overflows (f32, f64); f16: |N| >= 65520 is NaN; oct32: the
-            // 1-norm of 3e38 N can overflow and that of 1e-40 N is below its range (§14).
+            // |N| = 3e38: the formula overflows (f32, f64); f16: |N| >= 65520 is NaN; oct32: any
+            // length is a direction (prescaled, §14).
             if (t.expect != Expect::finite) continue;
             const Properties p = properties(t, at(fr.r, i), at(r2, i));
             if (!p.ok() && first == npos) first = i;
@@ -661,10 +657,8 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
             CHECK(far_from_mirror == strongly_non_unit);
         else
             CHECK(far_from_mirror == 0);
-        if (oct32) {
-            CHECK(fr.summary.outside_contract > 0);
-            CHECK(fr.summary.outside_contract < fr.summary.rays / 4);
-        }
+        inside_all(fr);
+        if (oct32) CHECK(fr.stats.non_finite == 0);
     }
 
     SECTION("zero normal") {
@@ -680,7 +674,7 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
                 CHECK((std::isnan(r.x) && std::isnan(r.y) && std::isnan(r.z)));
             }
         } else if (oct32) {
-            outside_all(fr);  // a zero vector has no direction to encode
+            all_nan(fr);  // a zero vector has no direction: the host's policy gives NaN (§14)
         } else {
             // The formula with N = 0 is D (as stored), bit for bit.
             std::size_t differ = 0;
@@ -695,7 +689,7 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const FamilyRun fr = run_family(s, layout, family("zero D"));
         check_family("zero D", fr);
         if (oct32)
-            outside_all(fr);
+            all_nan(fr);  // no direction (§14)
         else
             CHECK(fr.summary.max_err_ulp == 0);
     }
@@ -704,8 +698,9 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const std::string fam = "overflowing R";
         const FamilyRun fr = run_family(s, layout, family(fam));
         check_family(fam, fr);
-        if (oct32) {
-            outside_all(fr);  // |x| + |y| + |z| > FLT_MAX: outside the contract
+        if (oct32) {  // directions: |x| + |y| + |z| > FLT_MAX is prescaled (§14)
+            inside_all(fr);
+            CHECK(fr.stats.non_finite == 0);
         } else {
             CHECK(fr.summary.expected_non_finite == fr.summary.rays);
             CHECK(fr.stats.non_finite == fr.summary.rays);
@@ -718,10 +713,7 @@ TEST_CASE("reflect kernels on the hard cases", "[reflect][kernel][hard]") {
         const RayBatch& b = family(fam);
         const FamilyRun fr = run_family(s, layout, b);
         check_family(fam, fr);
-        if (oct32)
-            outside_all(fr);  // no NaN policy: such input is outside the contract (§14)
-        else
-            all_nan(fr);
+        all_nan(fr);  // oct32: the host's policy (§14)
     }
 }
 
@@ -735,7 +727,7 @@ TEST_CASE("chunked streaming gives the bits of one launch", "[reflect][chunking]
         return;
     }
     // 3 chunks and 5 rays, every 97th ray with a NaN input so that non-finite counting crosses
-    // chunks (not for oct32, whose contract has no NaN: §14).
+    // chunks.
     Setup chunked = setup(name, ReflectOptions{1000, 256});
     // The chunk Reflector uses: a whole number of work-items (992 for 16 rays a work-item).
     const std::size_t chunk = chunked.reflector->options().chunk_rays;
@@ -875,14 +867,12 @@ TEST_CASE("bounce check passes and reports every variant and layout", "[reflect]
         const Model model = *model_for(row.variant);
         CHECK(row.pass);
         CHECK(row.rays == report.random_rays + report.hard_rays);
-        // The hard cases hold non-finite inputs; oct32's contract excludes them (§14).
-        if (has_nan_policy(model))
-            CHECK(row.summary.expected_non_finite > 0);
-        else
-            CHECK(row.summary.outside_contract > 0);
+        // The hard cases hold non-finite inputs (and, for oct32, zero vectors): NaN rays.
+        CHECK(row.summary.expected_non_finite > 0);
+        CHECK(row.summary.outside_contract == 0);
         CHECK(row.non_finite_ok);
-        CHECK(row.angle_primary == (model == Model::oct32));
-        CHECK(row.unit == (model == Model::oct32 ? "deg" : error_unit(model)));
+        CHECK(row.angle_primary == is_oct(model));
+        CHECK(row.unit == (is_oct(model) ? "deg" : error_unit(model)));
     }
     CHECK(report.pass());
     // The text says each row's unit.
@@ -1098,10 +1088,15 @@ TEST_CASE("f16 kernels on stored halves equal the scalar definition", "[reflect]
     }
 }
 
-TEST_CASE("oct32 kernel on stored words equals the scalar definition", "[reflect][oct32][stored]") {
+TEST_CASE("oct32 kernels on stored words equal the scalar definition", "[reflect][oct32][stored]") {
     auto rt = test::runtime();
-    Reflector r(rt, "oct32");
-    INFO(seed_text());
+    const std::string name = GENERATE("oct32", "oct32-precise");
+    const Model model = *model_for(name);
+    Reflector r(rt, name);
+    const auto oct32_kernel = [&](std::uint32_t d, std::uint32_t n) {
+        return oct_kernel(model, d, n);
+    };
+    INFO(name << ", " << seed_text());
     // Words: uniform bits; half-words from the edges (-32768, which decodes as -32767, -32767, -1,
     // 0, 1, 32767); and (u, v) on and next to the fold |u| + |v| = 32767.
     std::mt19937_64 rng(test::seed() + 32);
@@ -1164,7 +1159,7 @@ TEST_CASE("oct32 kernel on stored words equals the scalar definition", "[reflect
         CHECK(out2 == out);
     }
     SECTION("tails and chunk edges") {
-        Reflector small(rt, "oct32", ReflectOptions{kSmallChunk, 256});
+        Reflector small(rt, name, ReflectOptions{kSmallChunk, 256});
         const std::size_t chunk = small.options().chunk_rays;
         REQUIRE(chunk == kSmallChunk);
         std::vector<std::uint32_t> d, n;
@@ -1206,4 +1201,153 @@ TEST_CASE("oct32 exceeds 0.01 degrees on some rays, within its derived bound",
     CHECK(res.within_bound);
     CHECK(t.headline);
     CHECK(res.angle_deg <= kOct32AngleDeg);
+}
+
+TEST_CASE("oct32-precise stays within 0.01 degrees on oct32's worst ray",
+          "[reflect][oct32][target]") {
+    // The ray of the test above, where oct32 exceeds the target: oct32-precise encodes R to the
+    // nearest corner of its cell, and its derived worst case (kOct32PreciseAngleDeg, §14) is below
+    // 0.01 degrees for every ray.
+    static_assert(kOct32PreciseAngleDeg < kOct32TargetDeg);
+    const V3f d{0x1.72fbc2p-2f, -0x1.683d0ep-2f, -0x1.b9ebbp-1f};
+    const V3f n{-0x1.1c7c16p-1f, 0x1.007376p-1f, 0x1.53c5c2p-1f};
+    Reflector r(test::runtime(), "oct32-precise");
+    std::vector<float> dv{d.x, d.y, d.z}, nv{n.x, n.y, n.z}, out(3);
+    r.reflect(dv, nv, out);
+    const Truth t = truth(Model::oct32_precise, d, n);
+    const RayResult res = compare(t, at(out, 0));
+    INFO(describe(t, at(out, 0)));
+    CHECK(res.bit_exact);
+    CHECK(res.angle_ok);
+    CHECK(res.within_bound);
+    CHECK(t.headline);
+    CHECK(res.angle_deg < kOct32TargetDeg);
+    CHECK(t.angle_bound_deg <= kOct32PreciseAngleDeg);
+}
+
+TEST_CASE("the corner encoder picks the nearest corner of the cell", "[reflect][oct32][codec]") {
+    // ref::oct_encode_corner (oct32-precise's R) against the definition it implements: of the four
+    // corners of the cell of the computed projection (u, v), the nearest on the octahedron in
+    // three dimensions, measured here in long double from the point (u, v) maps to. Within the
+    // selection slack kOctCornerSel (its float barycentric weights, §14), and never farther than
+    // the cells' circumradius plus that slack.
+    INFO(seed_text());
+    const long double S = kOctS;
+    const auto point = [&](long double u, long double v) {  // ref::oct_decode on the continuum
+        const long double z = S - std::fabs(u) - std::fabs(v), t = std::max(-z, 0.0L);
+        return V3l{u + (u >= 0 ? -t : t), v + (v >= 0 ? -t : t), z};
+    };
+    const auto dist = [](V3l a, V3l b) {
+        return std::sqrt((a.x - b.x) * (a.x - b.x) + (a.y - b.y) * (a.y - b.y) +
+                         (a.z - b.z) * (a.z - b.z));
+    };
+    RayBatch vs = random_rays(std::size_t(1) << 18, test::seed() + 77);
+    vs.append(family("octahedron face centres"));
+    vs.append(family("octahedral seams"));
+    std::size_t farther = 0, first = npos;
+    long double worst = 0, worst_excess = 0;
+    for (std::size_t i = 0; i < vs.size(); ++i) {
+        for (const V3f r : {vs.dir(i), vs.normal(i)}) {
+            float u, v;
+            ref::oct_project(r, u, v);
+            const V3l p = point(u, v);
+            const std::uint32_t e = ref::oct_encode_corner(r);
+            const V3f c = ref::oct_decode(e);
+            const long double chosen = dist(p, static_cast<V3l>(c));
+            long double best = 1e9L;
+            const int u0 = int(std::floor(u)), v0 = int(std::floor(v));
+            for (int du = 0; du <= 1; ++du)
+                for (int dv = 0; dv <= 1; ++dv) {
+                    const V3f k = ref::oct_decode(
+                        ref::oct_pack(std::min(u0 + du, 32767), std::min(v0 + dv, 32767)));
+                    best = std::min(best, dist(p, static_cast<V3l>(k)));
+                }
+            worst = std::max(worst, chosen);
+            worst_excess = std::max(worst_excess, chosen - best);
+            if (chosen > best + kOctCornerSel || chosen > kOctPreciseDist + kOctCornerSel) {
+                ++farther;
+                if (first == npos) first = i;
+            }
+        }
+    }
+    WARN("corner encoder on " << 2 * vs.size() << " vectors: farthest corner "
+                              << double(worst) << " (circumradius " << kOctPreciseDist
+                              << "), largest excess over the nearest " << double(worst_excess));
+    INFO((first == npos ? std::string("every choice the nearest corner")
+                        : "first farther choice: vector pair " + std::to_string(first) + ", D = " +
+                              hex(vs.dir(first)) + ", N = " + hex(vs.normal(first))));
+    CHECK(farther == 0);
+    CHECK(worst > 0.8L * kOctPreciseDist);  // the circumradius is approached: a real test
+}
+
+TEST_CASE("the oct32 host encoder has a policy for every input", "[reflect][oct32][codec]") {
+    // docs/ACCURACY.md §14: zero, Inf and NaN vectors encode as the word 0; any other vector as
+    // its direction, whatever its length: a power-of-two scaling changes no word, also where the
+    // 1-norm overflows float (components near 2^127) or the projection's scale would (near
+    // 2^-126).
+    INFO(seed_text());
+    const float inf = std::numeric_limits<float>::infinity(),
+                nan = std::numeric_limits<float>::quiet_NaN();
+    for (const V3f bad : {V3f{0, 0, 0}, V3f{-0.0f, 0, -0.0f}, V3f{nan, 0, 1}, V3f{1, inf, 0},
+                          V3f{-inf, -inf, -inf}, V3f{nan, nan, nan}}) {
+        INFO(hex(bad));
+        CHECK(!ref::oct_has_direction(bad));
+        CHECK(ref::oct_encode_precise(bad) == 0u);
+    }
+    std::mt19937_64 rng(test::seed() + 91);
+    std::uniform_real_distribution<float> mag(0.5f, 1.99f);
+    std::size_t differ = 0, first = npos;
+    std::vector<float> flat;
+    for (std::size_t i = 0; i < 65536; ++i) {
+        const V3f v{(rng() & 1 ? -1 : 1) * mag(rng), (rng() & 1 ? -1 : 1) * mag(rng),
+                    (rng() & 1 ? -1 : 1) * mag(rng)};
+        const std::uint32_t want = ref::oct_encode_precise(v);
+        // 2^124 ... 2^127 (the 1-norm overflows), 2^-125 ... 2^-122 (components stay normal)
+        const int k = rng() % 2 ? 127 - int(rng() % 4) : -125 + int(rng() % 4);
+        const V3f s{std::ldexp(v.x, k), std::ldexp(v.y, k), std::ldexp(v.z, k)};
+        if (ref::oct_encode_precise(s) != want) {
+            ++differ;
+            if (first == npos) first = i;
+        }
+        flat.insert(flat.end(), {s.x, s.y, s.z});
+    }
+    CHECK(differ == 0);
+    // The library's codec (parallel) gives the scalar definition's words, one by one.
+    const auto& oct = find_reflect_variant("oct32");
+    const std::vector<std::byte> enc = encode_vectors(oct, flat);
+    REQUIRE(enc.size() == flat.size() / 3 * 4);
+    std::size_t codec_differ = 0;
+    for (std::size_t i = 0; i < flat.size() / 3; ++i) {
+        std::uint32_t w;
+        std::memcpy(&w, enc.data() + 4 * i, 4);
+        codec_differ +=
+            w != ref::oct_encode_precise({flat[3 * i], flat[3 * i + 1], flat[3 * i + 2]});
+    }
+    CHECK(codec_differ == 0);
+    // Through the float API: rays without a direction in D or N come out NaN and are counted;
+    // the others are the model's, bit for bit.
+    for (const std::string name : {"oct32", "oct32-precise"}) {
+        INFO(name);
+        Reflector r(test::runtime(), name);
+        const Model model = *model_for(name);
+        RayBatch b = random_rays(1000, test::seed() + 92);
+        for (std::size_t i = 0; i < b.size(); i += 7) {
+            const std::size_t which = i / 7 % 4;
+            float* p = which % 2 ? &b.n[3 * i] : &b.d[3 * i];
+            if (which < 2) p[0] = p[1] = p[2] = 0.0f;
+            if (which == 2) p[1] = nan;
+            if (which == 3) p[2] = -inf;
+        }
+        std::vector<float> out(b.d.size());
+        const ReflectStats st = r.reflect(b.d, b.n, out);
+        std::size_t nan_rays = 0, wrong = 0;
+        for (std::size_t i = 0; i < b.size(); ++i) {
+            const V3f o = at(out, i);
+            nan_rays += std::isnan(o.x) && std::isnan(o.y) && std::isnan(o.z);
+            wrong += !same_bits(o, kernel_model(model, b.dir(i), b.normal(i)));
+        }
+        CHECK(nan_rays == (b.size() + 6) / 7);
+        CHECK(st.non_finite == nan_rays);
+        CHECK(wrong == 0);
+    }
 }

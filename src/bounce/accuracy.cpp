@@ -97,6 +97,7 @@ std::optional<Model> model_for(std::string_view variant) {
     if (variant == "f64") return Model::f64;
     if (variant == "f16") return Model::f16;
     if (variant == "oct32") return Model::oct32;
+    if (variant == "oct32-precise") return Model::oct32_precise;
     return std::nullopt;
 }
 
@@ -115,13 +116,6 @@ V3f half_round_trip(V3f v) {
 
 namespace {
 
-// §14: ref::oct_project's scale 32767 / (|x| + |y| + |z|), summed in float as it sums, is finite
-// and nonzero.
-bool oct_encodable(V3f v) {
-    if (!ref::finite(v)) return false;
-    const float l1 = std::fabs(v.x) + std::fabs(v.y) + std::fabs(v.z);
-    return l1 > 0 && std::isfinite(l1) && std::isfinite(ref::kOctScale / l1);
-}
 
 // f16 (§13): the float API's round trip; with `policy`, the kernel's NaN for a non-finite half
 // input.
@@ -131,9 +125,11 @@ V3f f16_round_trip(V3f d, V3f n, bool policy) {
     return half_round_trip(ref::reflect<float>(hd, hn));
 }
 
-// oct32 (§14): the kernel's word for the stored D and N.
-std::uint32_t oct32_kernel_word(std::uint32_t ed, std::uint32_t en) {
-    return ref::oct_encode(ref::reflect_unnormalized(ref::oct_decode(ed), ref::oct_decode(en)));
+// oct32 (§14): the kernel's word for the stored D and N; oct32-precise encodes R to the nearest
+// corner of its cell.
+std::uint32_t oct32_kernel_word(Model model, std::uint32_t ed, std::uint32_t en) {
+    const V3f r = ref::reflect_unnormalized(ref::oct_decode(ed), ref::oct_decode(en));
+    return model == Model::oct32_precise ? ref::oct_encode_corner(r) : ref::oct_encode(r);
 }
 
 }  // namespace
@@ -146,19 +142,17 @@ V3f oct_unit(std::uint32_t e) {
 
 V3f oct_round_trip(V3f v) { return oct_unit(ref::oct_encode_precise(v)); }
 
-bool in_contract(Model model, V3f d, V3f n) {
-    return model != Model::oct32 || (oct_encodable(d) && oct_encodable(n));
-}
+bool in_contract(Model, V3f, V3f) { return true; }
 
 V3l exact_reflect(Model model, V3f d, V3f n) {
     V3l D = wide(d);
     V3l N = wide(n);
-    if (model == Model::f32_normalize || model == Model::oct32) {
+    if (model == Model::f32_normalize || is_oct(model)) {
         const L len = norml(N);
         if (len == 0) return {NAN, NAN, NAN};
         N = {N.x / len, N.y / len, N.z / len};
     }
-    if (model == Model::oct32) {  // directions only: the mirror of D/|D|
+    if (is_oct(model)) {  // directions only: the mirror of D/|D|
         const L len = norml(D);
         if (len == 0) return {NAN, NAN, NAN};
         D = {D.x / len, D.y / len, D.z / len};
@@ -178,16 +172,19 @@ V3f scalar_reference(Model model, V3f d, V3f n) {
         case Model::f16:
             return f16_round_trip(d, n, false);
         case Model::oct32:
-            if (!in_contract(model, d, n)) return {kNaN, kNaN, kNaN};
-            return oct_unit(
-                oct32_kernel_word(ref::oct_encode_precise(d), ref::oct_encode_precise(n)));
+        case Model::oct32_precise:
+            return oct_unit(oct32_kernel_word(model, ref::oct_encode_precise(d),
+                                              ref::oct_encode_precise(n)));
     }
     return {};
 }
 
 V3f kernel_model(Model model, V3f d, V3f n) {
     if (model == Model::f16) return f16_round_trip(d, n, true);         // §13
-    if (model == Model::oct32) return scalar_reference(model, d, n);    // §14: no policy, no guard
+    if (is_oct(model)) {  // §14: the host's policy, no guard
+        if (!ref::oct_has_direction(d) || !ref::oct_has_direction(n)) return {kNaN, kNaN, kNaN};
+        return scalar_reference(model, d, n);
+    }
     if (!ref::finite(d) || !ref::finite(n)) return {kNaN, kNaN, kNaN};  // §10
     if (model == Model::f64) return scalar_reference(model, d, n);      // double needs no guard
     const V3f nn = model == Model::f32_normalize ? ref::normalize<float>(n) : n;
@@ -204,7 +201,15 @@ std::array<std::uint16_t, 3> f16_kernel_halves(const std::array<std::uint16_t, 3
     return {ref::float_to_half(r.x), ref::float_to_half(r.y), ref::float_to_half(r.z)};
 }
 
-std::uint32_t oct32_kernel(std::uint32_t d, std::uint32_t n) { return oct32_kernel_word(d, n); }
+std::uint32_t oct32_kernel(std::uint32_t d, std::uint32_t n) {
+    return oct32_kernel_word(Model::oct32, d, n);
+}
+std::uint32_t oct32_precise_kernel(std::uint32_t d, std::uint32_t n) {
+    return oct32_kernel_word(Model::oct32_precise, d, n);
+}
+std::uint32_t oct_kernel(Model model, std::uint32_t d, std::uint32_t n) {
+    return oct32_kernel_word(model, d, n);
+}
 
 bool same_bits(float a, float b) {
     return std::bit_cast<std::uint32_t>(a) == std::bit_cast<std::uint32_t>(b) ||
@@ -300,9 +305,10 @@ RayBound bound_f16(V3f d, V3f n, L ulp_d) {
 }
 
 // §14 oct32: angle(r, R) <= theta_D + 2 theta_N + theta_arith + theta_R + theta_norm, each
-// encoding's angle at most asin(dist |P|_1 / S) for a vector of 1-norm |P|_1 over unit length.
-RayBound bound_oct32(V3f d, V3f n) {
-    if (!in_contract(Model::oct32, d, n)) return unbounded();
+// encoding's angle at most asin(dist |P|_1 / S) for a vector of 1-norm |P|_1 over unit length;
+// oct32-precise's R at most asin((A |P|_1 + B max(|P_x|, |P_y|)) / S) (kOctCornerA, kOctCornerB).
+RayBound bound_oct32(Model model, V3f d, V3f n) {
+    if (!ref::oct_has_direction(d) || !ref::oct_has_direction(n)) return unbounded();
     RayBound out;
     const V3l D = wide(d), N = wide(n);
     const L th_d = std::asin(std::min(L(1), kOctPreciseDist * l1(D) / norml(D) * kPad / kOctS)) +
@@ -310,10 +316,15 @@ RayBound bound_oct32(V3f d, V3f n) {
     const L th_n = std::asin(std::min(L(1), kOctPreciseDist * l1(N) / norml(N) * kPad / kOctS)) +
                    L(kOctSelectRad);
     const L th_in = (th_d + 2 * th_n + L(kOctArithRad)) * kPad;  // angle(kernel's R', R)
-    const V3l R = exact_reflect(Model::oct32, d, n);
-    // The 1-norm of R' / |R'|: within sqrt(3) |R'/|R'| - R| <= sqrt(3) th_in of R's.
+    const V3l R = exact_reflect(model, d, n);
+    // The 1-norm of R' / |R'|: within sqrt(3) |R'/|R'| - R| <= sqrt(3) th_in of R's; its x and y
+    // within th_in of R's.
     const L l1r = std::min(L(kSqrt3), (l1(R) + L(kSqrt3) * th_in) * kPad);
-    const L th_r = std::asin(std::min(L(1), kOctNearestDist * l1r * kPad / kOctS));
+    const L mxr = std::min(L(1), (std::max(std::fabs(R.x), std::fabs(R.y)) + th_in) * kPad);
+    const L dist_r = model == Model::oct32_precise
+                         ? L(kOctCornerA) * l1r + L(kOctCornerB) * mxr
+                         : L(kOctNearestDist) * l1r;
+    const L th_r = std::asin(std::min(L(1), dist_r * kPad / kOctS));
     const L th = (th_in + th_r + L(kOctNormalizeRad)) * kPad;
     const L v = th + L(kOct32LengthAbs);  // |r - R| <= |r - v^| + |v^ - R|, v^ = v/|v|
     out.component = finish({v, v, v}, L(kUlpOne));
@@ -324,7 +335,7 @@ RayBound bound_oct32(V3f d, V3f n) {
 
 RayBound bound_of(Model model, V3f d, V3f n, L ulp_d) {
     if (model == Model::f16) return bound_f16(d, n, ulp_d);
-    if (model == Model::oct32) return bound_oct32(d, n);
+    if (is_oct(model)) return bound_oct32(model, d, n);
     RayBound out;
     if (!ref::finite(d) || !ref::finite(n) || (model == Model::f32_normalize && is_zero(n)))
         return unbounded();
@@ -371,6 +382,7 @@ RayBound bound_of(Model model, V3f d, V3f n, L ulp_d) {
         }
         case Model::f16:
         case Model::oct32:
+        case Model::oct32_precise:
             break;  // above
     }
     out.component = finish(b, ulp_d);
@@ -388,6 +400,7 @@ long double unit_size(Model model, V3f d) {
     const L dlen = length_of(d);
     switch (model) {
         case Model::oct32:
+        case Model::oct32_precise:
             return kUlpOne;
         case Model::f16:
             return std::isfinite(dlen) ? ulp_f16(dlen) : 0x1p-24L;
@@ -406,7 +419,7 @@ Truth truth(Model model, V3f d, V3f n) {
     t.in_contract = in_contract(model, d, n);
     const L dlen = length_of(d);
     t.ulp_d = unit_size(model, d);
-    if (model == Model::oct32) {  // §14: the direction D/|D| is what is reflected
+    if (is_oct(model)) {  // §14: the direction D/|D| is what is reflected
         t.d_ref = dlen > 0 && std::isfinite(dlen) ? V3l{d.x / dlen, d.y / dlen, d.z / dlen}
                                                   : V3l{NAN, NAN, NAN};
         t.len_d = 1;
@@ -425,7 +438,9 @@ Truth truth(Model model, V3f d, V3f n) {
         case Model::f16:  // §13: a component beyond half's range is Inf in storage
             nan_input = !ref::finite(half_round_trip(d)) || !ref::finite(half_round_trip(n));
             break;
-        case Model::oct32:  // every input in the contract encodes to a finite direction
+        case Model::oct32:  // §14: the host's policy, no direction in D or N
+        case Model::oct32_precise:
+            nan_input = !ref::oct_has_direction(d) || !ref::oct_has_direction(n);
             break;
         default:
             nan_input =
@@ -441,7 +456,7 @@ Truth truth(Model model, V3f d, V3f n) {
     // its bound; an intermediate (2 D.N) may overflow for a non-unit N so large that the guard
     // cannot help.
     bool must = false, may = false;
-    if (model != Model::oct32) {
+    if (!is_oct(model)) {
         const L limit = model == Model::f16 ? L(kHalfOverflow) : kOverflow;
         for (int i = 0; i < 3; ++i) {
             const L r = std::fabs(get(t.exact, i)), b = t.bound.component[i];
@@ -469,6 +484,7 @@ Truth truth(Model model, V3f d, V3f n) {
             break;
         case Model::f32_normalize:
         case Model::oct32:
+        case Model::oct32_precise:
             t.headline = true;
             break;
     }
@@ -572,7 +588,7 @@ Properties properties(const Truth& t, V3f r, V3f r2) {
         t.bound.along_normal + std::fabs(t.exact_along + t.d_along));
     // Length: ||r| - |D||, at most |r - R_exact| plus ||R_exact| - |D|| (4 delta cos^2 |D| for
     // f32/f64/f16). oct32: ||r| - 1|, the host's normalization of the decoded R (§14).
-    if (t.model == Model::oct32)
+    if (is_oct(t.model))
         put(Properties::length, std::fabs(norml(R) - 1), L(kOct32LengthAbs) * (1 + L(kSlack)));
     else
         put(Properties::length, std::fabs(norml(R) - t.len_d),
@@ -589,7 +605,7 @@ Properties properties(const Truth& t, V3f r, V3f r2) {
         h = std::max(L(1), std::fabs(1 - 2 * nlen * nlen));
         dev = std::fabs(4 * dotl(D, N) * (nlen * nlen - 1)) * nlen;
     }
-    if (t.model == Model::oct32) dev = L(kOct32LengthAbs);
+    if (is_oct(t.model)) dev = L(kOct32LengthAbs);
     put(Properties::twice, norml({R2.x - D.x, R2.y - D.y, R2.z - D.z}),
         second + h * t.bound.vector + dev);
     return p;
@@ -617,14 +633,14 @@ std::string describe(const Truth& t, V3f r) {
         };
         s += "stored  D = " + halves(t.d) + ", N = " + halves(t.n) + ", kernel R = " + halves(r) +
              ", model R = " + halves(t.model_r) + "\n";
-    } else if (t.model == Model::oct32 && t.in_contract) {
+    } else if (is_oct(t.model) && ref::oct_has_direction(t.d) && ref::oct_has_direction(t.n)) {
         const std::uint32_t ed = ref::oct_encode_precise(t.d), en = ref::oct_encode_precise(t.n);
         const V3f pd = ref::oct_decode(ed), pn = ref::oct_decode(en);
         std::snprintf(buf, sizeof buf,
                       "stored  D = 0x%08x (%g, %g, %g), N = 0x%08x (%g, %g, %g), model R = "
                       "0x%08x\n",
                       ed, double(pd.x), double(pd.y), double(pd.z), en, double(pn.x), double(pn.y),
-                      double(pn.z), oct32_kernel_word(ed, en));
+                      double(pn.z), oct32_kernel_word(t.model, ed, en));
         s += buf;
     } else if (!t.in_contract) {
         s += "outside the variant's contract (accuracy::in_contract): not compared\n";
@@ -831,6 +847,7 @@ std::vector<double> grazing_levels(Model model) {
         case Model::f16:
             return {1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 1e-5};
         case Model::oct32:
+        case Model::oct32_precise:
             return {1e-2, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6};
         default:
             return grazing_levels();

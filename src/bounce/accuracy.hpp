@@ -27,7 +27,12 @@ using V3d = ref::Vec3<double>;
 using V3l = ref::Vec3<long double>;
 
 // Which error analysis of docs/ACCURACY.md a reflect variant follows.
-enum class Model { f32, f32_normalize, f64, f16, oct32 };
+enum class Model { f32, f32_normalize, f64, f16, oct32, oct32_precise };
+// The octahedral models (§14): oct32 rounds R's coordinates in the kernel, oct32-precise takes the
+// nearest corner of R's cell; D and N are encoded alike on the host.
+constexpr bool is_oct(Model model) {
+    return model == Model::oct32 || model == Model::oct32_precise;
+}
 // The model of the variant named `variant` (a row of reflect_variants()); nullopt for a variant
 // whose bounds have not been derived (`bounce check` reports it as skipped).
 std::optional<Model> model_for(std::string_view variant);
@@ -166,8 +171,33 @@ inline constexpr double kOct32LengthAbs = detail::kSigma + kU * (1 + detail::kSi
 inline constexpr double kOct32AngleRad =
     3 * kOctPreciseRad + kOctArithRad + kOctNearestRad + kOctNormalizeRad;
 inline constexpr double kOct32AngleDeg = kOct32AngleRad * kRadToDeg * (1 + 4 * kSlack);
-// The target for oct32, degrees; the derived worst case (kOct32AngleDeg) is above it.
+// The target for oct32, degrees; the derived worst case (kOct32AngleDeg) is above it,
+// oct32-precise's (kOct32PreciseAngleDeg) below.
 inline constexpr double kOct32TargetDeg = 0.01;
+// §14 oct32-precise: R encoded to the nearest corner of its cell. The corner chosen from the
+// computed point's barycentric weights (each within 2^-22) is within the circumradius plus
+// kOctCornerSel of it; the computed point lies within sqrt(6) eps of the exact one, eps <= 4u(1 +
+// 4u) S max(|x|, |y|)/|x|_1 + 2^-10 for the unit direction (x, y, z). With |P| = S/|x|_1 the angle
+// is at most asin((A |x|_1 + B max(|x|, |y|)) / S) <= asin(|(A + B, A, A)| / S) (Cauchy-Schwarz),
+// A = sqrt(2/3) + kOctCornerSel + sqrt(6) 2^-10, B = sqrt(6) 4u(1 + 4u) S.
+inline constexpr double kOctCornerSel = 1e-6;
+inline constexpr double kOctCornerA = kOctPreciseDist + kOctCornerSel + kSqrt6 * 0x1p-10;
+inline constexpr double kOctCornerB = kSqrt6 * 4 * kU * (1 + 4 * kU) * kOctS;
+// sqrt((A + B)^2 + 2 A^2), evaluated with a constexpr Newton square root from above.
+constexpr double sqrt_up(double x) {
+    double r = x > 1 ? x : 1;
+    for (int i = 0; i < 64; ++i) r = 0.5 * (r + x / r);
+    return r * (1 + 0x1p-50);
+}
+inline constexpr double kOctCornerRad = asin_up(
+    sqrt_up((kOctCornerA + kOctCornerB) * (kOctCornerA + kOctCornerB) +
+            2 * kOctCornerA * kOctCornerA) /
+    kOctS);
+inline constexpr double kOct32PreciseAngleRad =
+    3 * kOctPreciseRad + kOctArithRad + kOctCornerRad + kOctNormalizeRad;
+inline constexpr double kOct32PreciseAngleDeg =
+    kOct32PreciseAngleRad * kRadToDeg * (1 + 4 * kSlack);
+static_assert(kOct32PreciseAngleDeg < kOct32TargetDeg, "oct32-precise meets the 0.01 deg target");
 // §14 in ulp(1) = 2^-23, the unit of oct32's component errors: |r - R| <= chord + ||r| - 1|.
 inline constexpr double kUlpOne = 0x1p-23;
 inline constexpr double kOct32VectorUlp =
@@ -176,6 +206,10 @@ inline constexpr double kOct32ComponentUlp = kOct32VectorUlp;
 inline constexpr double kOct32LengthUlp = detail::slack(kOct32LengthAbs / kUlpOne);
 // §14 grazing: |D.N| / |D||N| above this many ulp(1) puts r on the far side.
 inline constexpr double kOct32GrazingUlp = kOct32VectorUlp;
+inline constexpr double kOct32PreciseVectorUlp =
+    detail::slack((kOct32PreciseAngleRad + kOct32LengthAbs) / kUlpOne);
+inline constexpr double kOct32PreciseComponentUlp = kOct32PreciseVectorUlp;
+inline constexpr double kOct32PreciseGrazingUlp = kOct32PreciseVectorUlp;
 
 // The headline constants by model.
 constexpr double component_bound_ulp(Model model) {
@@ -190,6 +224,8 @@ constexpr double component_bound_ulp(Model model) {
             return kF16ComponentUlp;
         case Model::oct32:
             return kOct32ComponentUlp;
+        case Model::oct32_precise:
+            return kOct32PreciseComponentUlp;
     }
     return 0;
 }
@@ -205,6 +241,8 @@ constexpr double vector_bound_ulp(Model model) {
             return kF16VectorUlp;
         case Model::oct32:
             return kOct32VectorUlp;
+        case Model::oct32_precise:
+            return kOct32PreciseVectorUlp;
     }
     return 0;
 }
@@ -220,6 +258,8 @@ constexpr double angle_bound_deg(Model model) {
             return kF16AngleDeg;
         case Model::oct32:
             return kOct32AngleDeg;
+        case Model::oct32_precise:
+            return kOct32PreciseAngleDeg;
     }
     return 0;
 }
@@ -235,29 +275,31 @@ constexpr double grazing_threshold_ulp(Model model) {
             return kF16GrazingUlp;
         case Model::oct32:
             return kOct32GrazingUlp;
+        case Model::oct32_precise:
+            return kOct32PreciseGrazingUlp;
     }
     return 0;
 }
 // The unit of a model's component errors and bounds (Truth::ulp_d), for tables.
 constexpr const char* error_unit(Model model) {
-    return model == Model::f16 ? "ulp_h(|D|)" : model == Model::oct32 ? "ulp(1)" : "ulp(|D|)";
+    return model == Model::f16 ? "ulp_h(|D|)" : is_oct(model) ? "ulp(1)" : "ulp(|D|)";
 }
 // The relative size of that unit: ulp(x) >= this times |x| in the unit's normal range (u, u_h; for
 // oct32 the unit is absolute and |R| = 1).
 constexpr double unit_roundoff(Model model) {
-    return model == Model::f16 ? kUh : model == Model::oct32 ? kUlpOne : kU;
+    return model == Model::f16 ? kUh : is_oct(model) ? kUlpOne : kU;
 }
 // oct32 stores directions: its measure is the angle, and its components are measured only in
 // ulp(1).
-constexpr bool angle_is_primary(Model model) { return model == Model::oct32; }
+constexpr bool angle_is_primary(Model model) { return is_oct(model); }
 // The kernel reproduces the formula D - 2(D.N)N with N as given (f32, f64, f16) rather than the
 // mirror about N/|N| (f32-normalize, oct32).
 constexpr bool is_formula(Model model) {
     return model == Model::f32 || model == Model::f64 || model == Model::f16;
 }
-// A ray with an Inf or NaN input gives NaN in all three components (§10, §13); oct32 has no such
-// input: its contract (§14) excludes it.
-constexpr bool has_nan_policy(Model model) { return model != Model::oct32; }
+// A ray with an Inf or NaN input gives NaN in all three components (§10, §13); so does an oct32
+// ray whose D or N is zero (the host's policy, §14).
+constexpr bool has_nan_policy(Model) { return true; }
 
 // §6 the seed's properties, headline bounds in the model's unit for normals with ||N| - 1| <= delta
 // (delta <= kUnitNormalDelta; any nonzero N for f32-normalize and oct32): the vector bound V plus,
@@ -274,7 +316,7 @@ constexpr double normal_flip_bound_ulp(Model model, double delta) {
 // ||r| - |D|| <= V + 4 c^2 ||N|^2 - 1| / (|R| + |D|) <= V + 4 (1 + delta)^2 (2 delta + delta^2) /
 // ((2 - 5 delta) u). oct32: ||r| - 1|, the host's normalization alone (kOct32LengthUlp).
 constexpr double length_bound_ulp(Model model, double delta) {
-    if (model == Model::oct32) return kOct32LengthUlp;
+    if (is_oct(model)) return kOct32LengthUlp;
     return vector_bound_ulp(model) +
            formula_term(model, 4 * (1 + delta) * (1 + delta) * (2 * delta + delta * delta) /
                                    ((2 - 5 * delta) * unit_roundoff(model)));
@@ -284,7 +326,7 @@ constexpr double length_bound_ulp(Model model, double delta) {
 // reflection is measured against the mirror of r/|r|).
 constexpr double twice_bound_ulp(Model model, double delta) {
     const double v = vector_bound_ulp(model);
-    if (model == Model::oct32) return 2 * v + kOct32LengthUlp;
+    if (is_oct(model)) return 2 * v + kOct32LengthUlp;
     const double h = is_formula(model) ? 1 + 4 * delta + 2 * delta * delta : 1;
     return v * (1 + 4 * delta + v * unit_roundoff(model)) + h * v +
            formula_term(model, 4 * (1 + delta) * (1 + delta) * (2 * delta + delta * delta) /
@@ -308,15 +350,15 @@ V3l exact_reflect(Model model, V3f d, V3f n);
 // f16 (§13) rounds D and N to half, reflects in float, rounds R to half and widens it (NaN in all
 // components for a non-finite half input); oct32 (§14) encodes D and N with
 // ref::oct_encode_precise, computes ref::reflect_unnormalized of the decoded points, encodes that
-// with ref::oct_encode, decodes and normalizes as decode_vectors() does. Outside oct32's contract
-// (in_contract() false) it is NaN: the encoder has no defined result there.
+// with ref::oct_encode (oct32-precise: ref::oct_encode_corner), decodes and normalizes as
+// decode_vectors() does; a ray whose D or N has no direction (zero, Inf or NaN: the host's policy,
+// ref::oct_has_direction) is NaN in all three components.
 V3f kernel_model(Model model, V3f d, V3f n);
 // The scalar reference alone, as reference.hpp writes it (no guard, no policy).
 V3f scalar_reference(Model model, V3f d, V3f n);
-// §14: whether (d, n) lies in the variant's contract. Always true except for oct32, whose host
-// encoder needs each of D and N finite with 0 < |x| + |y| + |z| (in float) and 32767 / that
-// finite: a zero, non-finite, tiny (|x|+|y|+|z| below 32767/FLT_MAX = 9.6e-35) or huge (above
-// FLT_MAX) vector has no defined encoding.
+// §14: whether (d, n) lies in the variant's contract. Every ray does since the oct32 host encoder
+// has a policy for every input (zero and non-finite vectors give NaN rays, any other length is
+// prescaled); kept for callers that skip rays outside a contract.
 bool in_contract(Model model, V3f d, V3f n);
 // The size of the model's error unit for input D (Truth::ulp_d): ulp(|D|), ulp_h(|D|) for f16,
 // ulp(1) = 2^-23 for oct32.
@@ -337,6 +379,9 @@ V3f oct_round_trip(V3f v);
 std::array<std::uint16_t, 3> f16_kernel_halves(const std::array<std::uint16_t, 3>& d,
                                                const std::array<std::uint16_t, 3>& n);
 std::uint32_t oct32_kernel(std::uint32_t d, std::uint32_t n);
+std::uint32_t oct32_precise_kernel(std::uint32_t d, std::uint32_t n);
+// The stored-word kernel of an octahedral model (is_oct()).
+std::uint32_t oct_kernel(Model model, std::uint32_t d, std::uint32_t n);
 // True when the two floats have the same bits, or are both NaN (OpenCL does not fix NaN payloads).
 bool same_bits(float a, float b);
 bool same_bits(V3f a, V3f b);

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 #include <sstream>
 #include <string>
 
@@ -17,7 +18,7 @@ namespace bounce {
 
 namespace {
 
-constexpr std::array<ReflectVariant, 5> kVariants{{
+constexpr std::array<ReflectVariant, 6> kVariants{{
     {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order"},
     {"f32-normalize", "reflect_f32_normalize", false, true,
      "float32, normalizes N first (for normals that are not unit length)"},
@@ -27,6 +28,9 @@ constexpr std::array<ReflectVariant, 5> kVariants{{
      Storage::f16, true, 16},
     {"oct32", "reflect_oct32", false, true,
      "32-bit octahedral unit vectors in and out (unit D): 12 bytes a ray", Storage::oct32, false, 16},
+    {"oct32-precise", "reflect_oct32_precise", false, true,
+     "as oct32, R encoded to the nearest corner of its cell: within 0.01 deg", Storage::oct32,
+     false, 16},
 }};
 
 // Rays of one chunk whose stored result is not finite.
@@ -34,6 +38,7 @@ std::size_t count_non_finite(Storage storage, Layout layout, const std::vector<s
                              std::size_t first, std::size_t count) {
     std::size_t bad = 0;
     if (storage == Storage::oct32) return 0;  // every octahedral word is a finite direction
+    // (the float API marks rays without a direction NaN after decoding: reflect_floats)
     const std::size_t per_ray = layout == Layout::aos ? 3 : 1;
     if (storage == Storage::f32) {
         auto at = [&](std::size_t plane) { return reinterpret_cast<const float*>(out[plane]) + per_ray * first; };
@@ -96,30 +101,47 @@ const ReflectVariant& find_reflect_variant(std::string_view name) {
     bad_input("unknown reflect variant '" + std::string(name) + "'; expected one of: " + names);
 }
 
-std::vector<std::byte> encode_vectors(const ReflectVariant& variant, std::span<const float> values) {
+namespace {
+
+// The host codecs, value by value (f16) or triple by triple (oct32), over both cores: they are the
+// float API's cost for the compact variants (docs/BENCHMARKS.md). Static schedules: every item
+// costs the same.
+void encode_into(const ReflectVariant& variant, std::span<const float> values, std::byte* out) {
+    const auto n =
+        std::ptrdiff_t(variant.storage == Storage::oct32 ? values.size() / 3 : values.size());
+    const float* in = values.data();
     switch (variant.storage) {
-        case Storage::f32: {
-            std::vector<std::byte> out(values.size_bytes());
-            std::memcpy(out.data(), values.data(), values.size_bytes());
-            return out;
-        }
+        case Storage::f32:
+            std::memcpy(out, in, values.size_bytes());
+            return;
         case Storage::f16: {
-            std::vector<std::byte> out(values.size() * 2);
-            auto* h = reinterpret_cast<std::uint16_t*>(out.data());
-            for (std::size_t i = 0; i < values.size(); ++i) h[i] = ref::float_to_half(values[i]);
-            return out;
+            auto* h = reinterpret_cast<std::uint16_t*>(out);
+#pragma omp parallel for schedule(static) if (n > 65536)
+            for (std::ptrdiff_t i = 0; i < n; ++i) h[i] = ref::float_to_half(in[i]);
+            return;
         }
         case Storage::oct32: {
-            if (values.size() % 3) bad_input("oct32 encoding takes xyz triples");
-            const std::size_t n = values.size() / 3;
-            std::vector<std::byte> out(n * 4);
-            auto* e = reinterpret_cast<std::uint32_t*>(out.data());
-            for (std::size_t i = 0; i < n; ++i)
-                e[i] = ref::oct_encode_precise({values[3 * i], values[3 * i + 1], values[3 * i + 2]});
-            return out;
+            auto* e = reinterpret_cast<std::uint32_t*>(out);
+#pragma omp parallel for schedule(static) if (n > 16384)
+            for (std::ptrdiff_t i = 0; i < n; ++i)
+                e[i] = ref::oct_encode_precise({in[3 * i], in[3 * i + 1], in[3 * i + 2]});
+            return;
         }
     }
-    return {};
+}
+
+}  // namespace
+
+std::vector<std::byte> encode_vectors(const ReflectVariant& variant,
+                                      std::span<const float> values) {
+    if (variant.storage == Storage::oct32 && values.size() % 3)
+        bad_input("oct32 encoding takes xyz triples");
+    const std::size_t bytes = variant.storage == Storage::oct32 ? values.size() / 3 * 4
+                              : variant.storage == Storage::f16  ? values.size() * 2
+                                                                 : values.size_bytes();
+    std::vector<std::byte> out(bytes);
+    encode_into(variant, values, out.data());
+    return out;
 }
 
 void decode_vectors(const ReflectVariant& variant, std::span<const std::byte> stored, std::span<float> values) {
@@ -129,16 +151,22 @@ void decode_vectors(const ReflectVariant& variant, std::span<const std::byte> st
             return;
         case Storage::f16: {
             const auto* h = reinterpret_cast<const std::uint16_t*>(stored.data());
-            for (std::size_t i = 0; i < values.size(); ++i) values[i] = ref::half_to_float(h[i]);
+            const auto n = std::ptrdiff_t(values.size());
+            float* v = values.data();
+#pragma omp parallel for schedule(static) if (n > 65536)
+            for (std::ptrdiff_t i = 0; i < n; ++i) v[i] = ref::half_to_float(h[i]);
             return;
         }
         case Storage::oct32: {
             const auto* e = reinterpret_cast<const std::uint32_t*>(stored.data());
-            for (std::size_t i = 0; i < values.size() / 3; ++i) {
+            const auto n = std::ptrdiff_t(values.size() / 3);
+            float* out = values.data();
+#pragma omp parallel for schedule(static) if (n > 16384)
+            for (std::ptrdiff_t i = 0; i < n; ++i) {
                 // Decoded and normalized: R keeps D's length only for unit D, the oct32 contract.
                 const auto v = ref::oct_decode(e[i]);
                 const float inv = 1.0f / std::sqrt(ref::dot(v, v));
-                values[3 * i] = v.x * inv, values[3 * i + 1] = v.y * inv, values[3 * i + 2] = v.z * inv;
+                out[3 * i] = v.x * inv, out[3 * i + 1] = v.y * inv, out[3 * i + 2] = v.z * inv;
             }
             return;
         }
@@ -281,8 +309,8 @@ ReflectStats Reflector::reflect_floats(Layout layout, const std::vector<const fl
         const std::size_t count = std::min(block, rays - first);
         Stream s;
         for (std::size_t p = 0; p < in.size(); ++p) {
-            auto enc = encode_vectors(*variant_, {in[p] + first * floats_per_ray, count * floats_per_ray});
-            std::memcpy(sin[p].data(), enc.data(), enc.size());
+            encode_into(*variant_, {in[p] + first * floats_per_ray, count * floats_per_ray},
+                        sin[p].data());
             s.in.push_back(sin[p].data());
         }
         for (auto& o : sout) s.out.push_back(o.data());
@@ -294,14 +322,30 @@ ReflectStats Reflector::reflect_floats(Layout layout, const std::vector<const fl
         total.kernel_seconds += part.kernel_seconds;
         total.zero_copy = part.zero_copy;
     }
+    // oct32's policy (docs/ACCURACY.md §14): a ray whose D or N has no direction (zero, Inf or
+    // NaN; encoded as the word 0) comes out NaN, as a non-finite input does on the float path.
+    const auto n = std::ptrdiff_t(rays);
+    if (variant_->storage == Storage::oct32) {
+        const float *d = in[0], *nn = in[1];
+        float* r = out[0];
+        const float nan = std::numeric_limits<float>::quiet_NaN();
+#pragma omp parallel for schedule(static) if (n > 16384)
+        for (std::ptrdiff_t i = 0; i < n; ++i)
+            if (!ref::oct_has_direction({d[3 * i], d[3 * i + 1], d[3 * i + 2]}) ||
+                !ref::oct_has_direction({nn[3 * i], nn[3 * i + 1], nn[3 * i + 2]}))
+                r[3 * i] = r[3 * i + 1] = r[3 * i + 2] = nan;
+    }
     // Count on the decoded floats: the same rule as for float storage.
-    total.non_finite = 0;
-    for (std::size_t i = 0; i < rays; ++i) {
+    std::size_t bad = 0;
+#pragma omp parallel for schedule(static) reduction(+ : bad) if (n > 65536)
+    for (std::ptrdiff_t i = 0; i < n; ++i) {
         bool finite = true;
         for (std::size_t p = 0; p < out.size(); ++p)
-            for (std::size_t c = 0; c < floats_per_ray; ++c) finite &= std::isfinite(out[p][i * floats_per_ray + c]);
-        total.non_finite += !finite;
+            for (std::size_t c = 0; c < floats_per_ray; ++c)
+                finite &= std::isfinite(out[p][std::size_t(i) * floats_per_ray + c]);
+        bad += !finite;
     }
+    total.non_finite = bad;
     total.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return total;
 }

@@ -40,8 +40,10 @@ const ReflectVariant& find_reflect_variant(std::string_view name);
 bool supports(const ReflectVariant& variant, Layout layout);
 
 // Host codecs between float values and a variant's storage, with the scalar definitions of
-// src/bounce/reference.hpp. f32 and f16 convert value by value (so packed xyz and a single plane
-// alike); oct32 takes xyz triples and encodes each with the precise encoder.
+// src/bounce/reference.hpp, over all cores (OpenMP). f32 and f16 convert value by value (so packed
+// xyz and a single plane alike); oct32 takes xyz triples and encodes each with the precise encoder:
+// any finite nonzero vector by its direction, a zero or non-finite one as the word 0 (the float
+// API's reflect gives such rays NaN and counts them non-finite; docs/ACCURACY.md §14).
 std::vector<std::byte> encode_vectors(const ReflectVariant& variant, std::span<const float> values);
 void decode_vectors(const ReflectVariant& variant, std::span<const std::byte> stored,
                     std::span<float> values);
@@ -90,6 +92,8 @@ class Reflector {
     ReflectStats reflect(const ConstPlanes& dirs, const ConstPlanes& normals, const Planes& out);
     // Compact variants take float input too: blocks are encoded on the host (oct32 with the precise
     // encoder), reflected by the kernel and decoded, so the error is that of the whole round trip.
+    // oct32: a ray whose D or N is zero or has an Inf or NaN comes out NaN (counted non-finite);
+    // other lengths are ignored (directions only).
 
     // Compact storage as the kernels read it, for callers that keep their rays that way: the f16
     // variant takes packed half3 (3 IEEE halves a ray), the oct32 variant one octahedral word a ray.
