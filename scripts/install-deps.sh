@@ -9,6 +9,8 @@ packages=(
   libopenexr-dev catch2 libcli11-dev
   nlohmann-json3-dev libtinyobjloader-dev
   python3-numpy
+  libembree-dev  # optional: the Embree peer of `bounce bench intersect`
+  libpng-dev     # PNG previews of `bounce render`
 )
 
 missing=()

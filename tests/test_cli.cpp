@@ -6,9 +6,11 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <random>
 
 #include "bounce/exr_io.hpp"
+#include "bounce/intersect.hpp"
 #include "bounce/npy.hpp"
 #include "bounce/reference.hpp"
 #include "support.hpp"
@@ -243,16 +245,17 @@ TEST_CASE("bounce check passes on this device and fails a broken kernel with exi
         CHECK(ok.output.find(v) != std::string::npos);
 
     // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
+    // The f32 reflection is the inline helper in common.cl, which reflect.cl includes.
     TempDir dir;
-    for (const char* f : {"common.cl", "storage.cl"})
-        fs::copy_file(std::string(BOUNCE_SOURCE_DIR "/kernels/") + f, dir / f);
-    std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/reflect.cl");
+    for (const auto& e : fs::directory_iterator(BOUNCE_SOURCE_DIR "/kernels"))
+        fs::copy_file(e.path(), dir / e.path().filename().string());
+    std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/common.cl");
     std::string src((std::istreambuf_iterator<char>(in)), {});
     const std::string from = "2.0f * dot3(d, n)";
     const auto at = src.find(from);
     REQUIRE(at != std::string::npos);
     src.replace(at, from.size(), "2.02f * dot3(d, n)");
-    write_bytes(dir / "reflect.cl", src);
+    write_bytes(dir / "common.cl", src);
     auto bad = run("check --rays 20000", "BOUNCE_KERNEL_DIR=" + dir.path.string());
     INFO(bad.output);
     CHECK(bad.code == 1);
@@ -279,4 +282,116 @@ TEST_CASE("devices are chosen by index, by name substring, or by BOUNCE_DEVICE",
     INFO(r.output);
     CHECK(r.code == 2);
     CHECK(r.output.find("BOUNCE_DEVICE=99") != std::string::npos);
+}
+
+namespace {
+
+// One sphere (prim 0) and one plane (prim 1), placed so that the rays below have exact answers:
+// every operation of the sphere and plane tests on them is exact in float (t = 4 and t = 1).
+const char* const kTwoShapeScene = R"({"shapes": [
+  {"type": "sphere", "center": [0, 0, 5], "radius": 1},
+  {"type": "plane", "point": [0, -1, 0], "normal": [0, 1, 0]}]})";
+
+std::vector<bounce::Hit> read_hits(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    std::string bytes((std::istreambuf_iterator<char>(in)), {});
+    const auto h = bounce::parse_npy_header(std::as_bytes(std::span(bytes.data(), bytes.size())),
+                                            path);
+    REQUIRE(h.structured);
+    REQUIRE(h.descr == "[('t', '<f4'), ('prim', '<i4'), ('u', '<f4'), ('v', '<f4')]");
+    REQUIRE(h.shape.size() == 1);
+    REQUIRE(bytes.size() == h.data_offset + h.shape[0] * sizeof(bounce::Hit));
+    std::vector<bounce::Hit> hits(h.shape[0]);
+    std::memcpy(hits.data(), bytes.data() + h.data_offset, hits.size() * sizeof(bounce::Hit));
+    return hits;
+}
+
+}  // namespace
+
+TEST_CASE("bounce intersect writes one hit record a ray for closest and any hit", "[cli][intersect]") {
+    TempDir dir;
+    write_bytes(dir / "scene.json", kTwoShapeScene);
+    const float inf = std::numeric_limits<float>::infinity();
+    // origin, direction: to the sphere, to the plane, away from both.
+    const std::vector<float> r6{0, 0, 0, 0, 0, 1, 0, 0, 0, 0, -1, 0, 0, 0, 0, 0, 1, 0};
+    bounce::write_npy_f32(dir / "r6.npy", r6, 3, 6);
+    // with tmin, tmax: the sphere beyond tmax (a miss), the plane inside [0.5, 2].
+    const std::vector<float> r8{0, 0, 0, 0, 0, 1, 0, 3, 0, 0, 0, 0, -1, 0, 0.5f, 2};
+    bounce::write_npy_f32(dir / "r8.npy", r8, 2, 8);
+
+    auto r = run("intersect --scene " + dir / "scene.json" + " --rays " + dir / "r6.npy" + " -o " +
+                 dir / "h6.npy");
+    INFO(r.output);
+    REQUIRE(r.code == 0);
+    CHECK(r.output.find("3 rays") != std::string::npos);
+    CHECK(r.output.find("hits: 2 of 3") != std::string::npos);
+    auto h = read_hits(dir / "h6.npy");
+    REQUIRE(h.size() == 3);
+    CHECK(h[0].t == 4.0f);
+    CHECK(h[0].prim == 0);
+    CHECK(h[1].t == 1.0f);
+    CHECK(h[1].prim == 1);
+    CHECK(h[2].t == inf);
+    CHECK(h[2].prim == -1);
+
+    r = run("intersect --scene " + dir / "scene.json" + " --rays " + dir / "r8.npy" + " -o " +
+            dir / "h8.npy --any-hit");
+    INFO(r.output);
+    REQUIRE(r.code == 0);
+    h = read_hits(dir / "h8.npy");
+    REQUIRE(h.size() == 2);
+    CHECK(h[0].prim == -1);
+    CHECK(h[0].t == inf);
+    CHECK(h[1].prim == 1);
+    CHECK(h[1].t == 1.0f);
+
+    // NumPy reads the records by field name, when it is installed.
+    if (std::system("python3 -c 'import numpy' 2>/dev/null") == 0) {
+        const std::string py = "python3 -c \"import numpy as np; a = np.load('" + dir / "h6.npy" +
+                               "'); print(a.dtype.names, a['t'][0], a['prim'].tolist())\"";
+        FILE* p = popen(py.c_str(), "r");
+        REQUIRE(p);
+        char buf[256] = {};
+        std::string got(buf, std::fread(buf, 1, sizeof buf - 1, p));
+        pclose(p);
+        CHECK(got == "('t', 'prim', 'u', 'v') 4.0 [0, 1, -1]\n");
+    } else {
+        WARN("python3-numpy is not installed: the NumPy read-back is skipped");
+    }
+}
+
+TEST_CASE("bounce intersect refuses bad rays and scenes and leaves no output",
+          "[cli][intersect][bad-input]") {
+    TempDir dir;
+    write_bytes(dir / "scene.json", kTwoShapeScene);
+    write_bytes(dir / "bad.json", R"({"shapes": [{"type": "sphere", "center": [0, 0, 5], "radius": -1}]})");
+    const std::vector<float> r6(12, 0.5f);
+    bounce::write_npy_f32(dir / "r6.npy", r6, 2, 6);
+    bounce::write_npy_f32(dir / "r3.npy", r6, 4, 3);
+    write_bytes(dir / "keep.npy", "previous output");
+    struct Case {
+        std::string name, args, must_mention;
+    };
+    const std::vector<Case> cases{
+        {"rays of shape (n, 3)", "--scene " + dir / "scene.json" + " --rays " + dir / "r3.npy",
+         "(n, 6)"},
+        {"missing rays", "--scene " + dir / "scene.json" + " --rays " + dir / "nope.npy",
+         "nope.npy"},
+        {"negative radius", "--scene " + dir / "bad.json" + " --rays " + dir / "r6.npy",
+         "shapes[0].radius"},
+        {"missing scene", "--scene " + dir / "none.json" + " --rays " + dir / "r6.npy",
+         "none.json"},
+    };
+    for (const auto& c : cases) {
+        for (const std::string out : {"h.npy", "keep.npy"}) {
+            auto r = run("intersect " + c.args + " -o " + dir / out);
+            INFO(c.name << " -> " << out << ": " << r.output);
+            CHECK(r.code == 3);
+            CHECK(r.output.find(c.must_mention) != std::string::npos);
+        }
+    }
+    std::ifstream keep(dir / "keep.npy");
+    CHECK(std::string((std::istreambuf_iterator<char>(keep)), {}) == "previous output");
+    CHECK(dir.entries() ==
+          std::vector<std::string>{"bad.json", "keep.npy", "r3.npy", "r6.npy", "scene.json"});
 }

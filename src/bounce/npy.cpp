@@ -546,11 +546,21 @@ MappedNpy open_npy_f32(const std::filesystem::path& path, std::size_t cols) {
 // ---- writer -------------------------------------------------------------------------------------
 
 NpyWriter::NpyWriter(std::filesystem::path path, std::size_t rows, std::size_t cols)
-    : file_(std::move(path)), rows_(rows), cols_(cols) {
-    const std::string name = file_.target().string();
+    : file_(std::move(path)), rows_(rows), cols_(cols), row_bytes_(cols * sizeof(float)) {
     const std::uint64_t shape[] = {rows, cols};
-    const std::string header = make_npy_header("'<f4'", false, shape);
-    const auto data = array_bytes(shape, sizeof(float));
+    create(make_npy_header("'<f4'", false, shape), array_bytes(shape, sizeof(float)), shape);
+}
+
+NpyWriter::NpyWriter(std::filesystem::path path, std::string_view descr_literal, std::size_t rows,
+                     std::size_t record_bytes)
+    : file_(std::move(path)), rows_(rows), cols_(0), row_bytes_(record_bytes) {
+    const std::uint64_t shape[] = {rows};
+    create(make_npy_header(descr_literal, false, shape), array_bytes(shape, record_bytes), shape);
+}
+
+void NpyWriter::create(const std::string& header, std::optional<std::uint64_t> data,
+                       std::span<const std::uint64_t> shape) {
+    const std::string name = file_.target().string();
     if (!data || *data > std::uint64_t(std::numeric_limits<off_t>::max()) - header.size())
         throw Error(Exit::io, name + ": an array of shape " + npy_shape_string(shape) +
                                   " is too large to write");
@@ -581,7 +591,8 @@ NpyWriter::NpyWriter(NpyWriter&& other) noexcept
       map_bytes_(other.map_bytes_),
       data_offset_(other.data_offset_),
       rows_(other.rows_),
-      cols_(other.cols_) {
+      cols_(other.cols_),
+      row_bytes_(other.row_bytes_) {
     other.map_ = nullptr;
 }
 
@@ -593,14 +604,19 @@ void NpyWriter::unmap() noexcept {
 }
 
 std::span<float> NpyWriter::floats() {
-    if (!map_) return {};
+    if (!map_ || cols_ == 0) return {};
     return {reinterpret_cast<float*>(map_ + data_offset_), rows_ * cols_};
+}
+
+std::span<std::byte> NpyWriter::bytes() {
+    if (!map_) return {};
+    return {map_ + data_offset_, std::size_t(map_bytes_ - data_offset_)};
 }
 
 void NpyWriter::release(std::size_t first_row, std::size_t rows) {
     check_row_range(first_row, rows, rows_);
     if (!map_) return;
-    const std::uint64_t row_bytes = std::uint64_t(cols_) * sizeof(float);
+    const std::uint64_t row_bytes = row_bytes_;
     const std::uint64_t begin = data_offset_ + std::uint64_t(first_row) * row_bytes;
     const auto [offset, length] = inner_pages(begin, begin + std::uint64_t(rows) * row_bytes);
     if (!length) return;

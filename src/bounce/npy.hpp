@@ -5,6 +5,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
@@ -93,6 +94,11 @@ MappedNpy open_npy_f32(const std::filesystem::path& path, std::size_t cols);
 class NpyWriter {
   public:
     NpyWriter(std::filesystem::path path, std::size_t rows, std::size_t cols);
+    // A one-dimensional array of `rows` records of a structured dtype, `descr_literal` as the
+    // header spells it ("[('t', '<f4'), ('prim', '<i4')]"), `record_bytes` each; filled through
+    // bytes().
+    NpyWriter(std::filesystem::path path, std::string_view descr_literal, std::size_t rows,
+              std::size_t record_bytes);
     ~NpyWriter();
     NpyWriter(NpyWriter&& other) noexcept;
     NpyWriter& operator=(NpyWriter&&) = delete;
@@ -101,7 +107,8 @@ class NpyWriter {
 
     std::size_t rows() const { return rows_; }
     std::size_t cols() const { return cols_; }
-    std::span<float> floats();
+    std::span<float> floats();  // the float32 (rows, cols) form only
+    std::span<std::byte> bytes();
 
     // Writes rows [first_row, first_row + rows) back to the file (msync) and drops the pages wholly
     // inside them from resident memory. Rows may still be written afterwards.
@@ -111,13 +118,15 @@ class NpyWriter {
     void commit();
 
   private:
+    void create(const std::string& header, std::optional<std::uint64_t> data_bytes,
+                std::span<const std::uint64_t> shape);
     void unmap() noexcept;
 
     AtomicFile file_;
     std::byte* map_ = nullptr;
     std::uint64_t map_bytes_ = 0;
     std::uint64_t data_offset_ = 0;
-    std::size_t rows_ = 0, cols_ = 0;
+    std::size_t rows_ = 0, cols_ = 0, row_bytes_ = 0;
 };
 
 // Writes a small float32 (rows, cols) array in one go; data.size() must be rows * cols.

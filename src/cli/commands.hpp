@@ -18,5 +18,6 @@ Command add_devices(CLI::App& app);
 Command add_reflect(CLI::App& app);
 Command add_check(CLI::App& app);
 Command add_bench(CLI::App& app);
+Command add_intersect(CLI::App& app);
 
 }  // namespace bounce::cli

@@ -1,0 +1,857 @@
+// Batch ray intersection: closest-hit and any-hit queries against spheres, infinite planes and
+// watertight triangles through a BVH, the surface point of each hit, and mirror-reflected secondary
+// rays spawned robustly from it. Host wrapper: src/bounce/intersect.cpp; the BVH layout:
+// src/bounce/bvh.hpp; the formulas, letter for letter, and their error bounds: docs/ACCURACY.md
+// (sections "Ray/sphere", "Ray/plane", "Ray/triangle", "Surface points and secondary rays"); the
+// scalar references: src/bounce/reference.hpp.
+//
+// Program options (one program per scene, so that a sphere-only scene carries no triangle code):
+//   BOUNCE_HAS_SPHERES, BOUNCE_HAS_TRIANGLES  primitive types inside the BVH
+//   BOUNCE_HAS_PLANES                         infinite planes, tested beside the BVH
+//   BOUNCE_COUNT (development only)           each hit's (u, v) become the packet's node visits
+//                                             and primitive tests
+//
+// Traversal is by packets: one work-item traces 16 consecutive rays held in float16 vectors (the
+// caller orders coherent rays so that 16 neighbours are consecutive, e.g. 4x4 pixel tiles). One
+// node fetch then serves 16 rays, and every box and primitive test is a handful of AVX-512
+// instructions. PoCL keeps divergent per-work-item control flow scalar, so the SIMD width has to
+// come from explicit vector types; a dead lane (missed, finished, or invalid) has tmax < tmin and
+// fails every test.
+//
+// Data (all float arrays; ints stored as their bits):
+//   nodes     16 floats a node: child box 0 (lo xyz, hi xyz), child box 1, child refs 0 and 1, axis
+//   records   12 floats a BVH primitive slot, in leaf order:
+//               triangle: v0 xyz, v1 xyz, v2 xyz, prim, type = 1, 0
+//               sphere:   center xyz, radius, 0 x5, prim, type = 0, 0
+//   planes    16 floats a plane: point xyz, normal xyz, Duff basis b1 xyz, b2 xyz, prim, 0, 0, 0
+//   slots     per global prim id: its record slot, or BOUNCE_PLANE_BIT | plane index
+#include "common.cl"
+
+#ifdef cl_khr_fp64
+#pragma OPENCL EXTENSION cl_khr_fp64 : enable
+#endif
+
+typedef float16 vf;
+typedef int16 vi;
+typedef uint16 vu;
+
+#define BOUNCE_LEAF_BIT 0x80000000u
+#define BOUNCE_LEAF_SHIFT 27
+#define BOUNCE_LEAF_FIRST_MASK 0x07ffffffu
+#define BOUNCE_STACK 64
+#define BOUNCE_PLANE_BIT 0x80000000u
+#define BOUNCE_TYPE_SPHERE 0
+#define BOUNCE_TYPE_TRIANGLE 1
+
+// gamma(n) = n eps / (1 - n eps), eps = 2^-24 (pbrt-v4 util/float.h), evaluated in float at
+// compile time by the front end: every use is a constant.
+#define BOUNCE_EPS 0x1p-24f
+#define BOUNCE_GAMMA(n) (((float)(n)*BOUNCE_EPS) / (1.0f - (float)(n)*BOUNCE_EPS))
+
+// ---- vector helpers (bit operations and select: PoCL's fabs/fmax/copysign are library calls) ---
+BOUNCE_INLINE vf abs_vf(vf x) { return as_float16(as_uint16(x) & 0x7fffffffu); }
+BOUNCE_INLINE vf copysign_vf(vf mag, vf sgn) {
+    return as_float16((as_uint16(mag) & 0x7fffffffu) | (as_uint16(sgn) & 0x80000000u));
+}
+BOUNCE_INLINE vf max_vf(vf a, vf b) { return select(a, b, a < b); }
+BOUNCE_INLINE vf dot3_vf(vf ax, vf ay, vf az, vf bx, vf by, vf bz) {
+    return fma(az, bz, fma(ay, by, ax * bx));  // the order of common.cl's dot3
+}
+// Any lane set? __builtin_reduce_or compiles to one kortest of the compare mask; PoCL's any()
+// builds the same from a tree of shuffles (8 instructions), and it runs at every node.
+#if __has_builtin(__builtin_reduce_or)
+#define any_v(m) (__builtin_reduce_or(m) != 0)
+#define all_v(m) (__builtin_reduce_and(m) != 0)
+#else
+#define any_v(m) any(m)
+#define all_v(m) all(m)
+#endif
+// Horizontal sum of 16 lanes (once per packet).
+BOUNCE_INLINE float hsum_vf(vf x) {
+    float8 a = x.lo + x.hi;
+    float4 b = a.lo + a.hi;
+    float2 c = b.lo + b.hi;
+    return c.x + c.y;
+}
+BOUNCE_INLINE float abs_f(float x) { return as_float(as_uint(x) & 0x7fffffffu); }
+
+// ---- AoS <-> SoA for 16 rays with shuffles (no scalar loop, no scatter) ----------------------
+// 16 rays of 8 floats are 8 float16 in memory order (vector j: rays 2j and 2j+1); three rounds of
+// two-input shuffles exchange the vector index bits with the lane bits, and one in-register
+// permutation puts the rays in lane order: component c of ray k lands in lane k of out[c].
+#define BOUNCE_EVEN2 0, 16, 2, 18, 4, 20, 6, 22, 8, 24, 10, 26, 12, 28, 14, 30
+#define BOUNCE_ODD2 1, 17, 3, 19, 5, 21, 7, 23, 9, 25, 11, 27, 13, 29, 15, 31
+#define BOUNCE_EVEN4 0, 1, 16, 17, 4, 5, 20, 21, 8, 9, 24, 25, 12, 13, 28, 29
+#define BOUNCE_ODD4 2, 3, 18, 19, 6, 7, 22, 23, 10, 11, 26, 27, 14, 15, 30, 31
+#define BOUNCE_EVEN8 0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27
+#define BOUNCE_ODD8 4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31
+#define BOUNCE_EVEN16 0, 1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21, 22, 23
+#define BOUNCE_ODD16 8, 9, 10, 11, 12, 13, 14, 15, 24, 25, 26, 27, 28, 29, 30, 31
+#define BOUNCE_SHUF(a, b, ...) __builtin_shufflevector(a, b, __VA_ARGS__)
+
+// Written out with named values, no arrays: an array of vectors indexed in loops stays in memory,
+// and the back end then splits every shuffle into 128-bit pieces through the stack.
+#define BOUNCE_PAIR(A, B, X, Y) \
+    const vf A = BOUNCE_SHUF(X, Y, BOUNCE_EVEN2), B = BOUNCE_SHUF(X, Y, BOUNCE_ODD2)
+#define BOUNCE_QUAD(A, B, X, Y) \
+    const vf A = BOUNCE_SHUF(X, Y, BOUNCE_EVEN4), B = BOUNCE_SHUF(X, Y, BOUNCE_ODD4)
+#define BOUNCE_OCT(A, B, X, Y) \
+    const vf A = BOUNCE_SHUF(X, Y, BOUNCE_EVEN8), B = BOUNCE_SHUF(X, Y, BOUNCE_ODD8)
+#define BOUNCE_LANES(X) BOUNCE_SHUF(X, X, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15)
+BOUNCE_INLINE void load_rays16(__global const float* p, vf* out) {
+    const vf i0 = vload16(0, p), i1 = vload16(1, p), i2 = vload16(2, p), i3 = vload16(3, p);
+    const vf i4 = vload16(4, p), i5 = vload16(5, p), i6 = vload16(6, p), i7 = vload16(7, p);
+    BOUNCE_PAIR(a0, a1, i0, i1);
+    BOUNCE_PAIR(a2, a3, i2, i3);
+    BOUNCE_PAIR(a4, a5, i4, i5);
+    BOUNCE_PAIR(a6, a7, i6, i7);
+    BOUNCE_QUAD(b0, b2, a0, a2);
+    BOUNCE_QUAD(b1, b3, a1, a3);
+    BOUNCE_QUAD(b4, b6, a4, a6);
+    BOUNCE_QUAD(b5, b7, a5, a7);
+    BOUNCE_OCT(c0, c4, b0, b4);
+    BOUNCE_OCT(c1, c5, b1, b5);
+    BOUNCE_OCT(c2, c6, b2, b6);
+    BOUNCE_OCT(c3, c7, b3, b7);
+    out[0] = BOUNCE_LANES(c0), out[1] = BOUNCE_LANES(c1), out[2] = BOUNCE_LANES(c2);
+    out[3] = BOUNCE_LANES(c3), out[4] = BOUNCE_LANES(c4), out[5] = BOUNCE_LANES(c5);
+    out[6] = BOUNCE_LANES(c6), out[7] = BOUNCE_LANES(c7);
+}
+
+// The inverse for hits: four component vectors (t, prim, u, v) to 16 records of 4 floats.
+BOUNCE_INLINE void store_hits16(__global float* p, vf h0, vf h1, vf h2, vf h3) {
+    const vf a0 = BOUNCE_SHUF(h0, h1, BOUNCE_EVEN8), a1 = BOUNCE_SHUF(h0, h1, BOUNCE_ODD8);
+    const vf a2 = BOUNCE_SHUF(h2, h3, BOUNCE_EVEN8), a3 = BOUNCE_SHUF(h2, h3, BOUNCE_ODD8);
+    const vf b0 = BOUNCE_SHUF(a0, a2, BOUNCE_EVEN16), b2 = BOUNCE_SHUF(a0, a2, BOUNCE_ODD16);
+    const vf b1 = BOUNCE_SHUF(a1, a3, BOUNCE_EVEN16), b3 = BOUNCE_SHUF(a1, a3, BOUNCE_ODD16);
+#define BOUNCE_AOS4 0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15
+    vstore16(BOUNCE_SHUF(b0, b0, BOUNCE_AOS4), 0, p);
+    vstore16(BOUNCE_SHUF(b1, b1, BOUNCE_AOS4), 1, p);
+    vstore16(BOUNCE_SHUF(b2, b2, BOUNCE_AOS4), 2, p);
+    vstore16(BOUNCE_SHUF(b3, b3, BOUNCE_AOS4), 3, p);
+}
+
+// ---- the state of a packet of 16 rays --------------------------------------------------------
+typedef struct {
+    vf ox, oy, oz, dx, dy, dz;
+    vf ix, iy, iz;  // 1/d, correctly rounded (the slab test's bound assumes it)
+    vf tmin;
+    vf tlim;  // the far end of the interval still searched: best t (closest), or -1 once done (any)
+    vf t;     // the best hit so far (+inf when none)
+    vi prim;  // its global prim id (INT_MAX when none: every real id is smaller)
+    vf u, v;
+#ifdef BOUNCE_COUNT
+    int n_nodes, n_prims;  // development counters, stored in place of (u, v)
+#endif
+    // Bit a: the packet mostly travels towards -a (visit child 1 first). A mask, not an array: a
+    // dynamically indexed array would keep the whole struct in memory instead of registers.
+    int order;
+    int shared_origin;  // every live lane has lane 0's origin
+    // shared_origin and every live lane has lane 0's direction signs: the slab planes nearest and
+    // farthest are the same for all lanes (offsets 0 = lo, 3 = hi into a child box).
+    int fast_slab, near_x, near_y, near_z;
+#ifdef BOUNCE_HAS_TRIANGLES
+    // Watertight test (Woop et al. 2013): per lane the axis kz of the largest |d|, kx and ky after
+    // it (swapped when d[kz] < 0 to keep the winding), as selection masks, and the shear.
+    vi kx1, kx2, ky1, ky2, kz1, kz2;  // k == 1, k == 2 (else 0)
+    vf okx, oky, okz;                 // the origin permuted
+    vf sx, sy, sz;                    // Sx = d[kx]/d[kz], Sy = d[ky]/d[kz], Sz = 1/d[kz]
+    int uniform;                      // every live lane has the same (kx, ky, kz): scalar indices
+    int ikx, iky, ikz;
+    int woop_ready;
+#endif
+} Packet;
+
+BOUNCE_INLINE vf sel3(vf a0, vf a1, vf a2, vi m1, vi m2) {
+    return select(select(a0, a1, m1), a2, m2);
+}
+
+// Loads 16 rays starting at ray `first` (lanes at or past `count` are dead) and sets up the packet.
+BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint count, Packet* p) {
+    vf c[8];
+    if (count >= 16) {
+        load_rays16(rays + 8 * first, c);
+    } else {
+        float a[8][16];
+        for (int k = 0; k < 16; ++k) {
+            const uint i = first + min((uint)k, count - 1u);
+            for (int j = 0; j < 8; ++j) a[j][k] = rays[8 * i + j];
+        }
+        c[0] = vload16(0, a[0]), c[1] = vload16(0, a[1]), c[2] = vload16(0, a[2]);
+        c[3] = vload16(0, a[3]), c[4] = vload16(0, a[4]), c[5] = vload16(0, a[5]);
+        c[6] = vload16(0, a[6]), c[7] = vload16(0, a[7]);
+    }
+    const vf ox = c[0], oy = c[1], oz = c[2], tmin = c[3], dx = c[4], dy = c[5], dz = c[6],
+             tmax = c[7];
+    const vi lane = (vi)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    // A ray is traced when its origin and direction are finite, the direction is not zero, and
+    // tmin <= tmax (false for a NaN); tmax may be +inf. Any other ray is a miss.
+    // Finite: 0 * x is +-0 for finite x and NaN for Inf or NaN, and a sum of signed zeros cannot
+    // overflow (common.cl's all_finite6), as float operations: integer bit tests on 16 lanes
+    // come out as 256-bit packing sequences.
+    const vf z = ((0.0f * ox + 0.0f * oy) + (0.0f * oz + 0.0f * dx)) + (0.0f * dy + 0.0f * dz);
+    const vi ok = (z == 0.0f) & (tmin <= tmax) & ((dx != 0.0f) | (dy != 0.0f) | (dz != 0.0f)) &
+                  (lane < (vi)(int)count);
+    p->ox = select((vf)0.0f, ox, ok);
+    p->oy = select((vf)0.0f, oy, ok);
+    p->oz = select((vf)0.0f, oz, ok);
+    p->dx = select((vf)0.0f, dx, ok);
+    p->dy = select((vf)0.0f, dy, ok);
+    p->dz = select((vf)1.0f, dz, ok);
+    p->tmin = select((vf)0.0f, tmin, ok);
+    p->tlim = select((vf)-1.0f, tmax, ok);
+    p->ix = 1.0f / p->dx;
+    p->iy = 1.0f / p->dy;
+    p->iz = 1.0f / p->dz;
+    p->t = (vf)INFINITY;
+    p->prim = (vi)INT_MAX;
+    p->u = (vf)0.0f;
+    p->v = (vf)0.0f;
+    const vi live0 = p->tmin <= p->tlim;
+    p->shared_origin =
+        all_v(((p->ox == p->ox.s0) & (p->oy == p->oy.s0) & (p->oz == p->oz.s0)) | ~live0);
+    const vi sgn =
+        (as_int16(p->ix) < 0) & 1 | ((as_int16(p->iy) < 0) & 2) | ((as_int16(p->iz) < 0) & 4);
+    const int sgn0 = sgn.s0;
+    p->fast_slab = p->shared_origin && live0.s0 && all_v((sgn == (vi)sgn0) | ~live0);
+    p->near_x = (sgn0 & 1) ? 3 : 0, p->near_y = (sgn0 & 2) ? 3 : 0, p->near_z = (sgn0 & 4) ? 3 : 0;
+    p->order =
+        (hsum_vf(p->dx) < 0.0f) | (hsum_vf(p->dy) < 0.0f) << 1 | (hsum_vf(p->dz) < 0.0f) << 2;
+#ifdef BOUNCE_HAS_TRIANGLES
+    p->woop_ready = 0;
+#endif
+}
+
+#ifdef BOUNCE_HAS_TRIANGLES
+// The watertight test's per-ray setup, done when the packet reaches its first triangle (a
+// packet that misses the scene never pays its divisions).
+BOUNCE_INLINE void woop_setup(Packet* p) {
+    p->woop_ready = 1;
+    const vf ax = abs_vf(p->dx), ay = abs_vf(p->dy), az = abs_vf(p->dz);
+    // kz = argmax |d|, ties to the lower axis.
+    const vi z0 = (ax >= ay) & (ax >= az), z1 = ~z0 & (ay >= az), z2 = ~z0 & ~z1;
+    vi kz = select(select((vi)2, (vi)1, z1), (vi)0, z0);
+    vi kx = select(kz + 1, (vi)0, kz == 2);
+    vi ky = select(kx + 1, (vi)0, kx == 2);
+    const vf dkz = sel3(p->dx, p->dy, p->dz, z1, z2);
+    const vi swap = as_int16(dkz) < 0;
+    const vi tkx = kx;
+    kx = select(kx, ky, swap);
+    ky = select(ky, tkx, swap);
+    p->kx1 = kx == 1, p->kx2 = kx == 2;
+    p->ky1 = ky == 1, p->ky2 = ky == 2;
+    p->kz1 = kz == 1, p->kz2 = kz == 2;
+    p->okx = sel3(p->ox, p->oy, p->oz, p->kx1, p->kx2);
+    p->oky = sel3(p->ox, p->oy, p->oz, p->ky1, p->ky2);
+    p->okz = sel3(p->ox, p->oy, p->oz, p->kz1, p->kz2);
+    const vf dkx = sel3(p->dx, p->dy, p->dz, p->kx1, p->kx2);
+    const vf dky = sel3(p->dx, p->dy, p->dz, p->ky1, p->ky2);
+    p->sx = dkx / dkz;
+    p->sy = dky / dkz;
+    p->sz = 1.0f / dkz;
+    // Uniform when every live lane agrees with lane 0's (kx, ky, kz) (dead lanes may differ: they
+    // cannot hit whatever their permutation).
+    const vi live = p->tmin <= p->tlim;
+    const vi code = kx + 4 * ky + 16 * kz;
+    const int c0 = code.s0;
+    const vi same = (code == (vi)c0) | ~live;
+    p->uniform = all_v(same) && live.s0;
+    p->ikx = c0 & 3;
+    p->iky = (c0 >> 2) & 3;
+    p->ikz = (c0 >> 4) & 3;
+}
+#endif
+
+// Is lane i's candidate t better than its best? Inside [tmin, tlim], and on equal t the smaller
+// prim id wins, so that the closest hit does not depend on the traversal order.
+BOUNCE_INLINE vi better(const Packet* p, vf t, int prim) {
+    // A hit needs a finite t: a ray parallel to a plane divides by 0, and with tmax = +inf (or
+    // tmin = -inf) the interval alone would take t = +-inf.
+    return (t >= p->tmin) & (abs_vf(t) < INFINITY) &
+           ((t < p->tlim) | ((t == p->tlim) & ((vi)prim < p->prim)));
+}
+
+// Records the hits of mask `take`. Any-hit queries retire those lanes (tlim = -1 < tmin).
+BOUNCE_INLINE void accept(Packet* p, vi take, vf t, int prim, vf u, vf v, int any_hit) {
+    p->t = select(p->t, t, take);
+    p->prim = select(p->prim, (vi)prim, take);
+    p->u = select(p->u, u, take);
+    p->v = select(p->v, v, take);
+    p->tlim = select(p->tlim, any_hit ? (vf)-INFINITY : t, take);
+    // An any-hit lane is done: tmin = +inf > tlim = -inf whatever its tmin was.
+    if (any_hit) p->tmin = select(p->tmin, (vf)INFINITY, take);
+}
+
+// ---- slab test (pbrt-v4 Bounds3::IntersectP) ------------------------------------------------
+// Per axis t = (b - o) * (1/d) for both planes; the near one is chosen by the direction's sign,
+// not by comparing the values, so that a NaN (0 * inf: the origin on a slab plane with d parallel
+// to it) stands where it belongs and is then ignored by the comparisons: such a ray lies in the
+// box's face and counts as inside. The far end is enlarged by 1 + 2 gamma(3) (pbrt-v4 §6.8.2), so
+// that rounding never loses a box the ray touches.
+// Returns the lanes that enter the box; *entry gets their entry t (+inf for the others), which the
+// stack keeps so that a subtree popped after closer hits were found can be skipped unopened.
+// With a shared origin (a camera's packet) the differences b - o are scalars: the same roundings.
+BOUNCE_INLINE vi slab(const Packet* p, __global const float* b, vf* entry) {
+    if (p->fast_slab) {
+        // The same roundings as below, with the planes picked once per packet.
+        const float ox = p->ox.s0, oy = p->oy.s0, oz = p->oz.s0;
+        const vf nx = (b[p->near_x] - ox) * p->ix, fx = (b[3 - p->near_x] - ox) * p->ix;
+        const vf ny = (b[1 + p->near_y] - oy) * p->iy, fy = (b[4 - p->near_y] - oy) * p->iy;
+        const vf nz = (b[2 + p->near_z] - oz) * p->iz, fz = (b[5 - p->near_z] - oz) * p->iz;
+        vf t0 = p->tmin, t1 = p->tlim;
+        t0 = select(t0, nx, nx > t0);
+        t0 = select(t0, ny, ny > t0);
+        t0 = select(t0, nz, nz > t0);
+        t1 = select(t1, fx, fx < t1);
+        t1 = select(t1, fy, fy < t1);
+        t1 = select(t1, fz, fz < t1);
+        const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
+        *entry = select((vf)INFINITY, t0, in);
+        return in;
+    }
+    vf lx, hx, ly, hy, lz, hz;
+    if (p->shared_origin) {
+        const float ox = p->ox.s0, oy = p->oy.s0, oz = p->oz.s0;
+        lx = (b[0] - ox) * p->ix, hx = (b[3] - ox) * p->ix;
+        ly = (b[1] - oy) * p->iy, hy = (b[4] - oy) * p->iy;
+        lz = (b[2] - oz) * p->iz, hz = (b[5] - oz) * p->iz;
+    } else {
+        lx = (b[0] - p->ox) * p->ix, hx = (b[3] - p->ox) * p->ix;
+        ly = (b[1] - p->oy) * p->iy, hy = (b[4] - p->oy) * p->iy;
+        lz = (b[2] - p->oz) * p->iz, hz = (b[5] - p->oz) * p->iz;
+    }
+    // The sign bit of 1/d is that of d (1/-0 = -inf): one mask move from a register already loaded.
+    const vi sx = as_int16(p->ix) < 0, sy = as_int16(p->iy) < 0, sz = as_int16(p->iz) < 0;
+    const vf nx = select(lx, hx, sx), fx = select(hx, lx, sx);
+    const vf ny = select(ly, hy, sy), fy = select(hy, ly, sy);
+    const vf nz = select(lz, hz, sz), fz = select(hz, lz, sz);
+    vf t0 = p->tmin, t1 = p->tlim;
+    t0 = select(t0, nx, nx > t0);
+    t0 = select(t0, ny, ny > t0);
+    t0 = select(t0, nz, nz > t0);
+    t1 = select(t1, fx, fx < t1);
+    t1 = select(t1, fy, fy < t1);
+    t1 = select(t1, fz, fz < t1);
+    const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
+    *entry = select((vf)INFINITY, t0, in);
+    return in;
+}
+
+#ifdef BOUNCE_HAS_SPHERES
+// ---- sphere (Haines, Guenther, Akenine-Moeller, Ray Tracing Gems ch. 7) --------------------
+// f = o - c; a = d.d; bh = f.d; v = f - (bh/a) d; delta = r^2 - v.v (the discriminant over 4a,
+// from the closest-approach vector: no cancellation of b^2 - 4ac); c = f.f - r^2;
+// q = -(bh + sign(bh) sqrt(a delta)); t0 = c/q, t1 = q/a (both roots without cancellation).
+BOUNCE_INLINE void sphere_test(Packet* p, __global const float* r, vf inv_a, vf sqrt_a,
+                               int any_hit) {
+    const float rad = r[3], r2 = rad * rad;
+    const int prim = as_int(r[9]);
+    const vf fx = p->ox - r[0], fy = p->oy - r[1], fz = p->oz - r[2];
+    const vf bh = dot3_vf(fx, fy, fz, p->dx, p->dy, p->dz);
+    const vf s = bh * inv_a;
+    const vf vx = fx - s * p->dx, vy = fy - s * p->dy, vz = fz - s * p->dz;
+    const vf delta = r2 - dot3_vf(vx, vy, vz, vx, vy, vz);
+    const vi ok = (delta >= 0.0f) & (p->tmin <= p->tlim);
+    if (!any_v(ok)) return;
+#ifdef cl_khr_fp64
+    // c = |o - c|^2 - r^2 cancels for an origin on the sphere (every secondary ray): in float the
+    // rounding of o - c alone is eps |f|^2, enough to flip the sign of c and report the surface a
+    // ray leaves at t = c/q > 0. In double o - c is exact and the dot product's error ~2^-52 |f|^2,
+    // so c's sign is right whenever |c| is above that (docs/ACCURACY.md "Ray/sphere").
+    const double16 gx = __builtin_convertvector(p->ox, double16) - (double)r[0];
+    const double16 gy = __builtin_convertvector(p->oy, double16) - (double)r[1];
+    const double16 gz = __builtin_convertvector(p->oz, double16) - (double)r[2];
+    const double16 cd = fma(gz, gz, fma(gy, gy, gx * gx)) - (double)rad * (double)rad;
+    const vf c = __builtin_convertvector(cd, vf);
+#else
+    const vf c = dot3_vf(fx, fy, fz, fx, fy, fz) - r2;
+#endif
+    const vf q = -(bh + copysign_vf(sqrt_a * sqrt(delta), bh));
+    const vf t0 = c / q, t1 = q * inv_a;
+    const vi lt = t1 < t0;
+    const vf tn = select(t0, t1, lt), tf = select(t1, t0, lt);
+    const vf t = select(tf, tn, tn >= p->tmin);
+    const vi take = ok & better(p, t, prim);
+    if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
+}
+
+#endif  // BOUNCE_HAS_SPHERES
+
+#ifdef BOUNCE_HAS_TRIANGLES
+// ---- triangle (Woop, Benthin, Wald, "Watertight Ray/Triangle Intersection", JCGT 2(1), 2013) --
+// In the ray's sheared frame: A = v0 - o permuted, A'x = A[kx] - Sx A[kz], A'y = A[ky] - Sy A[kz],
+// A'z = Sz A[kz] (and B, C from v1, v2). Edge functions U = C'x B'y - C'y B'x,
+// V = A'x C'y - A'y C'x, W = B'x A'y - B'y A'x: a shared edge gives the two triangles the same two
+// products, so their signs agree exactly and no ray slips between them. An edge function that is
+// exactly 0 is recomputed in double where the device has it (the double difference of the exact
+// products has the exact sign); without fp64 the float difference stands (docs/ACCURACY.md).
+// Hit when U, V, W all >= 0 or all <= 0 and det = U + V + W != 0; T = U A'z + V B'z + W C'z,
+// t = T / det, barycentrics b1 = V / det, b2 = W / det.
+#define BOUNCE_SHEAR(P, VX, VY, VZ, AX, AY, AZ)        \
+    const vf AZ##k = (VZ) - (P)->okz;                  \
+    const vf AX = ((VX) - (P)->okx) - (P)->sx * AZ##k; \
+    const vf AY = ((VY) - (P)->oky) - (P)->sy * AZ##k;
+
+#ifdef cl_khr_fp64
+BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
+    // e = a*b - c*d in float; where it is 0, the double product difference, rounded to float.
+    const vi z = e == 0.0f;
+    if (!any_v(z)) return e;
+    float ea[16], aa[16], ba[16], ca[16], da[16];
+    vstore16(e, 0, ea);
+    vstore16(a, 0, aa);
+    vstore16(b, 0, ba);
+    vstore16(c, 0, ca);
+    vstore16(d, 0, da);
+    for (int k = 0; k < 16; ++k)
+        if (ea[k] == 0.0f)
+            ea[k] = (float)((double)aa[k] * (double)ba[k] - (double)ca[k] * (double)da[k]);
+    return vload16(0, ea);
+}
+#endif
+
+BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit) {
+    if (!p->woop_ready) woop_setup(p);
+    vf v0x, v0y, v0z, v1x, v1y, v1z, v2x, v2y, v2z;
+    if (p->uniform) {
+        v0x = r[p->ikx], v0y = r[p->iky], v0z = r[p->ikz];
+        v1x = r[3 + p->ikx], v1y = r[3 + p->iky], v1z = r[3 + p->ikz];
+        v2x = r[6 + p->ikx], v2y = r[6 + p->iky], v2z = r[6 + p->ikz];
+    } else {
+        const vf a0 = r[0], a1 = r[1], a2 = r[2], b0 = r[3], b1 = r[4], b2 = r[5], c0 = r[6],
+                 c1 = r[7], c2 = r[8];
+        v0x = sel3(a0, a1, a2, p->kx1, p->kx2);
+        v0y = sel3(a0, a1, a2, p->ky1, p->ky2);
+        v0z = sel3(a0, a1, a2, p->kz1, p->kz2);
+        v1x = sel3(b0, b1, b2, p->kx1, p->kx2);
+        v1y = sel3(b0, b1, b2, p->ky1, p->ky2);
+        v1z = sel3(b0, b1, b2, p->kz1, p->kz2);
+        v2x = sel3(c0, c1, c2, p->kx1, p->kx2);
+        v2y = sel3(c0, c1, c2, p->ky1, p->ky2);
+        v2z = sel3(c0, c1, c2, p->kz1, p->kz2);
+    }
+    BOUNCE_SHEAR(p, v0x, v0y, v0z, ax, ay, az)
+    BOUNCE_SHEAR(p, v1x, v1y, v1z, bx, by, bz)
+    BOUNCE_SHEAR(p, v2x, v2y, v2z, cx, cy, cz)
+    vf U = cx * by - cy * bx;
+    vf V = ax * cy - ay * cx;
+    // Most tests miss: lanes whose first two edge functions have strictly opposite signs are out
+    // whatever W is (and the double recomputation below only changes zeros, which pass here).
+    if (!any_v((((U >= 0.0f) & (V >= 0.0f)) | ((U <= 0.0f) & (V <= 0.0f))) & (p->tmin <= p->tlim)))
+        return;
+    vf W = bx * ay - by * ax;
+#ifdef cl_khr_fp64
+    if (any_v((U == 0.0f) | (V == 0.0f) | (W == 0.0f))) {
+        U = edge_f64(U, cx, by, cy, bx);
+        V = edge_f64(V, ax, cy, ay, cx);
+        W = edge_f64(W, bx, ay, by, ax);
+    }
+#endif
+    const vf det = (U + V) + W;
+    const vi ok =
+        (((U >= 0.0f) & (V >= 0.0f) & (W >= 0.0f)) | ((U <= 0.0f) & (V <= 0.0f) & (W <= 0.0f))) &
+        (det != 0.0f) & (p->tmin <= p->tlim);
+    if (!any_v(ok)) return;
+    const vf az = p->sz * azk, bz = p->sz * bzk, cz = p->sz * czk;
+    const vf T = (U * az + V * bz) + W * cz;
+    const vf inv_det = 1.0f / det;
+    const vf t = T * inv_det;
+    // pbrt-v4's bound deltaT on the error of t (Triangle::Intersect, §6.8.7): a t within it of
+    // tmin may belong to a surface the ray starts on (a secondary ray's own triangle) and is
+    // refused.
+    const vf max_zt = max_vf(max_vf(abs_vf(az), abs_vf(bz)), abs_vf(cz));
+    const vf max_xt = max_vf(max_vf(abs_vf(ax), abs_vf(bx)), abs_vf(cx));
+    const vf max_yt = max_vf(max_vf(abs_vf(ay), abs_vf(by)), abs_vf(cy));
+    const vf delta_z = BOUNCE_GAMMA(3) * max_zt;
+    const vf delta_x = BOUNCE_GAMMA(5) * (max_xt + max_zt);
+    const vf delta_y = BOUNCE_GAMMA(5) * (max_yt + max_zt);
+    const vf delta_e =
+        2.0f * ((BOUNCE_GAMMA(2) * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);
+    const vf max_e = max_vf(max_vf(abs_vf(U), abs_vf(V)), abs_vf(W));
+    const vf delta_t = 3.0f *
+                       ((BOUNCE_GAMMA(3) * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *
+                       abs_vf(inv_det);
+    const int prim = as_int(r[9]);
+    const vi take = ok & (t > p->tmin + delta_t) & better(p, t, prim);
+    if (any_v(take)) accept(p, take, t, prim, V * inv_det, W * inv_det, any_hit);
+}
+
+#endif  // BOUNCE_HAS_TRIANGLES
+
+#ifdef BOUNCE_HAS_PLANES
+// ---- plane ---------------------------------------------------------------------------------
+// t = ((q - o).n) / (d.n); a ray parallel to the plane divides by 0 and gets +-inf or NaN, which
+// the interval test refuses.
+BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
+    const vf wx = pl[0] - p->ox, wy = pl[1] - p->oy, wz = pl[2] - p->oz;
+    const float nx = pl[3], ny = pl[4], nz = pl[5];
+    const vf den = dot3_vf(p->dx, p->dy, p->dz, nx, ny, nz);
+    const vf t = dot3_vf(wx, wy, wz, nx, ny, nz) / den;
+    // A t within its rounding error of tmin may be the plane the ray starts on (a secondary ray
+    // from an axis-aligned plane through exact points has a zero offset): refused, as the
+    // triangle's deltaT. dt = (gamma(4) sum|w_i n_i| + gamma(3) |t| sum|d_i n_i|) / |d.n|.
+    const vf s_wn = (abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz);
+    const vf s_dn = (abs_vf(p->dx * nx) + abs_vf(p->dy * ny)) + abs_vf(p->dz * nz);
+    const vf dt = (BOUNCE_GAMMA(4) * s_wn + BOUNCE_GAMMA(3) * abs_vf(t) * s_dn) / abs_vf(den);
+    const int prim = as_int(pl[12]);
+    const vi take = better(p, t, prim) & (t > p->tmin + dt) & (p->tmin <= p->tlim);
+    if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
+}
+
+#endif  // BOUNCE_HAS_PLANES
+
+#if __has_builtin(__builtin_prefetch)
+#define BOUNCE_PREFETCH(p) __builtin_prefetch(p)
+#else
+#define BOUNCE_PREFETCH(p) (void)(p)
+#endif
+
+// ---- traversal ---------------------------------------------------------------------------------
+BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
+                                __global const float* records, uint root,
+                                __global const float* planes, uint plane_count, int any_hit) {
+#ifdef BOUNCE_HAS_PLANES
+    for (uint k = 0; k < plane_count; ++k) plane_test(p, planes + 16 * k, any_hit);
+#else
+    (void)planes, (void)plane_count;
+#endif
+#ifdef BOUNCE_HAS_SPHERES
+    const vf a = dot3_vf(p->dx, p->dy, p->dz, p->dx, p->dy, p->dz);
+    const vf inv_a = 1.0f / a, sqrt_a = sqrt(a);
+#endif
+    uint stack[BOUNCE_STACK];
+    vf entry[BOUNCE_STACK];  // per lane, where the ray enters the pushed subtree's box
+    int sp = 0;
+    uint ref = root;
+#ifdef BOUNCE_COUNT
+    p->n_nodes = 0, p->n_prims = 0;
+#endif
+    // Terminates: the nodes form a tree whose every reference points to a later node, each node is
+    // entered at most once, and the stack is bounded (the builder keeps the depth <= BOUNCE_STACK).
+    for (;;) {
+        if (ref & BOUNCE_LEAF_BIT) {
+            const uint first = ref & BOUNCE_LEAF_FIRST_MASK,
+                       end = first + (ref >> BOUNCE_LEAF_SHIFT & 15u);
+#ifdef BOUNCE_COUNT
+            p->n_prims += end - first;
+#endif
+            for (uint k = first; k < end; ++k) {
+                __global const float* r = records + 12 * k;
+#if defined(BOUNCE_HAS_SPHERES) && defined(BOUNCE_HAS_TRIANGLES)
+                if (as_int(r[10]) == BOUNCE_TYPE_SPHERE)
+                    sphere_test(p, r, inv_a, sqrt_a, any_hit);
+                else
+                    triangle_test(p, r, any_hit);
+#elif defined(BOUNCE_HAS_SPHERES)
+                sphere_test(p, r, inv_a, sqrt_a, any_hit);
+#elif defined(BOUNCE_HAS_TRIANGLES)
+                triangle_test(p, r, any_hit);
+#endif
+            }
+            if (any_hit && !any_v(p->tmin <= p->tlim)) break;
+        } else {
+            __global const float* nd = nodes + 16 * ref;
+#ifdef BOUNCE_COUNT
+            p->n_nodes++;
+#endif
+            vf e0, e1;
+            const int h0 = any_v(slab(p, nd, &e0)), h1 = any_v(slab(p, nd + 6, &e1));
+            if (h0 | h1) {
+                const uint c0 = as_uint(nd[12]), c1 = as_uint(nd[13]);
+                if (h0 & h1) {
+                    const int back = (p->order >> (as_uint(nd[14]) & 3u)) & 1;
+                    if (sp < BOUNCE_STACK) {
+                        const uint far = back ? c0 : c1;
+                        // The far child is visited later: start fetching it now (a node, or the
+                        // first records of a leaf).
+                        BOUNCE_PREFETCH(far & BOUNCE_LEAF_BIT
+                                            ? records + 12 * (far & BOUNCE_LEAF_FIRST_MASK)
+                                            : nodes + 16 * far);
+                        stack[sp] = far;
+                        entry[sp++] = back ? e0 : e1;
+                    }
+                    ref = back ? c1 : c0;
+                } else {
+                    ref = h0 ? c0 : c1;
+                }
+                continue;
+            }
+        }
+        // Pop the nearest pushed subtree that some lane can still reach: entered no farther than
+        // its current best (with the slab test's enlargement, so that nothing the test would accept
+        // is skipped).
+        int found = 0;
+        while (sp > 0) {
+            --sp;
+            if (any_v(entry[sp] <= p->tlim * (1.0f + 2.0f * BOUNCE_GAMMA(3)))) {
+                found = 1;
+                break;
+            }
+        }
+        if (!found) break;
+        ref = stack[sp];
+    }
+}
+
+// ---- the (u, v) of sphere and plane hits (docs/SCENES.md) --------------------------------------
+BOUNCE_INLINE float sphere_u(float wx, float wy) {
+    float phi = atan2(wy, wx);
+    if (phi < 0.0f) phi += 2.0f * M_PI_F;
+    return phi * (1.0f / (2.0f * M_PI_F));
+}
+BOUNCE_INLINE float sphere_v(float wz, float r) {
+    return acos(clamp(wz / r, -1.0f, 1.0f)) * (1.0f / M_PI_F);
+}
+
+// Stores a packet's hits; the (u, v) of sphere and plane hits are computed here, for the winners
+// only, with the scalar helpers the surface kernel uses.
+BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global const float* rays,
+                                __global const float* records, __global const float* planes,
+                                __global const uint* slots, uint first, uint count) {
+    const vi hit = p->prim != (vi)INT_MAX;
+    const vf t = select((vf)INFINITY, p->t, hit);
+    const vi prim = select((vi)-1, p->prim, hit);
+    vf u = select((vf)0.0f, p->u, hit), v = select((vf)0.0f, p->v, hit);
+#if defined(BOUNCE_HAS_SPHERES) || defined(BOUNCE_HAS_PLANES)
+    if (any_v(hit)) {
+        float ta[16], ua[16], va[16];
+        int pa[16];
+        vstore16(t, 0, ta);
+        vstore16(u, 0, ua);
+        vstore16(v, 0, va);
+        vstore16(prim, 0, pa);
+        for (uint k = 0; k < min(count, 16u); ++k) {
+            if (pa[k] < 0) continue;
+            const uint i = first + k;
+            const float ox = rays[8 * i], oy = rays[8 * i + 1], oz = rays[8 * i + 2];
+            const float dx = rays[8 * i + 4], dy = rays[8 * i + 5], dz = rays[8 * i + 6];
+            const float px = ox + ta[k] * dx, py = oy + ta[k] * dy, pz = oz + ta[k] * dz;
+            const uint slot = slots[pa[k]];
+#ifdef BOUNCE_HAS_PLANES
+            if (slot & BOUNCE_PLANE_BIT) {
+                __global const float* pl = planes + 16 * (slot & ~BOUNCE_PLANE_BIT);
+                const vec3f w = make_vec3f(px - pl[0], py - pl[1], pz - pl[2]);
+                ua[k] = dot3(w, make_vec3f(pl[6], pl[7], pl[8]));
+                va[k] = dot3(w, make_vec3f(pl[9], pl[10], pl[11]));
+            }
+#endif
+#ifdef BOUNCE_HAS_SPHERES
+            if (!(slot & BOUNCE_PLANE_BIT)) {
+                __global const float* r = records + 12 * slot;
+                if (as_int(r[10]) == BOUNCE_TYPE_SPHERE) {
+                    const vec3f w = make_vec3f(px - r[0], py - r[1], pz - r[2]);
+                    ua[k] = sphere_u(w.x, w.y);
+                    va[k] = sphere_v(w.z, sqrt(dot3(w, w)));
+                }
+            }
+#endif
+        }
+        u = vload16(0, ua);
+        v = vload16(0, va);
+    }
+#endif
+    (void)rays, (void)records, (void)planes, (void)slots;
+#ifdef BOUNCE_COUNT
+    u = (vf)(float)p->n_nodes, v = (vf)(float)p->n_prims;
+#endif
+    if (count >= 16) {
+        store_hits16(hits + 4 * first, t, as_float16(prim), u, v);
+        return;
+    }
+    float ta[16], ua[16], va[16];
+    int pa[16];
+    vstore16(t, 0, ta);
+    vstore16(u, 0, ua);
+    vstore16(v, 0, va);
+    vstore16(prim, 0, pa);
+    for (uint k = 0; k < count; ++k) {
+        const uint i = first + k;
+        hits[4 * i] = ta[k], hits[4 * i + 1] = as_float(pa[k]), hits[4 * i + 2] = ua[k],
+                 hits[4 * i + 3] = va[k];
+    }
+}
+
+// One work-item per 16 consecutive rays; `count` rays in all (the last packet may be partial).
+#define BOUNCE_INTERSECT_KERNEL(NAME, ANY)                                                 \
+    __kernel void NAME(__global const float* restrict rays, __global float* restrict hits, \
+                       uint count, __global const float* restrict nodes,                   \
+                       __global const float* restrict records, uint root,                  \
+                       __global const float* restrict planes, uint plane_count,            \
+                       __global const uint* restrict slots) {                              \
+        const uint first = 16u * (uint)get_global_id(0);                                   \
+        if (first >= count) return;                                                        \
+        Packet p;                                                                          \
+        packet_load(rays, first, count - first, &p);                                       \
+        trace_packet(&p, nodes, records, root, planes, plane_count, ANY);                  \
+        packet_store(&p, hits, rays, records, planes, slots, first, count - first);        \
+    }
+
+BOUNCE_INTERSECT_KERNEL(intersect_closest, 0)
+BOUNCE_INTERSECT_KERNEL(intersect_any, 1)
+
+// ---- surface points ----------------------------------------------------------------------------
+// The hit point, the geometric unit normal facing against the ray, and pbrt-v4's per-axis bound on
+// the point's rounding error (docs/ACCURACY.md, "Surface points and secondary rays").
+typedef struct {
+    vec3f p, n, err;
+    vec3f side;  // the normal of the side the ray arrived from: where a secondary ray starts
+    float u, v;
+    int prim;
+} Surface;
+
+BOUNCE_INLINE vec3f abs3(vec3f a) { return make_vec3f(abs_f(a.x), abs_f(a.y), abs_f(a.z)); }
+BOUNCE_INLINE vec3f sub3(vec3f a, vec3f b) { return make_vec3f(a.x - b.x, a.y - b.y, a.z - b.z); }
+BOUNCE_INLINE vec3f add3(vec3f a, vec3f b) { return make_vec3f(a.x + b.x, a.y + b.y, a.z + b.z); }
+BOUNCE_INLINE vec3f cross3(vec3f a, vec3f b) {
+    return make_vec3f(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+}
+BOUNCE_INLINE vec3f face_against(vec3f n, vec3f d) {
+    return dot3(n, d) > 0.0f ? make_vec3f(-n.x, -n.y, -n.z) : n;
+}
+BOUNCE_INLINE vec3f load3(__global const float* a) { return make_vec3f(a[0], a[1], a[2]); }
+
+BOUNCE_INLINE Surface surface_of(__global const float* ray, __global const float* hit,
+                                 __global const float* records, __global const float* planes,
+                                 __global const uint* slots) {
+    Surface s;
+    s.prim = as_int(hit[1]);
+    s.u = hit[2];
+    s.v = hit[3];
+    s.p = s.n = s.err = s.side = make_vec3f(0.0f, 0.0f, 0.0f);
+    if (s.prim < 0) return s;
+    const vec3f o = load3(ray), d = load3(ray + 4);
+    const float t = hit[0];
+    const uint slot = slots[s.prim];
+    const vec3f pt = make_vec3f(o.x + t * d.x, o.y + t * d.y, o.z + t * d.z);
+    if (slot & BOUNCE_PLANE_BIT) {
+        // Plane: p = o + t d re-projected onto the plane, p -= ((p - q).n) n. Error: the rounding
+        // of (p - q).n (gamma(4) of sum |w_i n_i|, with w's own rounding: gamma(5)) and of the
+        // final subtraction and product (gamma(2) |p_i|).
+        __global const float* pl = planes + 16 * (slot & ~BOUNCE_PLANE_BIT);
+        const vec3f q = load3(pl), n = load3(pl + 3);
+        const vec3f w = sub3(pt, q);
+        const float dist = dot3(w, n);
+        s.p = make_vec3f(pt.x - dist * n.x, pt.y - dist * n.y, pt.z - dist * n.z);
+        const float e =
+            BOUNCE_GAMMA(5) * ((abs_f(w.x * n.x) + abs_f(w.y * n.y)) + abs_f(w.z * n.z));
+        const vec3f ap = abs3(s.p);
+        s.err = make_vec3f(e + BOUNCE_GAMMA(2) * ap.x, e + BOUNCE_GAMMA(2) * ap.y,
+                           e + BOUNCE_GAMMA(2) * ap.z);
+        s.n = s.side = face_against(n, d);
+        return s;
+    }
+    __global const float* r = records + 12 * slot;
+    if (as_int(r[10]) == BOUNCE_TYPE_SPHERE) {
+        // Sphere: w = p - c re-projected to radius r, p = c + w. Error: gamma(5) |w_i| (pbrt-v4's
+        // bound for the re-projected point) plus the rounding of adding c back, gamma(1) |p_i|.
+        const vec3f c = load3(r);
+        const float rad = r[3];
+        vec3f w = sub3(pt, c);
+        w = scale3(rad / sqrt(dot3(w, w)), w);
+        s.p = add3(c, w);
+        const vec3f aw = abs3(w), ap = abs3(s.p);
+        s.err = make_vec3f(BOUNCE_GAMMA(5) * aw.x + BOUNCE_GAMMA(1) * ap.x,
+                           BOUNCE_GAMMA(5) * aw.y + BOUNCE_GAMMA(1) * ap.y,
+                           BOUNCE_GAMMA(5) * aw.z + BOUNCE_GAMMA(1) * ap.z);
+        // The normal faces the side the ray comes from: outward when the origin is outside and
+        // the hit is the near root (a ray whose tmin skips the near root meets the far one from
+        // inside). Not the sign of n.d, which a grazing ray leaves to rounding (n.d ~ 0 at a
+        // tangent, where n.d may come out slightly positive): a normal flipped inward there would
+        // offset the secondary ray into the sphere and put a shadow ray's light inside it. The
+        // roots are recomputed with sphere_test's operations, so t equals one of them bit for bit.
+        const vec3f f = sub3(o, c);
+        const float a = dot3(d, d), inv_a = 1.0f / a, bh = dot3(f, d), sc = bh * inv_a;
+        const vec3f v = make_vec3f(f.x - sc * d.x, f.y - sc * d.y, f.z - sc * d.z);
+        const float delta = rad * rad - dot3(v, v);
+#ifdef cl_khr_fp64
+        const double gx = (double)o.x - (double)c.x, gy = (double)o.y - (double)c.y,
+                     gz = (double)o.z - (double)c.z;
+        const double cd = fma(gz, gz, fma(gy, gy, gx * gx)) - (double)rad * (double)rad;
+        const int outside = cd >= 0.0;
+        const float cf = (float)cd;
+#else
+        const float cf = dot3(f, f) - rad * rad;
+        const int outside = dot3(f, f) >= rad * rad;
+#endif
+        const float q = -(bh + copysign(sqrt(a) * sqrt(delta), bh));
+        const float t0 = cf / q, t1 = q * inv_a, tn = t1 < t0 ? t1 : t0;
+        const vec3f n = scale3(1.0f / rad, w);
+        s.n = s.side = (outside && t == tn) ? n : make_vec3f(-n.x, -n.y, -n.z);
+        return s;
+    }
+    // Triangle: p = b0 p0 + b1 p1 + b2 p2 with b1 = u, b2 = v, b0 = (1 - u) - v; error
+    // gamma(7) sum |b_i p_i| (pbrt-v4 Triangle::InteractionFromIntersection).
+    const vec3f p0 = load3(r), p1 = load3(r + 3), p2 = load3(r + 6);
+    const float b1 = s.u, b2 = s.v, b0 = (1.0f - b1) - b2;
+    s.p = make_vec3f((b0 * p0.x + b1 * p1.x) + b2 * p2.x, (b0 * p0.y + b1 * p1.y) + b2 * p2.y,
+                     (b0 * p0.z + b1 * p1.z) + b2 * p2.z);
+    s.err =
+        make_vec3f(BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.x) + abs_f(b1 * p1.x)) + abs_f(b2 * p2.x)),
+                   BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.y) + abs_f(b1 * p1.y)) + abs_f(b2 * p2.y)),
+                   BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.z) + abs_f(b1 * p1.z)) + abs_f(b2 * p2.z)));
+    const vec3f ng = cross3(sub3(p1, p0), sub3(p2, p0));
+    s.n = s.side = face_against(scale3(1.0f / sqrt(dot3(ng, ng)), ng), d);
+    return s;
+}
+
+__kernel void surface(__global const float* restrict rays, __global const float* restrict hits,
+                      uint count, __global const float* restrict records,
+                      __global const float* restrict planes, __global const uint* restrict slots,
+                      __global float* restrict out) {
+    const uint i = (uint)get_global_id(0);
+    if (i >= count) return;
+    const Surface s = surface_of(rays + 8 * i, hits + 4 * i, records, planes, slots);
+    __global float* o = out + 12 * i;
+    o[0] = s.p.x, o[1] = s.p.y, o[2] = s.p.z, o[3] = s.u;
+    o[4] = s.n.x, o[5] = s.n.y, o[6] = s.n.z, o[7] = s.v;
+    o[8] = s.err.x, o[9] = s.err.y, o[10] = s.err.z, o[11] = as_float(s.prim < 0 ? -1 : s.prim);
+}
+
+// ---- secondary rays ----------------------------------------------------------------------------
+// pbrt-v4 OffsetRayOrigin (ray.h): push p along n by d = |n|.err, then round every moved
+// component one more float away from p. pbrt turns the offset to the side w leaves by; a mirror
+// always leaves by n's side (n faces against the incoming ray), and at grazing incidence the
+// rounding of R can put R.n slightly below 0, where pbrt's rule would push the origin into the
+// surface: so the offset here always follows n.
+BOUNCE_INLINE float next_up(float x) {
+    if (x == INFINITY) return x;
+    if (x == 0.0f) x = 0.0f;  // -0 -> +0
+    return as_float(as_int(x) + (x >= 0.0f ? 1 : -1));
+}
+BOUNCE_INLINE float next_down(float x) {
+    if (x == -INFINITY) return x;
+    if (x == 0.0f) x = -0.0f;  // +0 -> -0
+    return as_float(as_int(x) + (x > 0.0f ? -1 : 1));
+}
+BOUNCE_INLINE float offset_component(float p, float off) {
+    const float po = p + off;
+    return off > 0.0f ? next_up(po) : off < 0.0f ? next_down(po) : po;
+}
+BOUNCE_INLINE vec3f offset_ray_origin(vec3f p, vec3f err, vec3f n) {
+    const float d = dot3(abs3(n), err);
+    const vec3f off = scale3(d, n);
+    return make_vec3f(offset_component(p.x, off.x), offset_component(p.y, off.y),
+                      offset_component(p.z, off.z));
+}
+
+__kernel void spawn_reflected(__global const float* restrict rays,
+                              __global const float* restrict hits, uint count,
+                              __global const float* restrict records,
+                              __global const float* restrict planes,
+                              __global const uint* restrict slots, __global float* restrict out) {
+    const uint i = (uint)get_global_id(0);
+    if (i >= count) return;
+    const Surface s = surface_of(rays + 8 * i, hits + 4 * i, records, planes, slots);
+    __global float* o = out + 8 * i;
+    if (s.prim < 0) {
+        o[0] = o[1] = o[2] = o[4] = o[5] = o[6] = 0.0f;
+        o[3] = 0.0f, o[7] = -1.0f;
+        return;
+    }
+    const vec3f d = load3(rays + 8 * i + 4);
+    // reflect_f32(d, n) and reflect_f32(d, -n) are the same bits (both products change sign).
+    const vec3f r = reflect_f32(d, s.n);
+    const vec3f po = offset_ray_origin(s.p, s.err, s.side);
+    o[0] = po.x, o[1] = po.y, o[2] = po.z, o[3] = 0.0f;
+    o[4] = r.x, o[5] = r.y, o[6] = r.z, o[7] = INFINITY;
+}

@@ -1,0 +1,257 @@
+#include "bounce/bvh.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <future>
+#include <limits>
+#include <string>
+
+#include "bounce/error.hpp"
+
+namespace bounce {
+
+namespace {
+
+constexpr int kMaxBins = 64;
+// Subtrees of at least this many primitives are built on their own thread (down to kSpawnDepth
+// levels: 2^kSpawnDepth threads at most).
+constexpr std::size_t kSpawnPrims = 32 * 1024;
+constexpr std::size_t kSpawnDepth = 4;
+
+struct Aabb {
+    float lo[3] = {INFINITY, INFINITY, INFINITY};
+    float hi[3] = {-INFINITY, -INFINITY, -INFINITY};
+    void grow(const float p[3]) {
+        for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], p[a]), hi[a] = std::max(hi[a], p[a]);
+    }
+    void grow(const Box3f& b) {
+        for (int a = 0; a < 3; ++a)
+            lo[a] = std::min(lo[a], b.lo[a]), hi[a] = std::max(hi[a], b.hi[a]);
+    }
+    void grow(const Aabb& b) {
+        for (int a = 0; a < 3; ++a)
+            lo[a] = std::min(lo[a], b.lo[a]), hi[a] = std::max(hi[a], b.hi[a]);
+    }
+    // Half the surface area, in double (the SAH only compares ratios); 0 for an empty box.
+    double half_area() const {
+        if (lo[0] > hi[0]) return 0;
+        const double x = double(hi[0]) - lo[0], y = double(hi[1]) - lo[1],
+                     z = double(hi[2]) - lo[2];
+        return x * y + y * z + z * x;
+    }
+    Box3f box() const { return {{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}}; }
+};
+
+struct Builder {
+    std::span<const Box3f> boxes;
+    std::vector<float> centroid;  // 3 per primitive
+    std::vector<std::uint32_t>& order;
+    std::vector<BvhNode>& nodes;
+    std::atomic<std::uint32_t> next_node{0};
+    BvhOptions opt;
+
+    struct Result {
+        std::uint32_t ref = 0;
+        std::size_t depth = 0, leaves = 0, max_leaf = 0;
+        double cost = 0;  // SAH cost of the subtree, times its box's half area
+    };
+
+    int bin_of(float c, float lo, float scale) const {
+        const int b = int((c - lo) * scale);
+        return std::clamp(b, 0, opt.bins - 1);
+    }
+
+    Result leaf(std::size_t begin, std::size_t end, const Aabb& bounds) const {
+        Result r;
+        r.ref = bvh_leaf_ref(std::uint32_t(begin), std::uint32_t(end - begin));
+        r.leaves = 1;
+        r.max_leaf = end - begin;
+        r.cost = double(end - begin) * bounds.half_area();
+        return r;
+    }
+
+    // Builds the subtree over order[begin, end), whose boxes' union is `bounds`.
+    Result build(std::size_t begin, std::size_t end, const Aabb& bounds, std::size_t depth) {
+        const std::size_t n = end - begin;
+        if (n <= opt.leaf_size) return leaf(begin, end, bounds);
+
+        Aabb cb;  // centroid bounds
+        for (std::size_t i = begin; i < end; ++i) cb.grow(&centroid[3 * order[i]]);
+
+        std::size_t mid = begin;
+        int axis = 0;
+        {
+            float extent = 0;
+            for (int a = 0; a < 3; ++a)
+                if (cb.hi[a] - cb.lo[a] > extent) extent = cb.hi[a] - cb.lo[a], axis = a;
+            const bool binnable = extent > 0 && std::isfinite(extent) && depth < kBvhMedianDepth;
+            bool split = false;
+            if (binnable) split = sah_split(begin, end, cb, axis, mid);
+            if (!split) {
+                // Object median along the widest centroid axis (or by index when every centroid is
+                // the same): always two non-empty halves, so the depth stays logarithmic.
+                mid = begin + n / 2;
+                std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
+                                 [&](std::uint32_t a, std::uint32_t b) {
+                                     return centroid[3 * a + axis] < centroid[3 * b + axis];
+                                 });
+            }
+        }
+
+        Aabb lb, rb;
+        for (std::size_t i = begin; i < mid; ++i) lb.grow(boxes[order[i]]);
+        for (std::size_t i = mid; i < end; ++i) rb.grow(boxes[order[i]]);
+
+        const std::uint32_t index = next_node.fetch_add(1);
+        Result l, r;
+        if (n >= kSpawnPrims && depth < kSpawnDepth) {
+            auto left =
+                std::async(std::launch::async, [&] { return build(begin, mid, lb, depth + 1); });
+            r = build(mid, end, rb, depth + 1);
+            l = left.get();
+        } else {
+            l = build(begin, mid, lb, depth + 1);
+            r = build(mid, end, rb, depth + 1);
+        }
+        BvhNode& node = nodes[index];
+        node.child_box[0] = lb.box();
+        node.child_box[1] = rb.box();
+        node.child[0] = l.ref;
+        node.child[1] = r.ref;
+        node.axis = std::uint32_t(axis);
+        node.pad = 0;
+
+        Result out;
+        out.ref = index;
+        out.depth = 1 + std::max(l.depth, r.depth);
+        out.leaves = l.leaves + r.leaves;
+        out.max_leaf = std::max(l.max_leaf, r.max_leaf);
+        out.cost = opt.traversal_cost * bounds.half_area() + l.cost + r.cost;
+        return out;
+    }
+
+    // Binned SAH over all three axes (Wald 2007). On success partitions order[begin, end) at
+    // `mid` and sets `axis`; returns false when every candidate leaves one side empty.
+    bool sah_split(std::size_t begin, std::size_t end, const Aabb& cb, int& axis,
+                   std::size_t& mid) {
+        const int nb = opt.bins;
+        struct Bin {
+            Aabb box;
+            std::size_t count = 0;
+        };
+        Bin bins[3][kMaxBins];
+        float scale[3];
+        for (int a = 0; a < 3; ++a) {
+            const float e = cb.hi[a] - cb.lo[a];
+            scale[a] = e > 0 ? float(nb) / e : 0;
+        }
+        for (std::size_t i = begin; i < end; ++i) {
+            const std::uint32_t p = order[i];
+            for (int a = 0; a < 3; ++a) {
+                Bin& b = bins[a][bin_of(centroid[3 * p + a], cb.lo[a], scale[a])];
+                b.box.grow(boxes[p]);
+                ++b.count;
+            }
+        }
+        double best = std::numeric_limits<double>::infinity();
+        int best_axis = -1, best_bin = 0;
+        for (int a = 0; a < 3; ++a) {
+            if (scale[a] == 0) continue;
+            double right_area[kMaxBins];
+            std::size_t right_count[kMaxBins];
+            Aabb acc;
+            std::size_t cnt = 0;
+            for (int k = nb - 1; k > 0; --k) {
+                acc.grow(bins[a][k].box);
+                cnt += bins[a][k].count;
+                right_area[k] = acc.half_area();
+                right_count[k] = cnt;
+            }
+            acc = Aabb();
+            cnt = 0;
+            for (int k = 1; k < nb; ++k) {  // split between bins k-1 and k
+                acc.grow(bins[a][k - 1].box);
+                cnt += bins[a][k - 1].count;
+                if (cnt == 0 || right_count[k] == 0) continue;
+                const double c =
+                    acc.half_area() * double(cnt) + right_area[k] * double(right_count[k]);
+                if (c < best) best = c, best_axis = a, best_bin = k;
+            }
+        }
+        if (best_axis < 0) return false;
+        // n > leaf_size here, so a leaf is not an option: the best split is always taken.
+        axis = best_axis;
+        const float lo = cb.lo[axis], s = scale[axis];
+        auto it = std::partition(order.begin() + begin, order.begin() + end, [&](std::uint32_t p) {
+            return bin_of(centroid[3 * p + axis], lo, s) < best_bin;
+        });
+        mid = std::size_t(it - order.begin());
+        return mid > begin && mid < end;
+    }
+};
+
+}  // namespace
+
+Box3f outward_box(const double lo[3], const double hi[3]) {
+    Box3f b;
+    for (int a = 0; a < 3; ++a) {
+        float l = float(lo[a]), h = float(hi[a]);
+        if (double(l) > lo[a]) l = std::nextafter(l, -INFINITY);
+        if (double(h) < hi[a]) h = std::nextafter(h, INFINITY);
+        b.lo[a] = l, b.hi[a] = h;
+    }
+    return b;
+}
+
+Bvh build_bvh(std::span<const Box3f> boxes, const BvhOptions& options) {
+    const auto t0 = std::chrono::steady_clock::now();
+    if (options.leaf_size < 1 || options.leaf_size > kBvhMaxLeafSize)
+        bad_input("BVH leaf size must be in 1.." + std::to_string(kBvhMaxLeafSize) + ", got " +
+                  std::to_string(options.leaf_size));
+    if (options.bins < 2 || options.bins > kMaxBins)
+        bad_input("BVH bins must be in 2.." + std::to_string(kMaxBins));
+    if (boxes.size() > kLeafFirstMask)
+        bad_input("BVH: " + std::to_string(boxes.size()) + " primitives, more than the " +
+                  std::to_string(kLeafFirstMask) + " a leaf reference can name");
+    Bvh bvh;
+    const std::size_t n = boxes.size();
+    bvh.stats.primitives = n;
+    bvh.order.resize(n);
+    for (std::size_t i = 0; i < n; ++i) bvh.order[i] = std::uint32_t(i);
+    if (n == 0) return bvh;
+
+    Builder b{boxes, std::vector<float>(3 * n), bvh.order, bvh.nodes, {}, options};
+    Aabb all;
+    for (std::size_t i = 0; i < n; ++i) {
+        const Box3f& x = boxes[i];
+        for (int a = 0; a < 3; ++a) {
+            if (!(std::isfinite(x.lo[a]) && std::isfinite(x.hi[a]) && x.lo[a] <= x.hi[a]))
+                bad_input("BVH: primitive " + std::to_string(i) +
+                          " has an empty or non-finite box");
+            // The midpoint, halved first so that it cannot overflow.
+            b.centroid[3 * i + a] = 0.5f * x.lo[a] + 0.5f * x.hi[a];
+        }
+        all.grow(x);
+    }
+    bvh.nodes.resize(std::max<std::size_t>(1, n - 1));  // a binary tree over n leaves or fewer
+    const auto r = b.build(0, n, all, 0);
+    bvh.nodes.resize(b.next_node.load());
+    bvh.nodes.shrink_to_fit();
+    bvh.root = r.ref;
+    bvh.bounds = all.box();
+    bvh.stats.nodes = bvh.nodes.size();
+    bvh.stats.leaves = r.leaves;
+    bvh.stats.max_depth = r.depth;
+    bvh.stats.max_leaf_size = r.max_leaf;
+    bvh.stats.sah_cost = all.half_area() > 0 ? r.cost / all.half_area() : double(n);
+    if (r.depth > kBvhMaxDepth)
+        throw Error(Exit::bad_input,
+                    "BVH depth " + std::to_string(r.depth) + " exceeds the kernel's stack");
+    bvh.stats.build_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return bvh;
+}
+
+}  // namespace bounce

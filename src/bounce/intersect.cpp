@@ -1,0 +1,372 @@
+#include "bounce/intersect.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "bounce/error.hpp"
+
+namespace bounce {
+
+namespace {
+
+// Record layouts of kernels/intersect.cl (its header comment).
+constexpr std::size_t kRecordFloats = 12;
+constexpr std::size_t kPlaneFloats = 16;
+constexpr std::uint32_t kPlaneBit = 0x8000'0000u;
+constexpr int kTypeSphere = 0, kTypeTriangle = 1;
+constexpr std::size_t kRaysPerItem = 16;
+
+float int_bits(std::int32_t i) {
+    float f;
+    std::memcpy(&f, &i, 4);
+    return f;
+}
+
+// Duff, Burgess, Christensen, Hery, Kensler, Liani, Villemin, "Building an Orthonormal Basis,
+// Revisited", JCGT 6(1), 2017: the basis (b1, b2) of the plane with unit normal n, in double.
+void duff_basis(const Float3& nf, double b1[3], double b2[3]) {
+    const double nx = nf[0], ny = nf[1], nz = nf[2];
+    const double s = std::copysign(1.0, nz);
+    const double a = -1.0 / (s + nz);
+    const double b = nx * ny * a;
+    b1[0] = 1 + s * nx * nx * a, b1[1] = s * b, b1[2] = -s * nx;
+    b2[0] = b, b2[1] = s + ny * ny * a, b2[2] = -ny;
+}
+
+}  // namespace
+
+struct Intersector::Impl {
+    std::shared_ptr<Runtime> runtime;
+    IntersectOptions options;
+    Bvh bvh;
+    std::vector<float> records, planes;
+    std::vector<std::uint32_t> slots;
+    std::size_t plane_count = 0;
+    std::string defines;
+    cl::Program program;
+    cl::Buffer nodes_buf, records_buf, planes_buf, slots_buf;
+
+    // A buffer holding `v` (one dummy element when empty: OpenCL has no empty buffers).
+    template <class T>
+    cl::Buffer upload(const std::vector<T>& v) {
+        const std::size_t bytes = std::max<std::size_t>(sizeof(T), v.size() * sizeof(T));
+        cl::Buffer b(runtime->context(), CL_MEM_READ_ONLY, bytes);
+        if (!v.empty())
+            runtime->queue(0).enqueueWriteBuffer(b, CL_TRUE, 0, v.size() * sizeof(T), v.data());
+        return b;
+    }
+
+    std::size_t items_global(std::size_t items) const {
+        const std::size_t local = options.local_size;
+        return (items + local - 1) / local * local;
+    }
+
+    // Launches the query over `count` rays of resident buffers on queue q; returns its event.
+    cl::Event launch_intersect(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& hits,
+                               std::size_t count, Query query) {
+        cl::Kernel k(program, query == Query::closest ? "intersect_closest" : "intersect_any");
+        k.setArg(0, rays);
+        k.setArg(1, hits);
+        k.setArg(2, cl_uint(count));
+        k.setArg(3, nodes_buf);
+        k.setArg(4, records_buf);
+        k.setArg(5, cl_uint(bvh.root));
+        k.setArg(6, planes_buf);
+        k.setArg(7, cl_uint(plane_count));
+        k.setArg(8, slots_buf);
+        const std::size_t items = (count + kRaysPerItem - 1) / kRaysPerItem;
+        cl::Event e;
+        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(items_global(items)),
+                               cl::NDRange(options.local_size), nullptr, &e);
+        return e;
+    }
+
+    cl::Event launch_per_ray(cl::CommandQueue& q, const char* name, const cl::Buffer& rays,
+                             const cl::Buffer& hits, std::size_t count, const cl::Buffer& out) {
+        cl::Kernel k(program, name);
+        k.setArg(0, rays);
+        k.setArg(1, hits);
+        k.setArg(2, cl_uint(count));
+        k.setArg(3, records_buf);
+        k.setArg(4, planes_buf);
+        k.setArg(5, slots_buf);
+        k.setArg(6, out);
+        const std::size_t local = 64;
+        cl::Event e;
+        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((count + local - 1) / local * local),
+                               cl::NDRange(local), nullptr, &e);
+        return e;
+    }
+
+    // Streams `count` rays through chunks: `in` holds the per-ray inputs (pointer, bytes a ray),
+    // `out` the output; `run` enqueues the kernel of one chunk. Uses the caller's memory in place
+    // on a CPU device when every chunk starts aligned, else copies through device buffers.
+    template <class Run>
+    IntersectStats stream(std::vector<std::pair<const void*, std::size_t>> in,
+                          std::pair<void*, std::size_t> out, std::size_t count, Run run) {
+        const auto t0 = std::chrono::steady_clock::now();
+        IntersectStats stats;
+        stats.rays = count;
+        if (count == 0) return stats;
+        const auto& info = runtime->info();
+        const std::size_t chunk = std::min(count, options.chunk_rays);
+        const std::size_t align = info.base_align_bytes;
+        auto aligned = [&](const void* p, std::size_t width) {
+            return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
+                   (count <= chunk || chunk * width % align == 0);
+        };
+        bool in_place = info.host_unified_memory && aligned(out.first, out.second);
+        for (auto& [p, w] : in) in_place = in_place && aligned(p, w);
+        auto& q = runtime->queue(0);
+        std::vector<cl::Buffer> staged;
+        if (!in_place) {
+            for (auto& [p, w] : in)
+                staged.emplace_back(runtime->context(), CL_MEM_READ_ONLY, chunk * w);
+            staged.emplace_back(runtime->context(), CL_MEM_WRITE_ONLY, chunk * out.second);
+        }
+        try {
+            for (std::size_t first = 0; first < count; first += chunk) {
+                const std::size_t n = std::min(chunk, count - first);
+                std::vector<cl::Buffer> bufs;
+                if (in_place) {
+                    for (auto& [p, w] : in)
+                        bufs.emplace_back(
+                            runtime->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR, n * w,
+                            const_cast<char*>(static_cast<const char*>(p) + first * w));
+                    bufs.emplace_back(runtime->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
+                                      n * out.second,
+                                      static_cast<char*>(out.first) + first * out.second);
+                } else {
+                    bufs = staged;
+                    for (std::size_t i = 0; i < in.size(); ++i)
+                        q.enqueueWriteBuffer(
+                            bufs[i], CL_FALSE, 0, n * in[i].second,
+                            static_cast<const char*>(in[i].first) + first * in[i].second);
+                }
+                cl::Event e = run(q, bufs, n);
+                if (in_place) {
+                    void* m =
+                        q.enqueueMapBuffer(bufs.back(), CL_TRUE, CL_MAP_READ, 0, n * out.second);
+                    q.enqueueUnmapMemObject(bufs.back(), m);
+                } else {
+                    q.enqueueReadBuffer(bufs.back(), CL_FALSE, 0, n * out.second,
+                                        static_cast<char*>(out.first) + first * out.second);
+                }
+                q.finish();
+                stats.kernel_seconds += event_seconds(e);
+                ++stats.chunks;
+            }
+        } catch (const cl::Error& e) {
+            try {
+                q.finish();  // no transfer may still write into the caller's memory
+            } catch (const cl::Error&) {
+            }
+            throw_cl_error(e, "running kernels/intersect.cl");
+        }
+        stats.wall_seconds =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        return stats;
+    }
+};
+
+Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
+                         IntersectOptions options)
+    : impl_(std::make_unique<Impl>()) {
+    Impl& m = *impl_;
+    m.runtime = std::move(runtime);
+    m.options = options;
+    if (options.chunk_rays < kRaysPerItem) bad_input("intersect: chunk_rays must be at least 16");
+    if (options.local_size == 0) bad_input("intersect: local_size must be positive");
+    m.options.chunk_rays = options.chunk_rays / kRaysPerItem * kRaysPerItem;
+
+    // Finite primitives: spheres, then every mesh's triangles; each with its float box.
+    struct Source {
+        int type;
+        std::uint32_t index, tri;  // sphere index, or mesh index and triangle
+    };
+    std::vector<Source> src;
+    std::vector<Box3f> boxes;
+    std::int64_t max_prim = -1;
+    auto note_prim = [&](std::int64_t prim, const std::string& what) {
+        if (prim < 0 || prim >= std::numeric_limits<std::int32_t>::max())
+            bad_input("intersect: " + what + " has no valid primitive id (" + std::to_string(prim) +
+                      ")");
+        max_prim = std::max(max_prim, prim);
+    };
+    for (std::size_t i = 0; i < scene.spheres.size(); ++i) {
+        const Sphere& s = scene.spheres[i];
+        note_prim(s.prim, "sphere " + std::to_string(i));
+        double lo[3], hi[3];
+        for (int a = 0; a < 3; ++a)
+            lo[a] = double(s.center[a]) - s.radius, hi[a] = double(s.center[a]) + s.radius;
+        boxes.push_back(outward_box(lo, hi));
+        src.push_back({kTypeSphere, std::uint32_t(i), 0});
+    }
+    for (std::size_t mi = 0; mi < scene.meshes.size(); ++mi) {
+        const TriangleMesh& mesh = scene.meshes[mi];
+        const std::size_t nt = mesh.triangle_count(), nv = mesh.positions.size() / 3;
+        if (nt)
+            note_prim(std::int64_t(mesh.first_prim) + std::int64_t(nt) - 1,
+                      "mesh " + std::to_string(mi));
+        if (nt) note_prim(mesh.first_prim, "mesh " + std::to_string(mi));
+        for (std::size_t t = 0; t < nt; ++t) {
+            Box3f b{{INFINITY, INFINITY, INFINITY}, {-INFINITY, -INFINITY, -INFINITY}};
+            for (int c = 0; c < 3; ++c) {
+                const std::uint32_t vi = mesh.indices[3 * t + c];
+                if (vi >= nv)
+                    bad_input("intersect: mesh " + std::to_string(mi) + " triangle " +
+                              std::to_string(t) + " has vertex index " + std::to_string(vi) +
+                              " >= " + std::to_string(nv));
+                for (int a = 0; a < 3; ++a) {
+                    const float x = mesh.positions[3 * vi + a];
+                    b.lo[a] = std::min(b.lo[a], x), b.hi[a] = std::max(b.hi[a], x);
+                }
+            }
+            boxes.push_back(b);
+            src.push_back({kTypeTriangle, std::uint32_t(mi), std::uint32_t(t)});
+        }
+    }
+    for (std::size_t i = 0; i < scene.planes.size(); ++i)
+        note_prim(scene.planes[i].prim, "plane " + std::to_string(i));
+
+    BvhOptions bo;
+    bo.leaf_size = options.leaf_size;
+    m.bvh = build_bvh(boxes, bo);
+
+    m.slots.assign(std::size_t(max_prim + 1), 0xffff'ffffu);
+    m.records.assign(src.size() * kRecordFloats, 0.0f);
+    for (std::size_t k = 0; k < src.size(); ++k) {
+        const Source& s = src[m.bvh.order[k]];
+        float* r = &m.records[k * kRecordFloats];
+        std::int32_t prim;
+        if (s.type == kTypeSphere) {
+            const Sphere& sp = scene.spheres[s.index];
+            r[0] = sp.center[0], r[1] = sp.center[1], r[2] = sp.center[2], r[3] = sp.radius;
+            prim = sp.prim;
+        } else {
+            const TriangleMesh& mesh = scene.meshes[s.index];
+            for (int c = 0; c < 3; ++c)
+                for (int a = 0; a < 3; ++a)
+                    r[3 * c + a] = mesh.positions[3 * mesh.indices[3 * s.tri + c] + a];
+            prim = mesh.first_prim + std::int32_t(s.tri);
+        }
+        r[9] = int_bits(prim);
+        r[10] = int_bits(s.type);
+        m.slots[std::size_t(prim)] = std::uint32_t(k);
+    }
+    m.plane_count = scene.planes.size();
+    m.planes.assign(m.plane_count * kPlaneFloats, 0.0f);
+    for (std::size_t i = 0; i < m.plane_count; ++i) {
+        const Plane& pl = scene.planes[i];
+        float* r = &m.planes[i * kPlaneFloats];
+        double b1[3], b2[3];
+        duff_basis(pl.normal, b1, b2);
+        for (int a = 0; a < 3; ++a) {
+            r[a] = pl.point[a], r[3 + a] = pl.normal[a];
+            r[6 + a] = float(b1[a]), r[9 + a] = float(b2[a]);
+        }
+        r[12] = int_bits(pl.prim);
+        m.slots[std::size_t(pl.prim)] = kPlaneBit | std::uint32_t(i);
+    }
+
+    bool spheres = !scene.spheres.empty(), triangles = false;
+    for (const auto& mesh : scene.meshes) triangles = triangles || mesh.triangle_count() > 0;
+    if (spheres) m.defines += "-DBOUNCE_HAS_SPHERES ";
+    if (triangles) m.defines += "-DBOUNCE_HAS_TRIANGLES ";
+    if (m.plane_count) m.defines += "-DBOUNCE_HAS_PLANES ";
+    if (!m.defines.empty()) m.defines.pop_back();
+    try {
+        m.program = m.runtime->program("intersect", m.defines);
+        std::vector<float> node_floats(m.bvh.nodes.size() * 16);
+        if (!m.bvh.nodes.empty())
+            std::memcpy(node_floats.data(), m.bvh.nodes.data(), node_floats.size() * sizeof(float));
+        m.nodes_buf = m.upload(node_floats);
+        m.records_buf = m.upload(m.records);
+        m.planes_buf = m.upload(m.planes);
+        m.slots_buf = m.upload(m.slots);
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "uploading the scene for kernels/intersect.cl");
+    }
+}
+
+Intersector::~Intersector() = default;
+
+IntersectStats Intersector::intersect(std::span<const Ray> rays, std::span<Hit> hits, Query query) {
+    if (hits.size() != rays.size())
+        bad_input("intersect: " + std::to_string(rays.size()) + " rays but room for " +
+                  std::to_string(hits.size()) + " hits");
+    Impl& m = *impl_;
+    IntersectStats stats =
+        m.stream({{rays.data(), sizeof(Ray)}}, {hits.data(), sizeof(Hit)}, rays.size(),
+                 [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
+                     return m.launch_intersect(q, b[0], b[1], n, query);
+                 });
+    for (const Hit& h : hits) stats.hits += h.prim >= 0;
+    return stats;
+}
+
+double Intersector::intersect_resident(const cl::Buffer& rays, const cl::Buffer& hits,
+                                       std::size_t count, Query query) {
+    if (count == 0) return 0;
+    try {
+        auto& q = impl_->runtime->queue(0);
+        cl::Event e = impl_->launch_intersect(q, rays, hits, count, query);
+        q.finish();
+        return event_seconds(e);
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "running intersect on resident buffers");
+    }
+}
+
+namespace {
+// The kernels look a hit's primitive up by its id: every id must be the scene's, or -1.
+void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slots,
+                const char* what) {
+    for (std::size_t i = 0; i < hits.size(); ++i) {
+        const std::int32_t p = hits[i].prim;
+        if (p < -1 ||
+            (p >= 0 && (std::size_t(p) >= slots.size() || slots[std::size_t(p)] == 0xffff'ffffu)))
+            bad_input(std::string(what) + ": hit " + std::to_string(i) + " names primitive " +
+                      std::to_string(p) + ", which the scene does not have");
+    }
+}
+}  // namespace
+
+void Intersector::surface(std::span<const Ray> rays, std::span<const Hit> hits,
+                          std::span<SurfacePoint> out) {
+    if (hits.size() != rays.size() || out.size() != rays.size())
+        bad_input("surface: rays, hits and output must be of one length");
+    Impl& m = *impl_;
+    check_hits(hits, m.slots, "surface");
+    m.stream({{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}},
+             {out.data(), sizeof(SurfacePoint)}, rays.size(),
+             [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
+                 return m.launch_per_ray(q, "surface", b[0], b[1], n, b[2]);
+             });
+}
+
+void Intersector::spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits,
+                                  std::span<Ray> out) {
+    if (hits.size() != rays.size() || out.size() != rays.size())
+        bad_input("spawn_reflected: rays, hits and output must be of one length");
+    Impl& m = *impl_;
+    check_hits(hits, m.slots, "spawn_reflected");
+    m.stream({{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}}, {out.data(), sizeof(Ray)},
+             rays.size(), [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
+                 return m.launch_per_ray(q, "spawn_reflected", b[0], b[1], n, b[2]);
+             });
+}
+
+double Intersector::build_seconds() const { return impl_->bvh.stats.build_seconds; }
+const BvhStats& Intersector::bvh_stats() const { return impl_->bvh.stats; }
+std::size_t Intersector::bvh_nodes() const { return impl_->bvh.nodes.size(); }
+std::string Intersector::program_options() const { return impl_->defines; }
+Runtime& Intersector::runtime() { return *impl_->runtime; }
+
+}  // namespace bounce

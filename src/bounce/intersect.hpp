@@ -1,0 +1,102 @@
+// Host wrapper of kernels/intersect.cl: batch closest-hit and any-hit queries of rays against a
+// scene's spheres, planes and triangles through a BVH, and the robust secondary rays spawned from
+// the hits.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+
+#include "bounce/bvh.hpp"
+#include "bounce/runtime.hpp"
+#include "bounce/scene.hpp"
+
+namespace bounce {
+
+// A ray: points org + t dir for t in [tmin, tmax]. An empty interval (tmax < tmin, or a NaN
+// anywhere) is a miss. 32 bytes, as the kernels read it.
+struct Ray {
+    float org[3];
+    float tmin;
+    float dir[3];
+    float tmax;
+};
+static_assert(sizeof(Ray) == 32);
+
+// A hit: t = +inf and prim = -1 for a miss. For a triangle (u, v) are the barycentric weights of
+// its second and third vertex; for a sphere and a plane, see docs/SCENES.md. 16 bytes, the layout of
+// the .npy structured dtype [('t','<f4'), ('prim','<i4'), ('u','<f4'), ('v','<f4')].
+struct Hit {
+    float t;
+    std::int32_t prim;
+    float u, v;
+};
+static_assert(sizeof(Hit) == 16);
+
+// What is known at a hit after the traversal: the point, the geometric unit normal (facing
+// against the ray), and a per-axis bound on the point's floating-point error (pbrt-v4's pError).
+struct SurfacePoint {
+    float p[3];
+    float u;
+    float n[3];
+    float v;
+    float err[3];
+    std::int32_t prim;  // -1: the ray missed and the rest is unspecified
+};
+static_assert(sizeof(SurfacePoint) == 48);
+
+enum class Query { closest, any };
+
+struct IntersectOptions {
+    std::size_t chunk_rays = std::size_t(1) << 20;  // rays per device chunk (streaming)
+    std::size_t leaf_size = 4;                     // most primitives per BVH leaf
+    std::size_t local_size = 8;                    // work-items (16 rays each) per work-group
+};
+
+struct IntersectStats {
+    std::size_t rays = 0;
+    std::size_t hits = 0;  // rays that hit something
+    std::size_t chunks = 0;
+    double kernel_seconds = 0;  // sum of the kernels' profiling times
+    double wall_seconds = 0;    // the whole call, transfers included
+};
+
+class Intersector {
+  public:
+    // Builds the BVH on the host and the program specialised to the scene's primitive types, and
+    // uploads the scene once.
+    Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene, IntersectOptions options = {});
+    ~Intersector();
+    Intersector(const Intersector&) = delete;
+    Intersector& operator=(const Intersector&) = delete;
+
+    IntersectStats intersect(std::span<const Ray> rays, std::span<Hit> hits,
+                             Query query = Query::closest);
+
+    // The hit point, normal and error bound of each hit (prim = -1 where the ray missed).
+    void surface(std::span<const Ray> rays, std::span<const Hit> hits, std::span<SurfacePoint> out);
+
+    // For each hit, the mirror-reflected ray R = D - 2(D.N)N leaving the hit point, its origin
+    // offset along N by the point's error bound (pbrt-v4's OffsetRayOrigin), with tmin = 0 and
+    // tmax = +inf. Rays that missed get an empty ray (tmin = 0, tmax = -1).
+    void spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits, std::span<Ray> out);
+
+    // The same over buffers already on the device (for the bench: no transfers timed). `rays`
+    // holds `count` Rays, `hits` room for `count` Hits. Returns the kernel seconds.
+    double intersect_resident(const cl::Buffer& rays, const cl::Buffer& hits, std::size_t count,
+                              Query query = Query::closest);
+
+    double build_seconds() const;        // host BVH build, seconds
+    const BvhStats& bvh_stats() const;   // nodes, leaves, depth, SAH cost of the BVH
+    std::size_t bvh_nodes() const;
+    std::string program_options() const;  // the -D options this scene's program was built with
+    Runtime& runtime();
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace bounce

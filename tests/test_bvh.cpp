@@ -1,0 +1,214 @@
+// The host BVH (src/bounce/bvh.hpp): structural invariants on random, degenerate and tiny inputs.
+// The traversal over it is checked against brute force in tests/test_intersect.cpp.
+#include <cmath>
+#include <cstdint>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "bounce/bvh.hpp"
+#include "bounce/error.hpp"
+#include "support.hpp"
+
+using namespace bounce;
+
+namespace {
+
+bool contains(const Box3f& outer, const Box3f& inner) {
+    for (int a = 0; a < 3; ++a)
+        if (!(outer.lo[a] <= inner.lo[a] && inner.hi[a] <= outer.hi[a])) return false;
+    return true;
+}
+
+std::string box_str(const Box3f& b) {
+    return "[" + std::to_string(b.lo[0]) + "," + std::to_string(b.lo[1]) + "," +
+           std::to_string(b.lo[2]) + "]-[" + std::to_string(b.hi[0]) + "," +
+           std::to_string(b.hi[1]) + "," + std::to_string(b.hi[2]) + "]";
+}
+
+// Walks the tree from the root and checks every invariant the kernel relies on: each primitive in
+// exactly one leaf, the leaves' slot ranges tiling [0, n), every child box containing its subtree
+// and its primitives' boxes, leaf sizes within the limit, references only to later nodes (a tree:
+// the traversal terminates), depth within the kernel's stack.
+void check_bvh(const Bvh& bvh, std::span<const Box3f> boxes, std::size_t leaf_size) {
+    const std::size_t n = boxes.size();
+    REQUIRE(bvh.order.size() == n);
+    std::vector<int> seen_prim(n, 0), seen_slot(n, 0), seen_node(bvh.nodes.size(), 0);
+    std::size_t leaves = 0, max_depth = 0;
+
+    struct Item {
+        std::uint32_t ref;
+        Box3f box;  // the box the parent holds for it (the root: the BVH's bounds)
+        std::size_t depth;
+        std::int64_t parent;
+    };
+    std::vector<Item> todo{{bvh.root, bvh.bounds, 0, -1}};
+    while (!todo.empty()) {
+        const Item it = todo.back();
+        todo.pop_back();
+        if (bvh_is_leaf(it.ref)) {
+            const std::uint32_t first = bvh_leaf_first(it.ref), count = bvh_leaf_count(it.ref);
+            INFO("leaf ref " << it.ref << " first " << first << " count " << count);
+            REQUIRE(count <= leaf_size);
+            REQUIRE((count > 0 || n == 0));
+            REQUIRE(std::size_t(first) + count <= n);
+            ++leaves;
+            max_depth = std::max(max_depth, it.depth);
+            for (std::uint32_t k = first; k < first + count; ++k) {
+                ++seen_slot[k];
+                const std::uint32_t prim = bvh.order[k];
+                REQUIRE(prim < n);
+                ++seen_prim[prim];
+                INFO("slot " << k << " prim " << prim << " box " << box_str(boxes[prim]) << " in "
+                             << box_str(it.box));
+                REQUIRE(contains(it.box, boxes[prim]));
+            }
+            continue;
+        }
+        INFO("node " << it.ref << " parent " << it.parent);
+        REQUIRE(it.ref < bvh.nodes.size());
+        REQUIRE(std::int64_t(it.ref) > it.parent);  // references point forward: no cycles
+        REQUIRE(seen_node[it.ref]++ == 0);
+        const BvhNode& node = bvh.nodes[it.ref];
+        REQUIRE(node.axis < 3);
+        for (int c = 0; c < 2; ++c) {
+            INFO("child " << c << " box " << box_str(node.child_box[c]) << " parent box "
+                          << box_str(it.box));
+            REQUIRE(contains(it.box, node.child_box[c]));
+            todo.push_back({node.child[c], node.child_box[c], it.depth + 1, std::int64_t(it.ref)});
+        }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+        INFO("primitive / slot " << i);
+        REQUIRE(seen_prim[i] == 1);
+        REQUIRE(seen_slot[i] == 1);
+    }
+    for (std::size_t i = 0; i < bvh.nodes.size(); ++i) {
+        INFO("node " << i << " unreachable");
+        REQUIRE(seen_node[i] == 1);
+    }
+    CHECK(leaves == bvh.stats.leaves);
+    CHECK(bvh.stats.nodes == bvh.nodes.size());
+    if (n > 0) CHECK(bvh.nodes.size() + 1 == leaves);  // a full binary tree
+    CHECK(max_depth == bvh.stats.max_depth);
+    CHECK(max_depth <= kBvhMaxDepth);
+    CHECK(bvh.stats.max_leaf_size <= leaf_size);
+}
+
+Box3f random_box(std::mt19937_64& rng, float scale) {
+    std::uniform_real_distribution<float> pos(-scale, scale), size(0, scale * 0.01f);
+    Box3f b;
+    for (int a = 0; a < 3; ++a) {
+        b.lo[a] = pos(rng);
+        b.hi[a] = b.lo[a] + size(rng);
+    }
+    return b;
+}
+
+}  // namespace
+
+TEST_CASE("BVH over random boxes keeps every invariant", "[bvh]") {
+    const auto seed = test::seed();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    const std::size_t leaf = GENERATE(std::size_t(1), std::size_t(4), std::size_t(15));
+    const std::size_t n =
+        GENERATE(std::size_t(2), std::size_t(17), std::size_t(1000), std::size_t(100'000));
+    INFO("n " << n << " leaf size " << leaf);
+    std::vector<Box3f> boxes(n);
+    for (auto& b : boxes) b = random_box(rng, 100);
+    BvhOptions o;
+    o.leaf_size = leaf;
+    const Bvh bvh = build_bvh(boxes, o);
+    check_bvh(bvh, boxes, leaf);
+    // A SAH tree over uniformly scattered small boxes is shallow: far from the median fallback.
+    CHECK(bvh.stats.max_depth < kBvhMedianDepth);
+}
+
+TEST_CASE("BVH when every centroid is the same", "[bvh]") {
+    // Identical boxes: no binning can separate them, the object median must, and the depth stays
+    // logarithmic (kBvhMedianDepth + log2 n at worst).
+    const std::size_t n = 10'000;
+    std::vector<Box3f> boxes(n, Box3f{{1, 2, 3}, {1.5f, 2.5f, 3.5f}});
+    const Bvh bvh = build_bvh(boxes);
+    check_bvh(bvh, boxes, 4);
+    CHECK(bvh.stats.max_depth <= std::size_t(std::ceil(std::log2(double(n)))));
+    // Nested boxes of one centre: the same, with different sizes.
+    for (std::size_t i = 0; i < n; ++i) {
+        const float r = 1 + float(i);
+        boxes[i] = Box3f{{-r, -r, -r}, {r, r, r}};
+    }
+    check_bvh(build_bvh(boxes), boxes, 4);
+}
+
+TEST_CASE("BVH of one primitive, of none, and of points", "[bvh]") {
+    std::vector<Box3f> one{Box3f{{0, 0, 0}, {1, 1, 1}}};
+    const Bvh b1 = build_bvh(one);
+    check_bvh(b1, one, 4);
+    CHECK(b1.nodes.empty());
+    CHECK(b1.root == bvh_leaf_ref(0, 1));
+
+    const Bvh b0 = build_bvh(std::span<const Box3f>());
+    CHECK(b0.nodes.empty());
+    CHECK(bvh_is_leaf(b0.root));
+    CHECK(bvh_leaf_count(b0.root) == 0);
+
+    // Zero-area triangles and points: boxes flat in one, two or three axes.
+    const auto seed = test::seed();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    std::vector<Box3f> flat(5000);
+    for (std::size_t i = 0; i < flat.size(); ++i) {
+        flat[i] = random_box(rng, 10);
+        for (int a = 0; a < int(i % 4); ++a) flat[i].hi[a] = flat[i].lo[a];
+    }
+    check_bvh(build_bvh(flat), flat, 4);
+    // All on one plane (a flat height field seen edge-on: zero extent in y everywhere).
+    for (auto& b : flat) b.lo[1] = b.hi[1] = 0.5f;
+    check_bvh(build_bvh(flat), flat, 4);
+}
+
+TEST_CASE("BVH rejects options and boxes it cannot hold", "[bvh]") {
+    std::vector<Box3f> boxes{Box3f{{0, 0, 0}, {1, 1, 1}}, Box3f{{2, 0, 0}, {3, 1, 1}}};
+    BvhOptions o;
+    for (std::size_t leaf : {std::size_t(0), kBvhMaxLeafSize + 1}) {
+        o.leaf_size = leaf;
+        INFO("leaf size " << leaf);
+        REQUIRE_THROWS_AS(build_bvh(boxes, o), Error);
+    }
+    o.leaf_size = 1;
+    boxes[1].hi[2] = NAN;
+    REQUIRE_THROWS_AS(build_bvh(boxes, o), Error);
+    boxes[1].hi[2] = INFINITY;
+    REQUIRE_THROWS_AS(build_bvh(boxes, o), Error);
+    boxes[1].hi[2] = -1;  // empty: lo > hi
+    try {
+        build_bvh(boxes, o);
+        FAIL("an empty box was accepted");
+    } catch (const Error& e) {
+        CHECK(e.code() == Exit::bad_input);
+        CHECK(std::string(e.what()).find("primitive 1") != std::string::npos);
+    }
+}
+
+TEST_CASE("outward_box contains its double interval and is the tightest float box", "[bvh]") {
+    const auto seed = test::seed();
+    INFO("seed " << seed);
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<double> u(-1e4, 1e4);
+    for (int i = 0; i < 100'000; ++i) {
+        double lo[3], hi[3];
+        for (int a = 0; a < 3; ++a) {
+            lo[a] = u(rng);
+            hi[a] = lo[a] + std::abs(u(rng)) * 1e-3;
+        }
+        const Box3f b = outward_box(lo, hi);
+        for (int a = 0; a < 3; ++a) {
+            INFO("i " << i << " axis " << a << " lo " << lo[a] << " hi " << hi[a]);
+            REQUIRE(double(b.lo[a]) <= lo[a]);
+            REQUIRE(double(b.hi[a]) >= hi[a]);
+            REQUIRE(double(std::nextafter(b.lo[a], INFINITY)) > lo[a]);
+            REQUIRE(double(std::nextafter(b.hi[a], -INFINITY)) < hi[a]);
+        }
+    }
+}

@@ -1,0 +1,929 @@
+// Batch intersection (kernels/intersect.cl through Intersector), ray by ray:
+//  - bit for bit against the brute-force float reference over the whole scene (bounce::ref::
+//    closest_hit: the kernel's per-primitive arithmetic, no BVH), so that a difference is a
+//    traversal defect;
+//  - against the exact answer (the same formulas in long double), judged with the bounds of
+//    docs/ACCURACY.md §15: hit or miss agree unless the ray is marginal, t within the derived
+//    bound, the same primitive or a documented tie;
+//  - and by property where a reference per ray costs too much: no miss from inside closed meshes,
+//    no self-hit of spawned rays, no false occlusion of shadow rays.
+// Every failure prints the seed, the ray index, the ray as hex floats and both answers.
+#include <algorithm>
+#include <array>
+#include <bit>
+#include <cinttypes>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "bounce/error.hpp"
+#include "bounce/intersect.hpp"
+#include "bounce/reference.hpp"
+#include "bounce/scene.hpp"
+#include "bounce/scene_gen.hpp"
+#include "support.hpp"
+
+using namespace bounce;
+using ref::ExactCandidate;
+using ref::LVec;
+using ref::Vec3;
+
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+constexpr long double kInfL = std::numeric_limits<long double>::infinity();
+// Rays from inside each closed mesh (issue 4: no misses at all over 1M rays), and spawned rays per
+// scene scale (pbrt's Reintersect test: 1M).
+constexpr std::size_t kInsideRays = std::size_t(1) << 20;
+constexpr std::size_t kSpawnRays = std::size_t(1) << 20;
+// Of those, how many are also compared with the exact reference one by one (brute force over all
+// primitives in long double).
+constexpr std::size_t kJudgedRays = std::size_t(1) << 12;
+
+// ---- random numbers: splitmix64, the same stream on every machine
+// --------------------------------
+struct Rng {
+    std::uint64_t s;
+    explicit Rng(std::uint64_t seed) : s(seed) {}
+    std::uint64_t next() {
+        std::uint64_t z = (s += 0x9e3779b97f4a7c15ULL);
+        z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+        z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+        return z ^ (z >> 31);
+    }
+    double uniform() { return double(next() >> 11) * 0x1p-53; }  // [0, 1)
+    double uniform(double a, double b) { return a + (b - a) * uniform(); }
+    // A uniform random unit vector (in double).
+    std::array<double, 3> unit() {
+        const double z = uniform(-1, 1), phi = uniform(0, 6.283185307179586);
+        const double s = std::sqrt(std::max(0.0, 1 - z * z));
+        return {s * std::cos(phi), s * std::sin(phi), z};
+    }
+};
+
+std::uint64_t stream(std::uint64_t k) { return test::seed() ^ (0x1000193ULL * (k + 1)); }
+
+std::string seed_text() {
+    char buf[128];
+    std::snprintf(buf, sizeof buf,
+                  "seed 0x%016" PRIx64 " (replay: BOUNCE_TEST_SEED=0x%016" PRIx64 ")", test::seed(),
+                  test::seed());
+    return buf;
+}
+std::string ray_text(const Ray& r) {
+    char buf[320];
+    std::snprintf(buf, sizeof buf, "org (%a, %a, %a) dir (%a, %a, %a) tmin %a tmax %a", r.org[0],
+                  r.org[1], r.org[2], r.dir[0], r.dir[1], r.dir[2], r.tmin, r.tmax);
+    return buf;
+}
+std::string hit_text(const Hit& h) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf, "t %a (%.9g) prim %d u %a v %a", h.t, h.t, h.prim, h.u, h.v);
+    return buf;
+}
+
+Ray make_ray(Vec3<float> o, Vec3<float> d, float tmin = 0, float tmax = kInf) {
+    return Ray{{o.x, o.y, o.z}, tmin, {d.x, d.y, d.z}, tmax};
+}
+Vec3<float> f3(const std::array<double, 3>& a) { return {float(a[0]), float(a[1]), float(a[2])}; }
+Vec3<float> f3(double x, double y, double z) { return {float(x), float(y), float(z)}; }
+Float3 a3(Vec3<float> v) { return {v.x, v.y, v.z}; }
+
+// ---- failures: counted, the first few kept with everything needed to replay them ----------------
+struct Failures {
+    std::size_t count = 0;
+    std::string text;
+    void add(std::size_t i, const Ray& r, const std::string& what) {
+        if (++count <= 8) {
+            std::ostringstream s;
+            s << "  ray " << i << ": " << ray_text(r) << "\n    " << what << "\n";
+            text += s.str();
+        }
+    }
+};
+#define CHECK_NO_FAILURES(f, what)                                                             \
+    do {                                                                                       \
+        INFO(seed_text() << "\n" << (what) << ": " << (f).count << " failures\n" << (f).text); \
+        CHECK((f).count == 0);                                                                 \
+    } while (0)
+
+// ---- tracing ---------------------------------------------------------------------------------
+std::vector<Hit> trace(Intersector& isect, const std::vector<Ray>& rays, Query q = Query::closest) {
+    std::vector<Hit> hits(rays.size(),
+                          Hit{-1, -2, -1, -1});  // garbage: every entry must be written
+    isect.intersect(rays, hits, q);
+    return hits;
+}
+
+bool is_triangle(const Scene& s, std::int32_t prim) {
+    return prim >= 0 && s.shape_of(prim).type == ShapeType::mesh;
+}
+
+// The kernel against the brute-force float reference, bit for bit: t, prim, and (u, v) for
+// triangles (a sphere's and a plane's (u, v) come from atan2/acos and the plane's basis, checked
+// elsewhere).
+void check_bitwise(const Scene& scene, const std::vector<Ray>& rays, const std::vector<Hit>& hits,
+                   std::size_t count, const std::string& what) {
+    Failures f;
+    for (std::size_t i = 0; i < std::min(count, rays.size()); ++i) {
+        const Hit r = ref::closest_hit(scene, rays[i]);
+        const Hit& k = hits[i];
+        bool same = std::bit_cast<std::uint32_t>(k.t) == std::bit_cast<std::uint32_t>(r.t) &&
+                    k.prim == r.prim;
+        if (same && is_triangle(scene, r.prim))
+            same = std::bit_cast<std::uint32_t>(k.u) == std::bit_cast<std::uint32_t>(r.u) &&
+                   std::bit_cast<std::uint32_t>(k.v) == std::bit_cast<std::uint32_t>(r.v);
+        if (!same)
+            f.add(i, rays[i], "kernel " + hit_text(k) + "\n    float reference " + hit_text(r));
+    }
+    CHECK_NO_FAILURES(f, what + ": kernel vs brute-force float reference (bit for bit)");
+}
+
+// ---- the oracle: a kernel answer judged against the exact classification (ACCURACY.md §15.5)
+// -----
+struct Judged {
+    std::size_t rays = 0, hits = 0, ties = 0, marginal = 0;
+    long double worst = 0;  // the largest |t - t*| / dt over the hits: how tight the bound is
+};
+std::vector<ExactCandidate> exact_all(const Scene& scene, const Ray& ray) {
+    std::vector<ExactCandidate> c(scene.primitive_count());
+    for (std::size_t j = 0; j < c.size(); ++j)
+        c[j] = ref::exact_candidate(scene, ray, std::int32_t(j));
+    return c;
+}
+// "" when the kernel's answer `h` to `ray` is right; else why not. `tie` is set when the kernel's
+// primitive is not the exact closest one but within the bounds of it (closest queries).
+// `marginal` is set when the kernel hits where exactly nothing is in range, but within the bounds
+// (a root within its error of tmin, an edge or a grazing ray).
+std::string judge(const Scene& scene, const Ray& ray, const Hit& h, Query q, bool* tie,
+                  bool* marginal, long double* ratio) {
+    char buf[400];
+    if (!ref::ray_valid(ray))
+        return h.prim == -1 && h.t == kInf ? "" : "an invalid ray must miss (t = +inf, prim = -1)";
+    const std::vector<ExactCandidate> c = exact_all(scene, ray);
+    const long double tmin = ray.tmin, tmax = ray.tmax;
+    long double limit = kInfL;  // min over definite hits of t + dt: the closest may not be beyond
+    int definite = -1, exact_prim = -1;
+    long double exact_t = kInfL;
+    for (std::size_t j = 0; j < c.size(); ++j) {
+        const ExactCandidate& e = c[j];
+        for (int i = 0; i < e.roots; ++i) {
+            // The exact closest: inside or on the boundary, smallest t, then smallest prim.
+            if ((e.inside || e.marginal) && e.t[i] >= tmin && e.t[i] <= tmax && e.t[i] < exact_t)
+                exact_t = e.t[i], exact_prim = int(j);
+            // (+ the rounding of the kernel's tmin + deltaT)
+            const long double margin =
+                std::max(2 * e.dt[i], e.dt[i] + e.reject + 0x1p-23L * std::fabs(tmin));
+            if (e.inside && !e.marginal && e.t[i] >= tmin + margin && e.t[i] <= tmax - e.dt[i]) {
+                if (e.t[i] + e.dt[i] < limit) limit = e.t[i] + e.dt[i], definite = int(j);
+            }
+        }
+    }
+    if (h.prim == -1) {
+        if (!(h.t == kInf)) return "a miss must have t = +inf";
+        if (definite < 0) return "";
+        const ExactCandidate& e = c[definite];
+        std::snprintf(buf, sizeof buf,
+                      "kernel missed; exact: prim %d is hit at t %.12Lg (bound %.3Lg)", definite,
+                      e.t[0], e.dt[0]);
+        return buf;
+    }
+    if (h.prim < 0 || std::size_t(h.prim) >= c.size()) return "prim id out of range";
+    if (!(tmin <= h.t && h.t <= tmax)) return "t outside [tmin, tmax]";
+    const ExactCandidate& e = c[std::size_t(h.prim)];
+    bool near_root = false;
+    long double best_err = kInfL, best_dt = 0;
+    for (int i = 0; i < e.roots; ++i) {
+        const long double err = std::fabs(h.t - e.t[i]);
+        if (err <= e.dt[i]) near_root = true;
+        if (err < best_err) best_err = err, best_dt = e.dt[i];
+    }
+    if (best_dt > 0 && best_dt < kInfL) *ratio = best_err / best_dt;  // against the nearest root
+    if (!(e.inside || e.marginal) || !near_root) {
+        std::snprintf(buf, sizeof buf,
+                      "kernel hit prim %d, but exactly it is %s; |t - t*| = %.3Lg, bound %.3Lg",
+                      h.prim,
+                      e.inside     ? "hit"
+                      : e.marginal ? "marginal"
+                                   : "missed",
+                      best_err, best_dt);
+        return buf;
+    }
+    if (q == Query::closest && h.t > limit) {
+        std::snprintf(buf, sizeof buf, "prim %d is exactly closer: t %.12Lg + bound < kernel's t",
+                      definite, limit);
+        return buf;
+    }
+    if (exact_prim < 0)
+        *marginal = true;
+    else if (q == Query::closest && h.prim != exact_prim)
+        *tie = true;
+    return "";
+}
+// Judges the first `count` answers; the ties are printed, not failed (ACCURACY.md §15.5).
+Judged judge_all(const Scene& scene, const std::vector<Ray>& rays, const std::vector<Hit>& hits,
+                 Query q, std::size_t count, const std::string& what) {
+    Judged j;
+    Failures f;
+    for (std::size_t i = 0; i < std::min(count, rays.size()); ++i) {
+        bool tie = false, marginal = false;
+        long double ratio = 0;
+        const std::string why = judge(scene, rays[i], hits[i], q, &tie, &marginal, &ratio);
+        j.worst = std::max(j.worst, ratio);
+        ++j.rays;
+        j.hits += hits[i].prim >= 0;
+        j.ties += tie;
+        j.marginal += marginal;
+        if (!why.empty()) f.add(i, rays[i], "kernel " + hit_text(hits[i]) + ": " + why);
+    }
+    std::printf(
+        "[intersect] %s (%s): %zu rays judged, %zu hits, %zu ties, %zu marginal hits, "
+        "max |t - t*| / bound %.3Lg\n",
+        what.c_str(), q == Query::closest ? "closest" : "any", j.rays, j.hits, j.ties, j.marginal,
+        j.worst);
+    CHECK_NO_FAILURES(f, what + (q == Query::closest ? " (closest)" : " (any)") +
+                             ": kernel vs the exact answer within the §15 bounds");
+    return j;
+}
+
+// Any-hit and closest-hit agree on hit or miss exactly (the same per-primitive tests).
+void check_any_agrees(const std::vector<Ray>& rays, const std::vector<Hit>& closest,
+                      const std::vector<Hit>& any, const std::string& what) {
+    Failures f;
+    for (std::size_t i = 0; i < rays.size(); ++i)
+        if ((closest[i].prim >= 0) != (any[i].prim >= 0) || (any[i].prim < 0 && any[i].t != kInf))
+            f.add(i, rays[i], "closest " + hit_text(closest[i]) + ", any " + hit_text(any[i]));
+    CHECK_NO_FAILURES(f, what + ": any-hit vs closest-hit on hit/miss");
+}
+
+// Traces closest and any, and checks bit for bit (first `bitwise` rays), against the exact
+// answer (first `judged` rays) and any against closest (all).
+void check_scene(const Scene& scene, const std::vector<Ray>& rays, const std::string& what,
+                 std::size_t bitwise, std::size_t judged, Intersector* shared = nullptr) {
+    std::unique_ptr<Intersector> own;
+    if (!shared) own = std::make_unique<Intersector>(test::runtime(), scene);
+    Intersector& isect = shared ? *shared : *own;
+    const std::vector<Hit> closest = trace(isect, rays), any = trace(isect, rays, Query::any);
+    check_bitwise(scene, rays, closest, bitwise, what);
+    judge_all(scene, rays, closest, Query::closest, judged, what);
+    judge_all(scene, rays, any, Query::any, judged, what);
+    check_any_agrees(rays, closest, any, what);
+}
+
+// ---- scenes and rays ---------------------------------------------------------------------------
+Scene mixed_scene(std::uint64_t seed) {
+    Rng g(seed);
+    Scene s;
+    for (int i = 0; i < 24; ++i)
+        s.add_sphere({float(g.uniform(-4, 4)), float(g.uniform(-4, 4)), float(g.uniform(-4, 4))},
+                     float(g.uniform(0.05, 1.2)));
+    s.add_plane({0, -5, 0}, {0, 1, 0});
+    const auto n = g.unit();
+    s.add_plane({0, 0, 6}, {float(n[0]), float(n[1]), float(n[2])});
+    s.add_mesh(gen::icosphere_mesh(2, {1.5, {1, 1, -1}}));
+    s.add_mesh(gen::cube_mesh({0.7, {-2, 2, 2}}));
+    return s;
+}
+std::vector<Ray> random_rays(std::size_t n, std::uint64_t seed, double box = 6) {
+    Rng g(seed);
+    std::vector<Ray> rays(n);
+    for (auto& r : rays) {
+        const Vec3<float> o = f3(g.uniform(-box, box), g.uniform(-box, box), g.uniform(-box, box));
+        const auto d = g.unit();
+        const double scale = std::ldexp(1.0, int(g.uniform(-3, 4)));  // non-unit directions too
+        float tmin = 0, tmax = kInf;
+        const double k = g.uniform();
+        if (k < 0.2) tmin = float(g.uniform(0, 4 / scale));
+        if (k > 0.8) tmax = float(g.uniform(0, 10 / scale));
+        r = make_ray(o, f3(scale * d[0], scale * d[1], scale * d[2]), tmin, tmax);
+    }
+    return rays;
+}
+
+// Rays from random origins in [-box, box]^3 aimed at random primitives: a sphere's centre moved by
+// up to 1.2 r (hits, misses and grazing rays alike), a random point of a triangle moved by up to 1%
+// of its first edge. Spheres and meshes only.
+std::vector<Ray> aimed_rays(const Scene& scene, std::size_t n, std::uint64_t seed, double box) {
+    Rng g(seed);
+    std::vector<Ray> rays(n);
+    const std::size_t prims = scene.primitive_count();
+    for (auto& r : rays) {
+        const auto prim =
+            std::int32_t(std::min(prims - 1, std::size_t(g.uniform() * double(prims))));
+        const ShapeInfo& sh = scene.shape_of(prim);
+        const auto w = g.unit();
+        std::array<double, 3> aim{};
+        if (sh.type == ShapeType::sphere) {
+            const Sphere& sp = scene.spheres[sh.index];
+            const double k = 1.2 * sp.radius * g.uniform();
+            for (int i = 0; i < 3; ++i) aim[i] = sp.center[i] + k * w[i];
+        } else {
+            Vec3<double> p0, p1, p2;
+            ref::triangle_vertices(scene.meshes[sh.index], std::size_t(prim - sh.first_prim), p0,
+                                   p1, p2);
+            double b1 = g.uniform(), b2 = g.uniform();
+            if (b1 + b2 > 1) b1 = 1 - b1, b2 = 1 - b2;
+            const Vec3<double> p = p0 + (b1 * (p1 - p0) + b2 * (p2 - p0));
+            const double k = 0.01 * ref::length(p1 - p0) * g.uniform();
+            aim = {p.x + k * w[0], p.y + k * w[1], p.z + k * w[2]};
+        }
+        const Vec3<float> o = f3(g.uniform(-box, box), g.uniform(-box, box), g.uniform(-box, box));
+        r = make_ray(o, f3(aim[0] - o.x, aim[1] - o.y, aim[2] - o.z));
+    }
+    return rays;
+}
+
+// A point uniformly inside a closed generated mesh of the given placement: inside the unit ball of
+// radius `inner` (icosphere, cube), scaled and moved.
+Vec3<float> inside_point(Rng& g, const gen::Placement& at, double inner) {
+    for (;;) {
+        const double x = g.uniform(-1, 1), y = g.uniform(-1, 1), z = g.uniform(-1, 1);
+        if (x * x + y * y + z * z > 1) continue;
+        return f3(at.center[0] + at.scale * inner * x, at.center[1] + at.scale * inner * y,
+                  at.center[2] + at.scale * inner * z);
+    }
+}
+
+}  // namespace
+
+// =================================================================================================
+TEST_CASE("the float reference stays within the derived bounds of the exact answer",
+          "[intersect][reference]") {
+    // No device: the judge applied to the brute-force float reference itself. If this fails, a
+    // bound of ACCURACY.md §15 is wrong, not the kernel.
+    const Scene scene = mixed_scene(stream(1));
+    const std::vector<Ray> rays = random_rays(kJudgedRays, stream(2));
+    std::vector<Hit> hits(rays.size());
+    for (std::size_t i = 0; i < rays.size(); ++i) hits[i] = ref::closest_hit(scene, rays[i]);
+    judge_all(scene, rays, hits, Query::closest, rays.size(), "float reference, mixed scene");
+}
+
+TEST_CASE("random rays against mixed scenes ray by ray", "[intersect][kernel]") {
+    const Scene scene = mixed_scene(stream(1));
+    SECTION("spheres and planes and two meshes") {
+        check_scene(scene, random_rays(std::size_t(1) << 14, stream(3)), "mixed scene",
+                    std::size_t(1) << 14, kJudgedRays);
+    }
+    SECTION("1000 spheres (the BVH of the bench scene)") {
+        const Scene s = gen::spheres(1000, 7);
+        check_scene(s, aimed_rays(s, std::size_t(1) << 13, stream(4), 40), "1000 spheres",
+                    std::size_t(1) << 13, 512);
+    }
+    SECTION("height field of 8k triangles") {
+        Scene s;
+        s.add_mesh(gen::heightfield_mesh(65, 65));
+        check_scene(s, aimed_rays(s, std::size_t(1) << 13, stream(5), 1.5), "height field",
+                    std::size_t(1) << 13, 256);
+    }
+}
+
+TEST_CASE("sphere hard cases", "[intersect][kernel][sphere]") {
+    SECTION("tangent and grazing rays") {
+        // Rays whose closest approach to the centre is r (1 + k 2^-j), j = 8..30 and k in
+        // {-1, 0, 1}: from clear hits through tangency to clear misses.
+        Scene s;
+        s.add_sphere({0.3f, -0.7f, 1.1f}, 1.25f);
+        Rng g(stream(10));
+        std::vector<Ray> rays;
+        for (int j = 8; j <= 30; ++j)
+            for (int k = -1; k <= 1; ++k)
+                for (int m = 0; m < 64; ++m) {
+                    const auto d = g.unit();
+                    auto w = g.unit();  // perpendicular to d, unit
+                    const double dw = d[0] * w[0] + d[1] * w[1] + d[2] * w[2];
+                    for (int i = 0; i < 3; ++i) w[i] -= dw * d[i];
+                    const double wl = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                    const double rho = 1.25 * (1 + k * std::ldexp(1.0, -j)),
+                                 back = g.uniform(2, 50);
+                    std::array<double, 3> o;
+                    const double c[3] = {0.3, -0.7, 1.1};
+                    for (int i = 0; i < 3; ++i) o[i] = c[i] + rho * w[i] / wl - back * d[i];
+                    rays.push_back(make_ray(f3(o), f3(d)));
+                }
+        check_scene(s, rays, "tangent and grazing", rays.size(), rays.size());
+    }
+    SECTION("tiny spheres far away: r = 1e-3 at distance 1e4") {
+        Scene s;
+        const Vec3<float> c = f3(7000, 5000, 5099);  // |c| about 1e4
+        s.add_sphere({c.x, c.y, c.z}, 1e-3f);
+        Rng g(stream(11));
+        std::vector<Ray> rays;
+        std::size_t expect_hits = 0;
+        for (int m = 0; m < 4096; ++m) {
+            // Aimed at a point within 1.5 r of the centre, from the origin.
+            const auto w = g.unit();
+            const double off = 1.5e-3 * g.uniform();
+            const double aim[3] = {c.x + off * w[0], c.y + off * w[1], c.z + off * w[2]};
+            rays.push_back(make_ray({0, 0, 0}, f3(aim[0], aim[1], aim[2])));
+            expect_hits += off < 0.9e-3;
+        }
+        check_scene(s, rays, "tiny far sphere", rays.size(), rays.size());
+        Intersector isect(test::runtime(), s);
+        const std::vector<Hit> hits = trace(isect, rays);
+        std::size_t hit = 0;
+        for (const Hit& h : hits) hit += h.prim == 0;
+        INFO("rays aimed within 0.9 r of the centre: " << expect_hits << ", hits " << hit);
+        CHECK(hit >= expect_hits);  // every clear aim hits (the judge checks each one as well)
+    }
+    SECTION("huge sphere as a ground: r = 1e6") {
+        Scene s;
+        s.add_sphere({0, -1e6f, 0}, 1e6f);
+        Rng g(stream(12));
+        std::vector<Ray> rays;
+        for (int m = 0; m < 4096; ++m) {
+            const auto d = g.unit();
+            rays.push_back(
+                make_ray(f3(g.uniform(-100, 100), g.uniform(0.01, 10), g.uniform(-100, 100)),
+                         f3(d[0], -std::fabs(d[1]), d[2])));
+        }
+        check_scene(s, rays, "huge ground sphere", rays.size(), rays.size());
+    }
+    SECTION("ray origins on the surface") {
+        Scene s;
+        s.add_sphere({2.5f, -1.0f, 0.5f}, 3.0f);
+        Rng g(stream(13));
+        std::vector<Ray> rays;
+        for (int m = 0; m < 4096; ++m) {
+            const auto n = g.unit(), d = g.unit();
+            rays.push_back(make_ray(f3(2.5 + 3 * n[0], -1 + 3 * n[1], 0.5 + 3 * n[2]), f3(d)));
+        }
+        check_scene(s, rays, "origins on the sphere", rays.size(), rays.size());
+    }
+}
+
+TEST_CASE("plane hard cases", "[intersect][kernel][plane]") {
+    SECTION("rays parallel to an axis-aligned plane miss") {
+        // d.n is exactly 0 in float: t = x/0 is +-inf or NaN, never in range.
+        Scene s;
+        s.add_plane({0, 1, 0}, {0, 1, 0});
+        Rng g(stream(20));
+        std::vector<Ray> rays;
+        for (int m = 0; m < 2048; ++m) {
+            const auto d = g.unit();
+            const float y = m % 2 ? 1.0f : float(g.uniform(-3, 3));  // in the plane, or off it
+            rays.push_back(make_ray(f3(g.uniform(-3, 3), y, g.uniform(-3, 3)), f3(d[0], 0, d[2])));
+        }
+        Intersector isect(test::runtime(), s);
+        const std::vector<Hit> hits = trace(isect, rays), any = trace(isect, rays, Query::any);
+        Failures f;
+        for (std::size_t i = 0; i < rays.size(); ++i)
+            if (hits[i].prim != -1 || any[i].prim != -1)
+                f.add(i, rays[i], "hit " + hit_text(hits[i]));
+        CHECK_NO_FAILURES(f, "parallel rays");
+    }
+    SECTION("random planes with near-parallel rays and origins on the plane") {
+        Scene s;
+        Rng g(stream(21));
+        const auto n = g.unit();
+        s.add_plane({0.5f, -0.25f, 2.0f}, a3(f3(n)));
+        const Plane& pl = s.planes[0];
+        std::vector<Ray> rays;
+        for (int m = 0; m < 4096; ++m) {
+            auto d = g.unit();
+            const double dn = d[0] * pl.normal[0] + d[1] * pl.normal[1] + d[2] * pl.normal[2];
+            const double eps =
+                m % 3 == 0 ? 0 : std::ldexp(g.uniform(-1, 1), -int(g.uniform(4, 30)));
+            for (int i = 0; i < 3; ++i) d[i] += (eps - dn) * pl.normal[i];  // d.n = eps
+            Vec3<float> o = f3(g.uniform(-5, 5), g.uniform(-5, 5), g.uniform(-5, 5));
+            if (m % 4 == 1) {  // on the plane (rounded)
+                const double k = (pl.point[0] - o.x) * pl.normal[0] +
+                                 (pl.point[1] - o.y) * pl.normal[1] +
+                                 (pl.point[2] - o.z) * pl.normal[2];
+                o = f3(o.x + k * pl.normal[0], o.y + k * pl.normal[1], o.z + k * pl.normal[2]);
+            }
+            rays.push_back(make_ray(o, f3(d)));
+        }
+        check_scene(s, rays, "plane", rays.size(), rays.size());
+    }
+}
+
+TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
+    SECTION("rays aimed exactly at shared edges and vertices") {
+        // An 8 x 8 grid of unit squares in z = 0, each split along a diagonal that alternates, so
+        // that vertices are shared by 4, 6 or 8 triangles. The aim points (vertices, edge
+        // midpoints, diagonal points) are dyadic and the origins too, so dir = aim - org is exact
+        // and the ray passes exactly through the aim point: it must hit one of the triangles around
+        // it.
+        TriangleMesh m;
+        const int n = 8;
+        for (int y = 0; y <= n; ++y)
+            for (int x = 0; x <= n; ++x)
+                m.positions.insert(m.positions.end(), {float(x), float(y), 0});
+        for (int y = 0; y < n; ++y)
+            for (int x = 0; x < n; ++x) {
+                const std::uint32_t a = y * (n + 1) + x, b = a + 1, c = a + n + 1, d = c + 1;
+                if ((x + y) % 2)
+                    m.indices.insert(m.indices.end(), {a, b, d, a, d, c});
+                else
+                    m.indices.insert(m.indices.end(), {a, b, c, b, d, c});
+            }
+        Scene s;
+        s.add_mesh(std::move(m));
+        Rng g(stream(30));
+        std::vector<Ray> rays;
+        std::vector<Vec3<float>> aims;
+        for (int k = 0; k < 8192; ++k) {
+            const int x = 1 + int(g.uniform(0, n - 2)), y = 1 + int(g.uniform(0, n - 2));
+            const int kind = k % 4;  // vertex, horizontal edge, vertical edge, diagonal
+            const float fx = float(x) + (kind == 1 || kind == 3 ? 0.5f : 0.0f);
+            const float fy = float(y) + (kind == 2 || kind == 3 ? 0.5f : 0.0f);
+            const Vec3<float> aim{fx, fy, 0};
+            // Dyadic offsets of the origin: multiples of 2^-8 within +-4, z in (1, 9].
+            const Vec3<float> o{fx + float(std::ldexp(std::floor(g.uniform(-1024, 1024)), -8)),
+                                fy + float(std::ldexp(std::floor(g.uniform(-1024, 1024)), -8)),
+                                float(std::ldexp(std::floor(g.uniform(257, 2304)), -8))};
+            const Vec3<float> d = aim - o;  // exact: dyadic values of small magnitude
+            rays.push_back(make_ray(o, d));
+            aims.push_back(aim);
+        }
+        Intersector isect(test::runtime(), s);
+        const std::vector<Hit> hits = trace(isect, rays);
+        Failures f;
+        for (std::size_t i = 0; i < rays.size(); ++i)
+            if (hits[i].prim < 0)
+                f.add(i, rays[i], "expected a hit at t* = 1, got " + hit_text(hits[i]));
+        CHECK_NO_FAILURES(f, "aimed at shared edges and vertices: every ray hits");
+        // o + 1 d = aim exactly, so t* = 1; the judge checks the t bound and that the primitive is
+        // one around the aim point (an edge or vertex is marginal for each of them).
+        check_bitwise(s, rays, hits, rays.size(), "shared edges and vertices");
+        judge_all(s, rays, hits, Query::closest, rays.size(), "shared edges and vertices");
+    }
+    SECTION("zero-area triangles") {
+        // Coincident vertices: the edge functions are exactly -U, U, 0 (or all 0), so no ray ever
+        // hits (ACCURACY.md §15.3). Collinear distinct vertices: marginal, judged.
+        TriangleMesh coincident;
+        coincident.positions = {0, 0, 0, 1, 1, 0, 1, 1, 0, 2, 0, 0, 2, 0, 0, 2, 0, 0};
+        coincident.indices = {0, 1, 2, 3, 4, 5, 1, 2, 0};
+        TriangleMesh collinear;
+        collinear.positions = {0,  0, 1, 0.5f, 0.5f, 1, 1, 1,    1,
+                               -1, 0, 1, 0.3f, 0.1f, 1, 2, 0.6f, 1};
+        collinear.indices = {0, 1, 2, 3, 4, 5};
+        Scene sc, sl;
+        sc.add_mesh(coincident);
+        sl.add_mesh(collinear);
+        Rng g(stream(31));
+        std::vector<Ray> rays;
+        for (int k = 0; k < 4096; ++k) {
+            // Aimed at points on the degenerate triangles' lines, from random origins.
+            const double s = g.uniform(-0.5, 2.5);
+            const Vec3<float> aim = k % 2 ? f3(s, s, 0) : f3(s, 0.3 * s, 1);
+            const Vec3<float> o = f3(g.uniform(-3, 3), g.uniform(-3, 3), g.uniform(2, 5));
+            rays.push_back(make_ray(o, aim - o));
+        }
+        Intersector isect(test::runtime(), sc);
+        const std::vector<Hit> hits = trace(isect, rays), any = trace(isect, rays, Query::any);
+        Failures f;
+        for (std::size_t i = 0; i < rays.size(); ++i)
+            if (hits[i].prim != -1 || any[i].prim != -1)
+                f.add(i, rays[i], "hit " + hit_text(hits[i]));
+        CHECK_NO_FAILURES(f, "coincident-vertex triangles are never hit");
+        check_scene(sl, rays, "collinear triangles", rays.size(), rays.size());
+    }
+}
+
+TEST_CASE("rays from inside closed meshes never miss", "[intersect][kernel][watertight]") {
+    // Issue 4: no misses at all over 1M rays (Embree's verifier allows 0.002%). The first
+    // kJudgedRays rays of the small meshes are also judged against the exact answer, and 256 of
+    // the 100k mesh's against the brute-force float reference bit for bit.
+    struct Case {
+        std::string name;
+        Scene scene;
+        gen::Placement at;
+        double inner;  // origins within this radius of the centre, in unit-mesh coordinates
+    };
+    std::vector<Case> cases;
+    for (double scale : {1e-3, 1.0, 1e4}) {
+        const gen::Placement at{scale, {0.25 * scale, -0.5 * scale, 3 * scale}};
+        const std::string sc = " at scale " + std::to_string(scale);
+        cases.push_back({"icosphere(3)" + sc, gen::icosphere(3, at), at, 0.9});
+        cases.push_back({"cube" + sc, gen::cube(at), at, 0.999});
+    }
+    const gen::Placement unit{};
+    // The 100k torus: origins on its core circle (major radius 1, in the xy plane), within half
+    // the minor radius.
+    cases.push_back({"closed 100k-triangle torus", gen::closed(100'000, unit), unit, 0});
+    for (std::size_t ci = 0; ci < cases.size(); ++ci) {
+        const Case& c = cases[ci];
+        DYNAMIC_SECTION(c.name) {
+            Rng g(stream(40 + ci));
+            std::vector<Ray> rays(kInsideRays);
+            for (auto& r : rays) {
+                Vec3<float> o;
+                if (c.inner > 0) {
+                    o = inside_point(g, c.at, c.inner);
+                } else {
+                    const double phi = g.uniform(0, 6.283185307179586);
+                    const auto w = g.unit();
+                    const double k = 0.5 * 0.25 * std::cbrt(g.uniform());
+                    o = f3(std::cos(phi) + k * w[0], std::sin(phi) + k * w[1], k * w[2]);
+                }
+                const auto d = g.unit();
+                r = make_ray(o, f3(d));
+            }
+            Intersector isect(test::runtime(), c.scene);
+            const std::vector<Hit> hits = trace(isect, rays), any = trace(isect, rays, Query::any);
+            Failures f;
+            std::size_t misses = 0, any_misses = 0;
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                misses += hits[i].prim < 0;
+                any_misses += any[i].prim < 0;
+                if (hits[i].prim < 0 || any[i].prim < 0)
+                    f.add(i, rays[i], "closest " + hit_text(hits[i]) + ", any " + hit_text(any[i]));
+            }
+            std::printf("[intersect] inside %s: %zu rays, %zu misses (closest), %zu (any)\n",
+                        c.name.c_str(), rays.size(), misses, any_misses);
+            CHECK_NO_FAILURES(f, "rays from inside " + c.name);
+            const bool big = c.scene.triangle_count() > 10'000;
+            check_bitwise(c.scene, rays, hits, big ? 256 : kJudgedRays, c.name);
+            if (!big) judge_all(c.scene, rays, hits, Query::closest, kJudgedRays, c.name);
+        }
+    }
+}
+
+TEST_CASE("non-finite and empty rays miss and the call returns", "[intersect][kernel][nonfinite]") {
+    const Scene scene = mixed_scene(stream(1));
+    Intersector isect(test::runtime(), scene);
+    const float nan = std::numeric_limits<float>::quiet_NaN();
+    std::vector<Ray> rays;
+    const Ray good = make_ray({0.1f, 0.2f, -9}, {0, 0, 1});
+    for (int c = 0; c < 8; ++c)
+        for (float bad : {nan, kInf, -kInf}) {
+            Ray r = good;
+            float* fields[8] = {&r.org[0], &r.org[1], &r.org[2], &r.tmin,
+                                &r.dir[0], &r.dir[1], &r.dir[2], &r.tmax};
+            *fields[c] = bad;
+            rays.push_back(r);
+        }
+    Ray r = good;
+    r.dir[0] = r.dir[1] = r.dir[2] = 0;  // zero direction
+    rays.push_back(r);
+    r = good;
+    r.tmin = 2, r.tmax = 1;  // empty interval
+    rays.push_back(r);
+    const std::vector<Hit> hits = trace(isect, rays), any = trace(isect, rays, Query::any);
+    Failures f;
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        // tmax = +inf and tmin = -inf are legitimate intervals: those rays are judged, not missed.
+        const bool valid = ref::ray_valid(rays[i]);
+        const Hit expect = ref::closest_hit(scene, rays[i]);
+        if (!valid && (hits[i].prim != -1 || hits[i].t != kInf || any[i].prim != -1))
+            f.add(i, rays[i], "expected a miss, got " + hit_text(hits[i]));
+        if (valid && (hits[i].prim != expect.prim || hits[i].t != expect.t))
+            f.add(i, rays[i], "got " + hit_text(hits[i]) + ", float reference " + hit_text(expect));
+    }
+    CHECK_NO_FAILURES(f, "non-finite rays");
+}
+
+TEST_CASE("batch sizes 0 and 1 and at chunk boundaries", "[intersect][kernel][batch]") {
+    const Scene scene = mixed_scene(stream(1));
+    // A chunk of 1024 rays (a multiple of the kernel's 16 rays a work-item, so used as given).
+    IntersectOptions opt;
+    opt.chunk_rays = 1024;
+    Intersector isect(test::runtime(), scene, opt);
+    for (std::size_t n :
+         {std::size_t(0), std::size_t(1), std::size_t(15), std::size_t(17), std::size_t(1023),
+          std::size_t(1024), std::size_t(1025), std::size_t(2500)}) {
+        const std::vector<Ray> rays = random_rays(n, stream(50 + n));
+        std::vector<Hit> hits(n, Hit{-1, -2, -1, -1});
+        const IntersectStats st = isect.intersect(rays, hits);
+        INFO("batch of " << n << " rays");
+        CHECK(st.rays == n);
+        CHECK(st.chunks == (n + 1023) / 1024);
+        std::size_t expect_hits = 0;
+        for (std::size_t i = 0; i < n; ++i)
+            expect_hits += ref::closest_hit(scene, rays[i]).prim >= 0;
+        CHECK(st.hits == expect_hits);
+        check_bitwise(scene, rays, hits, n, "batch of " + std::to_string(n));
+    }
+}
+
+TEST_CASE("surface points and spawned rays equal the scalar reference bit for bit",
+          "[intersect][kernel][spawn]") {
+    const Scene scene = mixed_scene(stream(1));
+    Intersector isect(test::runtime(), scene);
+    const std::vector<Ray> rays = random_rays(std::size_t(1) << 14, stream(60));
+    const std::vector<Hit> hits = trace(isect, rays);
+    std::vector<SurfacePoint> sp(rays.size());
+    std::vector<Ray> out(rays.size());
+    isect.surface(rays, hits, sp);
+    isect.spawn_reflected(rays, hits, out);
+    Failures fs, fr, fuv, fface;
+    auto bits = [](const float* a, const float* b, int n) {
+        for (int i = 0; i < n; ++i)
+            if (std::bit_cast<std::uint32_t>(a[i]) != std::bit_cast<std::uint32_t>(b[i]))
+                return false;
+        return true;
+    };
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        const SurfacePoint e = ref::surface(scene, rays[i], hits[i]);
+        const SurfacePoint& k = sp[i];
+        const bool same =
+            k.prim == e.prim &&
+            (e.prim < 0 || (bits(k.p, e.p, 3) && bits(k.n, e.n, 3) && bits(k.err, e.err, 3)));
+        if (!same) {
+            char buf[600];
+            std::snprintf(buf, sizeof buf,
+                          "%s\n    kernel p (%a %a %a) n (%a %a %a) err (%a %a %a) prim %d\n"
+                          "    ref    p (%a %a %a) n (%a %a %a) err (%a %a %a) prim %d",
+                          hit_text(hits[i]).c_str(), k.p[0], k.p[1], k.p[2], k.n[0], k.n[1], k.n[2],
+                          k.err[0], k.err[1], k.err[2], k.prim, e.p[0], e.p[1], e.p[2], e.n[0],
+                          e.n[1], e.n[2], e.err[0], e.err[1], e.err[2], e.prim);
+            fs.add(i, rays[i], buf);
+        }
+        if (hits[i].prim >= 0 && !is_triangle(scene, hits[i].prim) &&
+            (!std::isfinite(k.u) || !std::isfinite(k.v) || k.u != hits[i].u || k.v != hits[i].v ||
+             (scene.shape_of(hits[i].prim).type == ShapeType::sphere &&
+              !(k.u >= 0 && k.u <= 1 && k.v >= 0 && k.v <= 1))))
+            fuv.add(i, rays[i],
+                    "surface (u, v) " + std::to_string(k.u) + ", " + std::to_string(k.v) +
+                        " vs hit " + hit_text(hits[i]));
+        // The normal faces against the ray (SurfacePoint's contract), except for a sphere hit in
+        // the grazing band of §15.1, where rounding decides the root and n.d is ~0.
+        if (k.prim >= 0) {
+            const float nd = ref::dot(ref::to_vec<float>(k.n), ref::to_vec<float>(rays[i].dir));
+            const bool grazing = scene.shape_of(k.prim).type == ShapeType::sphere &&
+                                 ref::exact_candidate(scene, rays[i], k.prim).marginal;
+            if (nd > 0 && !grazing)
+                fface.add(i, rays[i], hit_text(hits[i]) + ": n.d = " + std::to_string(nd) + " > 0");
+        }
+        const Ray er = ref::spawn_reflected(rays[i], e);
+        if (!bits(&out[i].org[0], &er.org[0], 8))
+            fr.add(i, rays[i],
+                   "kernel spawned " + ray_text(out[i]) + "\n    ref spawned " + ray_text(er));
+    }
+    CHECK_NO_FAILURES(fs, "surface points");
+    CHECK_NO_FAILURES(fuv,
+                      "sphere and plane (u, v): finite, in [0, 1] for spheres, same as the hit's");
+    CHECK_NO_FAILURES(fr, "spawned reflected rays");
+    CHECK_NO_FAILURES(fface, "surface normals facing against the ray");
+}
+
+TEST_CASE("spawned rays never re-hit their surface and shadow rays are not falsely occluded",
+          "[intersect][kernel][spawn][reintersect]") {
+    // pbrt-v4's Reintersect test through spawn_reflected: incoming rays aimed at random surface
+    // points from random directions (uniform, and grazing down to 1e-6 rad), traced, reflected and
+    // offset; the spawned ray must not hit the primitive it leaves (a convex shape seen from
+    // outside: nothing at all), at scene scales 1e-3, 1 and 1e4. Then a shadow ray from the
+    // spawned origin to a light just above the surface (4 to 1000 times the offset, along the
+    // normal and to the side): Query::any must find nothing. The cube is also hit from inside,
+    // where the reflected ray goes on to another face, never the same one.
+    for (double scale : {1e-3, 1.0, 1e4}) {
+        const gen::Placement at{scale, {1.75 * scale, -0.5 * scale, 0.25 * scale}};
+        struct Case {
+            std::string name;
+            Scene scene;
+            bool convex_outside;  // spawned rays must miss everything
+        };
+        std::vector<Case> cases;
+        {
+            Scene s;
+            s.add_sphere({float(at.center[0]), float(at.center[1]), float(at.center[2])},
+                         float(scale));
+            cases.push_back({"sphere", std::move(s), true});
+        }
+        {
+            Scene s;
+            Rng g(stream(70));
+            const auto n = g.unit();
+            s.add_plane({float(at.center[0]), float(at.center[1]), float(at.center[2])}, a3(f3(n)));
+            cases.push_back({"plane", std::move(s), true});
+        }
+        {
+            // Axis-aligned surfaces through the origin (a ground plane y = 0, a square of two
+            // triangles in z = 0): the hit point's error along the normal is exactly 0, so the
+            // offset is 0 and the spawned origin lies on the surface; only a refusal of t near tmin
+            // keeps the surface from being found again at t = 0.
+            Scene s;
+            s.add_plane({0, 0, 0}, {0, 1, 0});
+            cases.push_back({"ground plane y = 0", std::move(s), true});
+            TriangleMesh m;
+            const float h = float(4 * scale);
+            m.positions = {-h, -h, 0, h, -h, 0, h, h, 0, -h, h, 0};
+            m.indices = {0, 1, 2, 0, 2, 3};
+            Scene q;
+            q.add_mesh(std::move(m));
+            cases.push_back({"square in z = 0", std::move(q), true});
+        }
+        cases.push_back({"icosphere(3)", gen::icosphere(3, at), true});
+        cases.push_back({"cube", gen::cube(at), true});
+        cases.push_back({"cube from inside", gen::cube(at), false});
+        const std::size_t per = kSpawnRays / cases.size();
+        for (std::size_t ci = 0; ci < cases.size(); ++ci) {
+            const Case& c = cases[ci];
+            const std::string name = c.name + " at scale " + std::to_string(scale);
+            DYNAMIC_SECTION(name) {
+                Rng g(stream(80 + 10 * ci) ^ std::bit_cast<std::uint64_t>(scale));
+                std::vector<Ray> in(per);
+                const bool inside = c.name == "cube from inside";
+                for (auto& r : in) {
+                    if (inside) {  // from a random interior point in a random direction
+                        r = make_ray(inside_point(g, at, 0.9), f3(g.unit()));
+                        continue;
+                    }
+                    if (c.name == "ground plane y = 0" || c.name == "square in z = 0") {
+                        // Aimed at a random point within 3 scale of the origin on the surface, from
+                        // the +normal side, at a random (sometimes grazing) angle.
+                        const bool ground = c.name[0] == 'g';
+                        const double x = scale * g.uniform(-3, 3), y = scale * g.uniform(-3, 3);
+                        auto d = g.unit();
+                        double& dn = ground ? d[1] : d[2];
+                        dn = -std::fabs(dn) *
+                             (g.uniform() < 0.25 ? std::ldexp(1.0, -int(g.uniform(3, 21))) : 1);
+                        const double aim[3] = {x, ground ? 0 : y, ground ? y : 0};
+                        const double back = scale * g.uniform(0.5, 3) /
+                                            std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                        r = make_ray(
+                            f3(aim[0] - back * d[0], aim[1] - back * d[1], aim[2] - back * d[2]),
+                            f3(d[0], d[1], d[2]));
+                        continue;
+                    }
+                    // Aimed at a random point w of the unit sphere around the centre (on the
+                    // sphere, just outside the icosphere, inside the cube), from 3 units back,
+                    // along a direction whose angle to the sphere's tangent plane at w is random
+                    // and in a quarter of the rays tiny (2^-3 to 2^-20 of the uniform angle).
+                    const auto w = g.unit();
+                    const double grazing =
+                        g.uniform() < 0.25 ? std::ldexp(1.0, -int(g.uniform(3, 21))) : 1;
+                    auto d = g.unit();
+                    const double dw = d[0] * w[0] + d[1] * w[1] + d[2] * w[2];
+                    for (int i = 0; i < 3; ++i) d[i] -= (1 - grazing) * dw * w[i];
+                    const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                    const double inward = dw > 0 ? -1 : 1;  // towards the centre
+                    double o[3];
+                    for (int i = 0; i < 3; ++i) {
+                        d[i] *= inward / len;
+                        o[i] = at.center[i] + scale * (w[i] - 3 * d[i]);
+                    }
+                    r = make_ray(f3(o[0], o[1], o[2]), f3(d[0], d[1], d[2]));
+                }
+                Intersector isect(test::runtime(), c.scene);
+                const std::vector<Hit> hits = trace(isect, in);
+                std::vector<SurfacePoint> sp(per);
+                std::vector<Ray> out(per);
+                isect.surface(in, hits, sp);
+                isect.spawn_reflected(in, hits, out);
+                const std::vector<Hit> again = trace(isect, out);
+                // Shadow rays towards a light just above the surface.
+                std::vector<Ray> shadow;
+                std::vector<std::size_t> shadow_of;
+                for (std::size_t i = 0; i < per; ++i) {
+                    if (hits[i].prim < 0 || !c.convex_outside) continue;
+                    const SurfacePoint& s = sp[i];
+                    const float dd =
+                        ref::dot(ref::vabs(ref::to_vec<float>(s.n)), ref::to_vec<float>(s.err));
+                    // 4 to 1024 offsets above; where the offset is 0 (an axis-aligned surface,
+                    // exactly representable points) 4 to 1024 ulp of the point's largest
+                    // coordinate.
+                    const float pmax =
+                        std::max({std::fabs(s.p[0]), std::fabs(s.p[1]), std::fabs(s.p[2])});
+                    const double base = std::max(double(dd), 0x1p-23 * double(pmax));
+                    const double h = base * std::exp2(g.uniform(2, 10));
+                    const auto side = g.unit();
+                    const double lat =
+                        g.uniform() < 0.5 ? 0 : g.uniform(0, 8);  // grazing shadow rays
+                    double light[3];
+                    for (int k = 0; k < 3; ++k) light[k] = s.p[k] + h * s.n[k] + lat * h * side[k];
+                    // The light must lie strictly outside: above the tangent plane at p by more
+                    // than its rounding (checked exactly, else the sample is not used).
+                    const Vec3<float> lf = f3(light[0], light[1], light[2]);
+                    const long double above = (lf.x - (long double)s.p[0]) * s.n[0] +
+                                              (lf.y - (long double)s.p[1]) * s.n[1] +
+                                              (lf.z - (long double)s.p[2]) * s.n[2];
+                    if (!(above > 2 * (long double)base)) continue;
+                    const Vec3<float> po = ref::to_vec<float>(out[i].org);
+                    shadow.push_back(make_ray(po, lf - po, 0, 1));
+                    shadow_of.push_back(i);
+                }
+                const std::vector<Hit> occl = trace(isect, shadow, Query::any);
+                Failures fself, fshadow;
+                std::size_t hit = 0;
+                for (std::size_t i = 0; i < per; ++i) {
+                    if (hits[i].prim < 0) continue;
+                    ++hit;
+                    const bool bad =
+                        again[i].prim == hits[i].prim || (c.convex_outside && again[i].prim >= 0);
+                    if (bad)
+                        fself.add(i, in[i],
+                                  "first " + hit_text(hits[i]) + "\n    spawned " +
+                                      ray_text(out[i]) + "\n    hit again " + hit_text(again[i]));
+                }
+                for (std::size_t j = 0; j < shadow.size(); ++j)
+                    if (occl[j].prim >= 0)
+                        fshadow.add(shadow_of[j], in[shadow_of[j]],
+                                    "shadow ray " + ray_text(shadow[j]) + " occluded by " +
+                                        hit_text(occl[j]));
+                std::printf(
+                    "[intersect] spawn %s: %zu incoming, %zu hits, %zu spawned, %zu self-hits, "
+                    "%zu shadow rays, %zu falsely occluded\n",
+                    name.c_str(), per, hit, hit, fself.count, shadow.size(), fshadow.count);
+                CHECK(hit > per / 4);  // the construction aims at the surface (a plane: about half)
+                CHECK_NO_FAILURES(fself, name + ": spawned rays hitting the surface they leave");
+                CHECK_NO_FAILURES(fshadow, name + ": shadow rays falsely occluded");
+            }
+        }
+    }
+}
