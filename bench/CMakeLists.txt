@@ -1,6 +1,5 @@
 # The benchmark code behind `bounce bench`. The peers are built as a user would build their own loop:
 # -O3 -march=native with OpenMP over all cores.
-find_package(nlohmann_json 3 REQUIRED)
 
 # bench/numpy_peer.py becomes a raw string in the program, so that the NumPy peer needs no source
 # tree; editing the script re-runs this step.
@@ -19,7 +18,21 @@ const char* const kNumpyPeerScript = R\"bounce_py(@BOUNCE_NUMPY_PEER_SOURCE@)bou
 ")
 
 add_library(bounce_bench STATIC reflect_bench.cpp peers.cpp error_stats.cpp numpy_peer.cpp plot.cpp
+                                intersect_bench.cpp report.cpp
                                 "${CMAKE_CURRENT_BINARY_DIR}/numpy_peer_script.cpp")
 target_include_directories(bounce_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(bounce_bench PUBLIC bounce OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
 set_source_files_properties(peers.cpp PROPERTIES COMPILE_OPTIONS "-O3;-march=native")
+
+# Embree 3, the peer of `bounce bench intersect`: optional, and for the bench only. Without it the
+# bench runs bounce alone and says why there is no peer (bench/embree_peer.hpp: kHaveEmbree).
+find_package(embree 3 QUIET)
+if(embree_FOUND)
+  message(STATUS "bench: Embree ${embree_VERSION} found: the Embree peer of bench intersect is built")
+  target_sources(bounce_bench PRIVATE embree_peer.cpp)
+  set_source_files_properties(embree_peer.cpp PROPERTIES COMPILE_OPTIONS "-O3;-march=native")
+  target_compile_definitions(bounce_bench PUBLIC BOUNCE_HAVE_EMBREE)
+  target_link_libraries(bounce_bench PRIVATE embree)
+else()
+  message(STATUS "bench: Embree 3 not found (libembree-dev): bench intersect runs without its peer")
+endif()

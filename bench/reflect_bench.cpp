@@ -1,22 +1,15 @@
 #include "reflect_bench.hpp"
 
-#include <omp.h>
-#include <unistd.h>
-
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstring>
-#include <ctime>
 #include <fstream>
 #include <memory>
-#include <sstream>
 #include <tuple>
 
 #include "bounce/aligned.hpp"
-#include "bounce/atomic_file.hpp"
 #include "bounce/check.hpp"
 #include "bounce/error.hpp"
 #include "bounce/unit_vectors.hpp"
@@ -76,13 +69,6 @@ void fill_unit(aligned_vector<float>& v, std::size_t n, Layout layout, std::size
         fill_unit_vectors(v, n, 1, plane, seed);
 }
 
-std::string now_utc() {
-    std::time_t t = std::time(nullptr);
-    char buf[32];
-    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
-    return buf;
-}
-
 std::string gb(double bytes) {
     char buf[32];
     std::snprintf(buf, sizeof buf, "%.1f GB", bytes * 1e-9);
@@ -102,37 +88,6 @@ double host_bytes_for(const DeviceInfo& info, const ReflectVariant& v, Layout la
     for (auto b : bufs) resident += double(b);
     const double floats = 3.0 * 3 * sizeof(float) * double(rays);
     return floats + resident * 2 / 3 + (info.host_unified_memory ? resident : 0);
-}
-
-// CPU time of the whole machine (all CPUs, busy) and of this process with its waited-for children,
-// in seconds, and the wall clock: what other processes took from the run is the difference.
-struct CpuSample {
-    double machine_busy = 0, self = 0, wall = 0;
-    bool ok = false;
-};
-
-CpuSample cpu_sample() {
-    CpuSample c;
-    const double tick = double(sysconf(_SC_CLK_TCK));
-    std::ifstream st("/proc/stat");
-    std::string cpu;
-    double user = 0, nice = 0, system = 0, idle = 0, iowait = 0, irq = 0, softirq = 0, steal = 0;
-    st >> cpu >> user >> nice >> system >> idle >> iowait >> irq >> softirq >> steal;
-    std::ifstream self("/proc/self/stat");
-    std::string line;
-    std::getline(self, line);
-    // Fields after the command name, which is in parentheses and may hold spaces: state is 3rd.
-    std::istringstream rest(line.substr(line.rfind(')') + 2));
-    std::string field;
-    double t[4] = {};
-    for (int i = 3; i <= 17 && rest >> field; ++i)
-        if (i >= 14) t[i - 14] = std::atof(field.c_str());
-    c.machine_busy = (user + nice + system + irq + softirq + steal) / tick;
-    c.self = (t[0] + t[1] + t[2] + t[3]) / tick;
-    c.wall =
-        std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-    c.ok = cpu == "cpu" && st && !line.empty();
-    return c;
 }
 
 // NumPy's footprint for one size, generously: D, N, R and the expression form's two (n, 3)
@@ -214,13 +169,7 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                                      std::ostream& log) {
     ReflectBenchReport rep;
     const DeviceInfo& info = rt.info();
-    rep.device = info.name;
-    rep.platform = info.platform_name;
-    rep.driver = info.driver_version;
-    rep.build_options = build_options();
-    rep.peer_build = peer_build();
-    rep.threads = omp_get_max_threads();
-    rep.date = now_utc();
+    static_cast<RunInfo&>(rep) = run_info(info);
     rep.options = opt;
     const CpuSample cpu0 = cpu_sample();
     // Reflector shares ownership of its runtime; this one is the caller's, alive for the call.
@@ -398,9 +347,7 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                     rep.skips.push_back({name, rays, e.what()});
                     log << ": skipped: " << e.what() << "\n";
                 } catch (const cl::Error& e) {
-                    rep.skips.push_back({name, rays,
-                                         std::string("OpenCL call ") + e.what() +
-                                             " failed: " + cl_error_name(e.err())});
+                    rep.skips.push_back({name, rays, opencl_failure(e)});
                     log << ": skipped: " << rep.skips.back().reason << "\n";
                 }
             }
@@ -461,11 +408,7 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
         rep.skips.push_back({"numpy", 0, "not asked for (--no-numpy)"});
     }
     summarize_small_batches(rep);
-    if (const CpuSample cpu1 = cpu_sample(); cpu0.ok && cpu1.ok && cpu1.wall > cpu0.wall) {
-        const double others = (cpu1.machine_busy - cpu0.machine_busy) - (cpu1.self - cpu0.self);
-        rep.other_cpu_fraction =
-            std::max(0.0, others / ((cpu1.wall - cpu0.wall) * std::max(1, omp_get_num_procs())));
-    }
+    rep.other_cpu_fraction = other_cpu_fraction(cpu0, cpu_sample());
     return rep;
 }
 
@@ -506,29 +449,10 @@ void summarize_small_batches(ReflectBenchReport& rep) {
 // ---------------------------------------------------------------------------------------------------
 // Output.
 
-namespace {
-
-std::string fmt(const char* f, double x) {
-    char buf[64];
-    std::snprintf(buf, sizeof buf, f, x);
-    return buf;
-}
-
-std::string fmt(const char* f, const std::string& x) {
-    char buf[256];
-    std::snprintf(buf, sizeof buf, f, x.c_str());
-    return buf;
-}
-
-}  // namespace
-
 void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
     char line[512];
-    out << "bounce bench reflect\n"
-        << "device:        " << rep.device << " (" << rep.platform << ", driver " << rep.driver
-        << ")\n"
-        << "build options: " << rep.build_options << "\n"
-        << "peers built:   " << rep.peer_build << ", " << rep.threads << " OpenMP threads\n"
+    print_run_header(out, "reflect", rep);
+    out << "peers built:   " << rep.peer_build << ", " << rep.threads << " OpenMP threads\n"
         << "date:          " << rep.date << "\n";
     if (rep.roofline_bytes_per_s > 0)
         out << "roofline:      " << fmt("%.1f", rep.roofline_bytes_per_s * 1e-9)
@@ -536,13 +460,9 @@ void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
             << " rays' worth of bytes: the faster of a run before and one after its kernels)\n";
     else
         out << "roofline:      not measured (--no-peers)\n";
-    if (rep.other_cpu_fraction >= 0)
-        out << "other load:    " << fmt("%.1f", 100 * rep.other_cpu_fraction)
-            << "% of the CPUs' time went to other processes during the run\n";
-    if (rep.other_cpu_fraction > 0.05)
-        out << "warning:       other processes were running: on a 2-core machine they slow the "
-               "OpenMP peers most (one late thread holds up a static loop); run again on an idle "
-               "machine\n";
+    print_other_load(out, rep,
+                     "they slow the OpenMP peers most (one late thread holds up a static loop); "
+                     "run again on an idle machine");
     if (rep.roofline_drift > 0.1)
         out << "warning:       the triad before and after the largest size's kernels differs by "
             << fmt("%.0f", 100 * rep.roofline_drift)
@@ -712,13 +632,7 @@ nlohmann::ordered_json optional_json(const std::optional<std::size_t>& n) {
 nlohmann::ordered_json reflect_bench_json(const ReflectBenchReport& rep) {
     using json = nlohmann::ordered_json;
     const auto& o = rep.options;
-    json j;
-    j["bench"] = "reflect";
-    j["device"] = rep.device;
-    j["platform"] = rep.platform;
-    j["driver"] = rep.driver;
-    j["build_options"] = rep.build_options;
-    j["peer_build"] = rep.peer_build;
+    json j = run_json("reflect", rep);
     j["threads"] = rep.threads;
     j["date"] = rep.date;
     json layouts = json::array();
@@ -739,8 +653,7 @@ nlohmann::ordered_json reflect_bench_json(const ReflectBenchReport& rep) {
     j["roofline_gb_per_s"] = rep.roofline_bytes_per_s * 1e-9;
     j["roofline_rays"] = rep.roofline_rays;
     j["roofline_drift"] = rep.roofline_drift;
-    j["other_cpu_fraction"] =
-        rep.other_cpu_fraction >= 0 ? json(rep.other_cpu_fraction) : json(nullptr);
+    j["other_cpu_fraction"] = other_cpu_json(rep);
     j["plot_rays"] = rep.plot_rays();
     j["results"] = json::array();
     for (const auto& r : rep.results) {
@@ -826,10 +739,7 @@ nlohmann::ordered_json reflect_bench_json(const ReflectBenchReport& rep) {
 }
 
 void write_reflect_bench_json(const std::filesystem::path& path, const ReflectBenchReport& rep) {
-    const std::string text = reflect_bench_json(rep).dump(2) + "\n";
-    AtomicFile f(path);
-    f.write(std::as_bytes(std::span(text)));
-    f.commit();
+    write_json_file(path, reflect_bench_json(rep));
 }
 
 }  // namespace bounce::bench

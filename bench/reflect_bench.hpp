@@ -19,6 +19,7 @@
 #include "bounce/runtime.hpp"
 #include "error_stats.hpp"
 #include "peers.hpp"
+#include "report.hpp"
 #include "timing.hpp"
 
 namespace bounce::bench {
@@ -108,9 +109,9 @@ struct SmallBatch {
     std::optional<std::size_t> e2e_overtakes_at, e2e_behind_again_at;
 };
 
-struct ReflectBenchReport {
-    std::string device, platform, driver, build_options, peer_build, date;
-    int threads = 0;  // OpenMP threads of the peers
+// Where and when it ran (RunInfo: device, build options, peers' build, date, other load), and
+// every figure.
+struct ReflectBenchReport : RunInfo {
     ReflectBenchOptions options;
     std::vector<std::size_t> sizes_run;  // the sizes that fit, ascending
     // STREAM triad at the largest size run, same run: the faster of a run before that size's
@@ -119,9 +120,6 @@ struct ReflectBenchReport {
     double roofline_bytes_per_s = 0;
     std::size_t roofline_rays = 0;
     double roofline_drift = 0;
-    // The share of all CPUs' time that other processes used while the bench ran (from /proc/stat
-    // less this process and its children); -1 where it could not be read.
-    double other_cpu_fraction = -1;
     std::vector<ReflectBenchResult> results;
     std::vector<VariantErrors> errors;  // one per variant and layout that ran
     ErrorStats cpp_error, numpy_error;  // the peers' errors on the same inputs (formula reference)

@@ -23,6 +23,13 @@ struct TimingOptions {
     std::size_t max_repeats = 1000;
 };
 
+// The median of ascending values; 0 for none.
+inline double sorted_median(const std::vector<double>& t) {
+    const std::size_t n = t.size();
+    if (n == 0) return 0;
+    return n % 2 ? t[n / 2] : 0.5 * (t[n / 2 - 1] + t[n / 2]);
+}
+
 // `run` performs one repetition and returns its duration in seconds (a profiling-event time, or a
 // wall-clock time measured by the caller).
 inline Timing measure(const std::function<double()>& run, const TimingOptions& opt = {}) {
@@ -33,7 +40,7 @@ inline Timing measure(const std::function<double()>& run, const TimingOptions& o
     std::vector<double> t(reps);
     for (auto& x : t) x = run();
     std::sort(t.begin(), t.end());
-    return {reps % 2 ? t[reps / 2] : 0.5 * (t[reps / 2 - 1] + t[reps / 2]), t.front(), reps};
+    return {sorted_median(t), t.front(), reps};
 }
 
 // Wall-clock seconds of one call of f.

@@ -1,6 +1,8 @@
 // `bounce bench reflect` at tiny sizes: the report has every case it should, its figures agree with
 // each other, the JSON and the SVG are what docs/BENCHMARKS.md says; and the Pareto frontier and
-// the memory checks on hand-made inputs. Speed is measured, never asserted.
+// the memory checks on hand-made inputs. `bounce bench intersect`: its camera rays, the
+// classification of disagreeing hits on hand-made cases, the Embree peer against exact hits, and
+// a tiny run. Speed is measured, never asserted.
 #include <unistd.h>
 
 #include <algorithm>
@@ -13,7 +15,11 @@
 #include <sstream>
 
 #include "bounce/accuracy.hpp"
+#include "bounce/error.hpp"
 #include "bounce/reflect.hpp"
+#include "bounce/scene_gen.hpp"
+#include "embree_peer.hpp"
+#include "intersect_bench.hpp"
 #include "numpy_peer.hpp"
 #include "plot.hpp"
 #include "reflect_bench.hpp"
@@ -98,6 +104,45 @@ TEST_CASE("storage helpers: float32 variants move 36 bytes a ray", "[bench]") {
     const auto stored = stored_vectors(f32, xyz);
     REQUIRE(stored.size() == xyz.size() * sizeof(float));
     CHECK(std::memcmp(stored.data(), xyz.data(), stored.size()) == 0);
+}
+
+TEST_CASE("report helpers shared by the benches: median, other load, header", "[bench]") {
+    CHECK(sorted_median({}) == 0);
+    CHECK(sorted_median({1.0, 2.0, 7.0}) == 2.0);
+    CHECK(sorted_median({1.0, 2.0, 4.0, 7.0}) == 3.0);
+
+    // Another process's load is only reported from two samples that were both read, in order.
+    const CpuSample before = cpu_sample();
+    REQUIRE(before.ok);  // /proc/stat and /proc/self/stat are there on Linux
+    CpuSample after = before;
+    after.wall += 1;
+    after.machine_busy += 0.5;  // half a CPU-second, none of it this process's
+    CHECK(other_cpu_fraction(before, after) > 0);
+    after.self += 0.5;  // all of it this process's
+    CHECK(other_cpu_fraction(before, after) == 0);
+    CHECK(other_cpu_fraction(CpuSample{}, after) == -1);
+    CHECK(other_cpu_fraction(after, before) == -1);
+
+    RunInfo run;
+    run.device = "dev";
+    run.platform = "plat";
+    run.driver = "1.0";
+    run.build_options = "-opt";
+    std::ostringstream out;
+    print_run_header(out, "x", run);
+    CHECK(out.str() ==
+          "bounce bench x\ndevice:        dev (plat, driver 1.0)\n"
+          "build options: -opt\n");
+    out.str("");
+    print_other_load(out, run, "ignored");  // -1: not read, nothing to say
+    CHECK(out.str().empty());
+    run.other_cpu_fraction = 0.5;
+    print_other_load(out, run, "it slows everything");
+    CHECK(out.str().find("50.0% of the CPUs' time") != std::string::npos);
+    CHECK(out.str().find("on a 2-core machine it slows everything\n") != std::string::npos);
+    CHECK(other_cpu_json(run) == 0.5);
+    run.other_cpu_fraction = -1;
+    CHECK(other_cpu_json(run).is_null());
 }
 
 TEST_CASE("measure_error agrees with the accuracy module; the mirror fallback is exact",
@@ -381,4 +426,370 @@ TEST_CASE("the NumPy peer runs where a Python has numpy, else is a skip with the
     const ErrorStats e = measure_error(in, np.accuracy_out, formula_reference());
     CHECK(e.rays == 64);
     CHECK(std::isfinite(e.max_ulp));
+}
+
+// ---------------------------------------------------------------------------------------------------
+// bench intersect
+
+namespace {
+
+// A unit quad in z = 0 split along its diagonal (prims 1 and 2: triangle (0,0)-(1,0)-(1,1) holds
+// y < x), between two spheres: A at (5, 0, 0), r = 1 (prim 0) and B at (-5, 0, 0), r = 2 (prim 3).
+Scene quad_and_spheres() {
+    Scene s;
+    s.add_sphere({5, 0, 0}, 1);
+    TriangleMesh m;
+    m.positions = {0, 0, 0, 1, 0, 0, 1, 1, 0, 0, 1, 0};
+    m.indices = {0, 1, 2, 0, 2, 3};
+    s.add_mesh(std::move(m));
+    s.add_sphere({-5, 0, 0}, 2);
+    return s;
+}
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+Ray ray(float ox, float oy, float oz, float dx, float dy, float dz) {
+    return {{ox, oy, oz}, 0.0f, {dx, dy, dz}, kInf};
+}
+
+const Hit kMiss{kInf, -1, 0, 0};
+
+}  // namespace
+
+TEST_CASE("bench intersect: camera rays come in 4x4 tiles, one per pixel, through the pixel",
+          "[bench][intersect]") {
+    const gen::Camera cam{{0, 1, 5}, {0, 0, 0}, {0, 1, 0}, 40};
+    for (auto [w, h] : {std::pair{16, 8}, std::pair{10, 7}, std::pair{1, 1}, std::pair{5, 3}}) {
+        INFO(w << "x" << h);
+        const auto rays = camera_rays(cam, w, h);
+        REQUIRE(rays.size() == std::size_t(w) * std::size_t(h));
+        // camera_ray_pixel is a bijection onto the image, and 16 consecutive rays of a full tile
+        // are its 4x4 pixels.
+        std::vector<int> seen(rays.size(), 0);
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            const Pixel p = camera_ray_pixel(i, w, h);
+            REQUIRE(p.x >= 0);
+            REQUIRE(p.x < w);
+            REQUIRE(p.y >= 0);
+            REQUIRE(p.y < h);
+            ++seen[std::size_t(p.y) * std::size_t(w) + std::size_t(p.x)];
+        }
+        CHECK(std::all_of(seen.begin(), seen.end(), [](int n) { return n == 1; }));
+        if (w >= 4 && h >= 4)
+            for (std::size_t i = 0; i < 16; ++i) {
+                const Pixel p = camera_ray_pixel(i, w, h);
+                CHECK(p.x == int(i % 4));
+                CHECK(p.y == int(i / 4));
+            }
+        // Every ray leaves the eye with a unit direction; a ray further right in the image points
+        // further along the camera's right (+x here), a ray further down further down.
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            const Ray& r = rays[i];
+            CHECK(r.org[0] == cam.eye[0]);
+            CHECK(r.org[2] == cam.eye[2]);
+            CHECK(r.tmin == 0);
+            CHECK(r.tmax == kInf);
+            const double len = std::sqrt(double(r.dir[0]) * r.dir[0] + double(r.dir[1]) * r.dir[1] +
+                                         double(r.dir[2]) * r.dir[2]);
+            CHECK(std::fabs(len - 1) <= 4 * 0x1p-24);  // three roundings of a unit vector
+        }
+        for (std::size_t i = 0; i + 1 < rays.size(); ++i) {
+            const Pixel p = camera_ray_pixel(i, w, h), q = camera_ray_pixel(i + 1, w, h);
+            if (q.y == p.y && q.x == p.x + 1) CHECK(rays[i + 1].dir[0] > rays[i].dir[0]);
+            if (q.x == p.x && q.y == p.y + 1) CHECK(rays[i + 1].dir[1] < rays[i].dir[1]);
+        }
+    }
+    // The centre pixel of an odd image looks straight at look_at.
+    const auto rays = camera_rays(cam, 9, 5);
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        const Pixel p = camera_ray_pixel(i, 9, 5);
+        if (p.x != 4 || p.y != 2) continue;
+        const double n = std::sqrt(26.0);  // |look_at - eye| = |(0, -1, -5)|
+        CHECK_THAT(rays[i].dir[0], Catch::Matchers::WithinAbs(0, 1e-7));
+        CHECK_THAT(rays[i].dir[1], WithinRel(-1 / n, 1e-6));
+        CHECK_THAT(rays[i].dir[2], WithinRel(-5 / n, 1e-6));
+    }
+}
+
+TEST_CASE("bench intersect: compact_secondary keeps the rays of hits, in order, with their prims",
+          "[bench][intersect]") {
+    const std::vector<Ray> spawned{ray(0, 0, 0, 1, 0, 0),
+                                   {{0, 0, 0}, 0, {0, 0, 0}, -1},
+                                   ray(1, 2, 3, 0, 1, 0),
+                                   ray(4, 5, 6, 0, 0, 1)};
+    const std::vector<Hit> hits{{1, 7, 0, 0}, kMiss, {2, 3, 0, 0}, {3, 0, 0, 0}};
+    const Secondary s = compact_secondary(spawned, hits);
+    REQUIRE(s.rays.size() == 3);
+    CHECK(s.from_prim == std::vector<std::int32_t>{7, 3, 0});
+    CHECK(s.primary == std::vector<std::uint32_t>{0, 2, 3});
+    CHECK(s.rays[1].org[1] == 2);
+    CHECK_THROWS_AS(compact_secondary(spawned, std::span(hits).first(3)), std::invalid_argument);
+}
+
+TEST_CASE("bench intersect: disagreeing hits are classified from the geometry",
+          "[bench][intersect]") {
+    const Scene s = quad_and_spheres();
+    const Ray down_diag = ray(0.5f, 0.5f, 1, 0, 0, -1);   // exactly on the quad's shared edge
+    const Ray down_in = ray(0.7f, 0.2f, 1, 0, 0, -1);     // 0.2 from the nearest edge of prim 1
+    const Ray down_edge = ray(0.5f, 1e-9f, 1, 0, 0, -1);  // 1e-9 from prim 1's edge y = 0
+    const Ray tangent = ray(5, 1, -10, 0, 0, 1);          // touches sphere A's silhouette
+    const Ray centre = ray(5, 0.5f, -10, 0, 0, 1);        // well inside A's disc
+
+    CHECK(classify_hit(s, down_in, kMiss, kMiss, -1) == HitClass::agree);
+    CHECK(classify_hit(s, down_in, {1, 1, 0, 0}, {1, 1, 0.5f, 0}, -1) == HitClass::agree);
+    // A shared edge: both prims at t = 1.
+    CHECK(classify_hit(s, down_diag, {1, 1, 0, 0}, {1, 2, 0, 0}, -1) == HitClass::tie);
+    // Hit against miss on the silhouette or an edge, either way round.
+    CHECK(classify_hit(s, tangent, {10, 0, 0, 0}, kMiss, -1) == HitClass::silhouette);
+    CHECK(classify_hit(s, tangent, kMiss, {10, 0, 0, 0}, -1) == HitClass::silhouette);
+    CHECK(classify_hit(s, down_edge, {1, 1, 0, 0}, kMiss, -1) == HitClass::silhouette);
+    CHECK(grazes(s, 1, down_edge));
+    // A ray skimming the quad's plane (1e-7 rad) meets prim 1 at (0.6, 0.2), 0.2 from any edge in
+    // the plane, but seen along the ray the triangle is a sliver 1e-7 thick: grazed.
+    const Ray skim = ray(-1.4f, 0.2f, 2e-7f, 1, 0, -1e-7f);
+    CHECK(grazes(s, 1, skim));
+    CHECK(classify_hit(s, skim, kMiss, {2, 1, 0, 0}, -1) == HitClass::silhouette);
+    // ... and far from it: unexplained.
+    CHECK_FALSE(grazes(s, 0, centre));
+    CHECK_FALSE(grazes(s, 1, down_in));
+    CHECK(classify_hit(s, centre, {9.13f, 0, 0, 0}, kMiss, -1) == HitClass::other);
+    CHECK(classify_hit(s, down_in, kMiss, {1, 1, 0, 0}, -1) == HitClass::other);
+    // The nearer of two different prims decides: prim 1 is not grazed, so missing it is other.
+    CHECK(classify_hit(s, down_in, {1, 1, 0, 0}, {50, 3, 0, 0}, -1) == HitClass::other);
+    // A secondary ray re-hitting the prim it left.
+    CHECK(classify_hit(s, down_in, {1e-6f, 1, 0, 0}, kMiss, 1) == HitClass::self_hit);
+    CHECK(classify_hit(s, down_in, {1e-6f, 1, 0, 0}, kMiss, 2) == HitClass::other);
+    // The same prim at another t (a sphere's far side, say).
+    CHECK(classify_hit(s, centre, {9.13f, 0, 0, 0}, {10.87f, 0, 0, 0}, -1) == HitClass::t_differs);
+    // t within kAgreeRelT of max(t, |org| / |dir|) is the same t.
+    CHECK(classify_hit(s, down_in, {1, 1, 0, 0}, {1 + 0.5e-4f, 1, 0, 0}, -1) == HitClass::agree);
+    CHECK(classify_hit(s, down_in, {1, 1, 0, 0}, {1 + 2e-4f, 1, 0, 0}, -1) == HitClass::t_differs);
+
+    SECTION("compare_hits counts each class, who hit, who re-hit, and keeps the unexplained") {
+        const std::vector<Ray> rays{down_in, down_diag, tangent, centre, down_in, down_in};
+        const std::vector<Hit> a{{1, 1, 0, 0}, {1, 1, 0, 0}, {10, 0, 0, 0},
+                                 kMiss,        kMiss,        {1e-6f, 1, 0, 0}};
+        const std::vector<Hit> b{{1, 1, 0, 0}, {1, 2, 0, 0}, kMiss, {9.13f, 0, 0, 0}, kMiss, kMiss};
+        const std::vector<std::int32_t> from{-1, -1, -1, -1, -1, 1};
+        const Agreement g = compare_hits(s, rays, a, b, from);
+        CHECK(g.rays == 6);
+        CHECK(g.of(HitClass::agree) == 2);
+        CHECK(g.of(HitClass::tie) == 1);
+        CHECK(g.of(HitClass::silhouette) == 1);
+        CHECK(g.of(HitClass::other) == 1);
+        CHECK(g.of(HitClass::self_hit) == 1);
+        CHECK(g.disagreements() == 3);
+        CHECK(g.bounce_hit_peer_missed == 2);  // the tangent ray and the self-hit
+        CHECK(g.peer_hit_bounce_missed == 1);
+        CHECK(g.self_hit_bounce == 1);
+        CHECK(g.self_hit_peer == 0);
+        REQUIRE(g.examples.size() == 1);
+        CHECK(g.examples[0].ray == 3);
+        CHECK(g.examples[0].peer.prim == 0);
+    }
+}
+
+TEST_CASE("bench intersect: options are checked, naming the option", "[bench][intersect]") {
+    IntersectBenchOptions o;
+    CHECK_NOTHROW(check_options(o));
+    auto message = [](const IntersectBenchOptions& x) {
+        try {
+            check_options(x);
+        } catch (const bounce::Error& e) {
+            CHECK(e.code() == Exit::bad_input);
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    o.scenes = {"spheres-10", "nope"};
+    const std::string m = message(o);
+    CHECK(m.find("--scenes") != std::string::npos);
+    CHECK(m.find("'nope'") != std::string::npos);
+    CHECK(m.find("mesh-2m") != std::string::npos);  // the valid names are listed
+    o.scenes = gen::bench_scene_names();
+    CHECK_NOTHROW(check_options(o));
+    o.width = 0;
+    CHECK(message(o).find("--width") != std::string::npos);
+    o.width = 16384, o.height = 16384;
+    CHECK(message(o).find("2^26") != std::string::npos);
+    o.height = 4, o.timing.target_s = 0;
+    CHECK(message(o).find("--target-time") != std::string::npos);
+}
+
+TEST_CASE("bench intersect: the Embree peer's hits are the exact hits, in bounce's prim ids",
+          "[bench][intersect][embree]") {
+    if (!kHaveEmbree) {
+        WARN("bounce was built without Embree 3: no peer to test");
+        return;
+    }
+    const Scene s = quad_and_spheres();
+    // 37 rays: two full packets and a partial one. Each with its exact hit in double.
+    std::vector<Ray> rays;
+    std::vector<Hit> exact;
+    // A ray along +z from z = -10 meets a sphere of radius r about (cx, 0, 0) at
+    // t = 10 - sqrt(r^2 - (x - cx)^2 - y^2), from the ray's float origin in double.
+    auto along_z = [&](float x, float y, double cx, double r, std::int32_t prim) {
+        rays.push_back(ray(x, y, -10, 0, 0, 1));
+        const double ex = double(x) - cx, ey = double(y);
+        exact.push_back({float(10 - std::sqrt(r * r - ex * ex - ey * ey)), prim, 0, 0});
+    };
+    for (int k = 0; k < 10; ++k) {
+        const float dx = -0.4f + 0.08f * float(k), dy = 0.3f - 0.05f * float(k);
+        along_z(5 + dx, dy, 5, 1, 0);
+        along_z(-5 + 2 * dx, 2 * dy, -5, 2, 3);
+        const float x = 0.05f + 0.09f * float(k), y = k % 2 ? x + 0.04f : x - 0.04f;
+        rays.push_back(ray(x, y, 1, 0, 0, -1));
+        exact.push_back({1, y < x ? 1 : 2, 0, 0});
+    }
+    for (int k = 0; k < 7; ++k)
+        rays.push_back(ray(20, 20 + float(k), 0, 0, 0, 1)), exact.push_back(kMiss);
+    REQUIRE(rays.size() == 37);
+
+    const EmbreePeer peer(s);
+    CHECK(peer.build_seconds() > 0);
+    CHECK(EmbreePeer::version().find("Embree 3.") == 0);
+    std::vector<Hit> h16(rays.size()), h1(rays.size());
+    peer.intersect16(rays, h16, Coherence::coherent);
+    peer.intersect1(rays, h1, Coherence::incoherent);
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        INFO("ray " << i << " org (" << rays[i].org[0] << ", " << rays[i].org[1] << ", "
+                    << rays[i].org[2] << "): expected prim " << exact[i].prim << " t " << exact[i].t
+                    << ", packets " << h16[i].prim << " t " << h16[i].t << ", single " << h1[i].prim
+                    << " t " << h1[i].t);
+        for (const Hit& h : {h16[i], h1[i]}) {
+            CHECK(h.prim == exact[i].prim);
+            if (exact[i].prim < 0) {
+                CHECK(h.t == kInf);
+            } else {
+                // The bench's own tolerance of "the same t" (intersect_bench.hpp).
+                const double scale = std::max(
+                    {double(exact[i].t), double(std::fabs(rays[i].org[0])),
+                     double(std::fabs(rays[i].org[1])), double(std::fabs(rays[i].org[2]))});
+                CHECK(std::fabs(double(h.t) - exact[i].t) <= kAgreeRelT * scale);
+            }
+        }
+    }
+}
+
+TEST_CASE("bench intersect on tiny images: every figure, the table, the JSON keys",
+          "[bench][intersect]") {
+    IntersectBenchOptions opt;
+    opt.width = 32;
+    opt.height = 18;
+    opt.timing = {0.01, 3, 20};
+    std::vector<gen::BenchScene> scenes(1);
+    scenes[0].name = "quad-and-spheres";
+    scenes[0].scene = quad_and_spheres();
+    scenes[0].camera = {{0, 0.5f, 12}, {0, 0.5f, 0}, {0, 1, 0}, 60};
+    std::ostringstream log;
+    const IntersectBenchReport rep = run_intersect_bench(*test::runtime(), opt, scenes, log);
+    INFO(log.str());
+    REQUIRE(rep.scenes.size() == 1);
+    const SceneResult& s = rep.scenes[0];
+    CHECK(s.primitives == 4);
+    CHECK(s.spheres == 2);
+    CHECK(s.triangles == 2);
+    REQUIRE(s.kinds.size() == 2);
+    const KindResult& p = s.kinds[0];
+    const KindResult& r = s.kinds[1];
+    CHECK(p.kind == "primary");
+    CHECK(r.kind == "secondary");
+    CHECK(p.rays == 32 * 18);
+    CHECK(p.compacted == 0);
+    // Every primary hit spawns one secondary ray; the misses' empty rays are left out.
+    CHECK(r.rays == p.bounce_hits);
+    CHECK(r.rays + r.compacted == p.rays);
+    CHECK(p.bounce_hits > 0);
+    CHECK(p.bounce_hits < p.rays);  // the camera sees sky too
+    for (const KindResult* k : {&p, &r}) {
+        INFO(k->kind);
+        CHECK(k->bounce_e2e_s > 0);
+        CHECK(k->bounce_repeats >= 3);
+        CHECK_THAT(k->bounce_e2e_mrays(),
+                   WithinRel(double(k->rays) / k->bounce_e2e_s * 1e-6, 1e-12));
+        if (!kHaveEmbree) continue;
+        REQUIRE(k->compared);
+        CHECK(k->embree16_s > 0);
+        CHECK(k->embree1_s > 0);
+        CHECK(k->ratio_e2e() == k->embree16_s / k->bounce_e2e_s);
+        const Agreement& g = k->agreement;
+        CHECK(g.rays == k->rays);
+        std::size_t sum = 0;
+        for (std::size_t c : g.count) sum += c;
+        CHECK(sum == g.rays);
+        // Four well-separated shapes seen from 12 units: nothing the classes do not explain, and
+        // no secondary ray of bounce's re-hits its own surface. (Embree's may: rays leaving the
+        // quad start exactly on its plane, where the error bound and so the offset are 0, and
+        // Embree's interval includes t = tmin = 0.)
+        CHECK(g.of(HitClass::other) == 0);
+        CHECK(g.self_hit_bounce == 0);
+        CHECK(k->embree1_differs == 0);
+    }
+    if (kHaveEmbree) {
+        CHECK(s.embree_build_s > 0);
+        CHECK(rep.embree.find("Embree 3.") == 0);
+    } else {
+        CHECK(std::any_of(rep.skips.begin(), rep.skips.end(),
+                          [](const IntersectSkip& x) { return x.what == "embree"; }));
+    }
+
+    SECTION("the table names the device, the build options, the date and the scene") {
+        std::ostringstream out;
+        print_intersect_bench(out, rep);
+        const std::string t = out.str();
+        for (const std::string& what : {rep.device, rep.build_options, rep.date, s.name})
+            CHECK(t.find(what) != std::string::npos);
+        CHECK(t.find("BVH builds") != std::string::npos);
+        CHECK(t.find("Mrays/s") != std::string::npos);
+        if (kHaveEmbree) CHECK(t.find("Agreement with Embree") != std::string::npos);
+    }
+
+    SECTION("--json: the documented keys, written atomically") {
+        TempDir dir;
+        const fs::path path = dir.path / "intersect.json";
+        write_intersect_bench_json(path, rep);
+        CHECK(dir.entries() == std::vector<std::string>{"intersect.json"});
+        const auto j = nlohmann::json::parse(read_all(path));
+        for (const char* key : {"bench", "device", "build_options", "peer_build", "embree", "date",
+                                "options", "tolerances", "scenes", "skipped"})
+            CHECK(j.contains(key));
+        CHECK(j["bench"] == "intersect");
+        CHECK(j["date"] == rep.date);
+        REQUIRE(j["scenes"].size() == 1);
+        const auto& js = j["scenes"][0];
+        for (const char* key : {"name", "primitives", "triangles", "bounce_build_s",
+                                "embree_build_s", "bvh_nodes", "program_options", "kinds"})
+            CHECK(js.contains(key));
+        REQUIRE(js["kinds"].size() == 2);
+        for (const auto& k : js["kinds"]) {
+            for (const char* key :
+                 {"kind", "rays", "bounce_kernel_mrays_per_s", "bounce_end_to_end_mrays_per_s",
+                  "peers", "vs_embree16_kernel", "vs_embree16_end_to_end", "agreement"})
+                CHECK(k.contains(key));
+            if (!kHaveEmbree) continue;
+            REQUIRE(k["peers"].size() == 2);
+            CHECK(k["peers"][0]["name"] == "embree-16");
+            CHECK(k["peers"][1]["name"] == "embree-1");
+            for (const char* cls : {"agree", "tie", "silhouette", "self-hit", "t-differs", "other"})
+                CHECK(k["agreement"]["classes"].contains(cls));
+        }
+    }
+}
+
+TEST_CASE("bench intersect runs a named bench scene", "[bench][intersect]") {
+    IntersectBenchOptions opt;
+    opt.scenes = {"spheres-10"};
+    opt.width = 16;
+    opt.height = 9;
+    opt.timing = {0.01, 3, 10};
+    opt.single_rays = false;
+    std::ostringstream log;
+    const IntersectBenchReport rep = run_intersect_bench(*test::runtime(), opt, log);
+    INFO(log.str());
+    REQUIRE(rep.scenes.size() == 1);
+    CHECK(rep.scenes[0].name == "spheres-10");
+    CHECK(rep.scenes[0].spheres == 10);
+    REQUIRE(rep.scenes[0].kinds.size() == 2);
+    CHECK(rep.scenes[0].kinds[0].rays == 16 * 9);
+    CHECK(rep.scenes[0].kinds[0].embree1_s == 0);  // not asked for
 }

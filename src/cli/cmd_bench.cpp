@@ -1,18 +1,77 @@
-// `bounce bench reflect`: the benchmark of bench/reflect_bench.cpp, on any OpenCL device.
+// `bounce bench reflect` and `bounce bench intersect`: the benchmarks of bench/reflect_bench.cpp
+// and bench/intersect_bench.cpp, on any OpenCL device.
 #include <iostream>
 
 #include "bounce/error.hpp"
 #include "bounce/reflect.hpp"
+#include "bounce/scene_gen.hpp"
 #include "commands.hpp"
+#include "intersect_bench.hpp"
 #include "plot.hpp"
 #include "reflect_bench.hpp"
 
 namespace bounce::cli {
 
+namespace {
+
+// `bounce bench intersect`: registered on `bench`; returns what runs it.
+Run add_bench_intersect(CLI::App& bench) {
+    auto* cmd = bench.add_subcommand(
+        "intersect",
+        "Primary camera rays and their mirror reflections on the bench scenes, traced by bounce "
+        "beside Embree 3 (16-wide packets and single rays) on the same rays in the same run, with "
+        "BVH build times and every disagreeing ray classified");
+    struct Opts {
+        std::string device;
+        bench::IntersectBenchOptions bench;
+        bool no_embree = false, no_single = false;
+        std::string json;
+    };
+    auto o = std::make_shared<Opts>();
+    o->bench.timing.target_s = 0.5;
+    std::string names;
+    for (const auto& n : gen::bench_scene_names()) names += (names.empty() ? "" : ", ") + n;
+    cmd->add_option("--device", o->device,
+                    "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
+    cmd->add_option("--scenes", o->bench.scenes, "Scenes to trace: " + names + " (default: all)");
+    cmd->add_option("--width", o->bench.width, "Image width in pixels (rays per row)")
+        ->capture_default_str();
+    cmd->add_option("--height", o->bench.height, "Image height in pixels")->capture_default_str();
+    cmd->add_option("--target-time", o->bench.timing.target_s,
+                    "Seconds of interleaved rounds per measurement")
+        ->capture_default_str();
+    cmd->add_option("--seed", o->bench.seed, "Seed of the generated scenes")->capture_default_str();
+    cmd->add_option("--leaf-size", o->bench.intersect.leaf_size, "Most primitives per BVH leaf")
+        ->check(CLI::Range(1, 64))
+        ->capture_default_str();
+    cmd->add_flag("--no-embree", o->no_embree, "Skip the Embree peer (no ratios, no agreement)");
+    cmd->add_flag("--no-single-rays", o->no_single,
+                  "Skip Embree's single rays (rtcIntersect1), keep its packets");
+    cmd->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
+    return [o] {
+        o->bench.embree = !o->no_embree;
+        o->bench.single_rays = !o->no_single;
+        bench::check_options(o->bench);
+        auto rt = Runtime::open(o->device);
+        auto report = bench::run_intersect_bench(*rt, o->bench, std::cerr);
+        bench::print_intersect_bench(std::cout, report);
+        if (!o->json.empty()) {
+            bench::write_intersect_bench_json(o->json, report);
+            std::cerr << "wrote " << o->json << "\n";
+        }
+        return 0;
+    };
+}
+
+}  // namespace
+
 Command add_bench(CLI::App& app) {
     auto* bench =
         app.add_subcommand("bench", "Benchmarks, each beside its peers measured in the same run");
     bench->require_subcommand(1);
+    // `bench` runs the one subcommand that the parse selected.
+    Run intersect_run = add_bench_intersect(*bench);
+    CLI::App* intersect_app = bench->get_subcommand("intersect");
     auto* reflect = bench->add_subcommand(
         "reflect",
         "Speed against error of every reflect variant and layout over batch sizes, beside STREAM "
@@ -56,7 +115,8 @@ Command add_bench(CLI::App& app) {
                      "Write speed against error as SVG to FILE (at 16777216 rays, or the largest "
                      "size run)")
         ->type_name("FILE.svg");
-    return {bench, [o] {
+    return {bench, [o, intersect_app, intersect_run] {
+                if (intersect_app->parsed()) return intersect_run();
                 bench::ReflectBenchOptions opt;
                 if (!o->sizes.empty()) {
                     opt.sizes.clear();
