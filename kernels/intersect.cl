@@ -19,7 +19,8 @@
 // fails every test.
 //
 // Data (all float arrays; ints stored as their bits):
-//   nodes     16 floats a node: child box 0 (lo xyz, hi xyz), child box 1, child refs 0 and 1, axis
+//   nodes     32 floats a 4-wide node: child boxes 0..3 (lo xyz, hi xyz each), child refs 0..3,
+//             split axes 0..2, 0 (src/bounce/bvh.hpp Bvh4Node)
 //   records   12 floats a BVH primitive slot, in leaf order:
 //               triangle: v0 xyz, v1 xyz, v2 xyz, prim, type = 1, 0
 //               sphere:   center xyz, radius, 0 x5, prim, type = 0, 0
@@ -38,7 +39,9 @@ typedef uint16 vu;
 #define BOUNCE_LEAF_BIT 0x80000000u
 #define BOUNCE_LEAF_SHIFT 27
 #define BOUNCE_LEAF_FIRST_MASK 0x07ffffffu
-#define BOUNCE_STACK 64
+// The traversal stack: 3 entries a level of the 4-wide tree, whose depth is at most half the
+// binary tree's (<= 64, checked by the builder): src/bounce/bvh.hpp kBvh4MaxStack.
+#define BOUNCE_STACK 97
 #define BOUNCE_PLANE_BIT 0x80000000u
 #define BOUNCE_TYPE_SPHERE 0
 #define BOUNCE_TYPE_TRIANGLE 1
@@ -158,7 +161,6 @@ typedef struct {
     vf sx, sy, sz;                    // Sx = d[kx]/d[kz], Sy = d[ky]/d[kz], Sz = 1/d[kz]
     int uniform;                      // every live lane has the same (kx, ky, kz): scalar indices
     int ikx, iky, ikz;
-    int woop_ready;
 #endif
 } Packet;
 
@@ -217,16 +219,13 @@ BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint coun
     p->near_x = (sgn0 & 1) ? 3 : 0, p->near_y = (sgn0 & 2) ? 3 : 0, p->near_z = (sgn0 & 4) ? 3 : 0;
     p->order =
         (hsum_vf(p->dx) < 0.0f) | (hsum_vf(p->dy) < 0.0f) << 1 | (hsum_vf(p->dz) < 0.0f) << 2;
-#ifdef BOUNCE_HAS_TRIANGLES
-    p->woop_ready = 0;
-#endif
 }
 
 #ifdef BOUNCE_HAS_TRIANGLES
-// The watertight test's per-ray setup, done when the packet reaches its first triangle (a
-// packet that misses the scene never pays its divisions).
+// The watertight test's per-ray setup, done once before the traversal. Not lazily at the first
+// triangle: the fields set conditionally inside the traversal loop were written back to memory at
+// every node visit (about 20 zmm stores a node, perf annotate), more than the three divisions cost.
 BOUNCE_INLINE void woop_setup(Packet* p) {
-    p->woop_ready = 1;
     const vf ax = abs_vf(p->dx), ay = abs_vf(p->dy), az = abs_vf(p->dz);
     // kz = argmax |d|, ties to the lower axis.
     const vi z0 = (ax >= ay) & (ax >= az), z1 = ~z0 & (ay >= az), z2 = ~z0 & ~z1;
@@ -411,7 +410,6 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 #endif
 
 BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit) {
-    if (!p->woop_ready) woop_setup(p);
     vf v0x, v0y, v0z, v1x, v1y, v1z, v2x, v2y, v2z;
     if (p->uniform) {
         v0x = r[p->ikx], v0y = r[p->iky], v0z = r[p->ikz];
@@ -506,6 +504,23 @@ BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) 
 #define BOUNCE_PREFETCH(p) (void)(p)
 #endif
 
+// Starts fetching what a reference names, every cache line of it: a node's two (128 bytes), or a
+// leaf's records (48 bytes a primitive). On the 2M-triangle mesh most of the traversal's time
+// was the wait for these lines (perf annotate: the first load of a record and of a node).
+BOUNCE_INLINE void prefetch_ref(__global const float* nodes, __global const float* records,
+                                uint ref) {
+    if (ref & BOUNCE_LEAF_BIT) {
+        __global const float* r = records + 12 * (ref & BOUNCE_LEAF_FIRST_MASK);
+        const uint n = (ref >> BOUNCE_LEAF_SHIFT) & 15u;
+        // Lines at 64-byte steps from the first record's start, and the last record's last line.
+        for (uint k = 0; 16 * k < 12 * n; ++k) BOUNCE_PREFETCH(r + 16 * k);
+        if (n) BOUNCE_PREFETCH(r + 12 * n - 1);
+    } else {
+        BOUNCE_PREFETCH(nodes + 32 * ref);
+        BOUNCE_PREFETCH(nodes + 32 * ref + 16);
+    }
+}
+
 // ---- traversal ---------------------------------------------------------------------------------
 BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
                                 __global const float* records, uint root,
@@ -527,7 +542,7 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
     p->n_nodes = 0, p->n_prims = 0;
 #endif
     // Terminates: the nodes form a tree whose every reference points to a later node, each node is
-    // entered at most once, and the stack is bounded (the builder keeps the depth <= BOUNCE_STACK).
+    // entered at most once, and the stack is bounded (BOUNCE_STACK: 3 entries a wide level).
     for (;;) {
         if (ref & BOUNCE_LEAF_BIT) {
             const uint first = ref & BOUNCE_LEAF_FIRST_MASK,
@@ -550,30 +565,53 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
             }
             if (any_hit && !any_v(p->tmin <= p->tlim)) break;
         } else {
-            __global const float* nd = nodes + 16 * ref;
+            // A 4-wide node (src/bounce/bvh.hpp Bvh4Node): child boxes at 6 c, references at
+            // 24 + c, the binary tree's split axes at 28 (the pairs {0, 1} and {2, 3}), 29 (within
+            // pair 0) and 30 (pair 1). All four boxes are tested (an unused slot's box is empty),
+            // then the children hit are pushed in reverse visit order (the packet's direction
+            // sign on each split axis, as the binary tree's order), and the nearest is popped.
+            __global const float* nd = nodes + 32 * ref;
 #ifdef BOUNCE_COUNT
             p->n_nodes++;
 #endif
-            vf e0, e1;
+            vf e0, e1, e2, e3;
             const int h0 = any_v(slab(p, nd, &e0)), h1 = any_v(slab(p, nd + 6, &e1));
-            if (h0 | h1) {
-                const uint c0 = as_uint(nd[12]), c1 = as_uint(nd[13]);
-                if (h0 & h1) {
-                    const int back = (p->order >> (as_uint(nd[14]) & 3u)) & 1;
-                    if (sp < BOUNCE_STACK) {
-                        const uint far = back ? c0 : c1;
-                        // The far child is visited later: start fetching it now (a node, or the
-                        // first records of a leaf).
-                        BOUNCE_PREFETCH(far & BOUNCE_LEAF_BIT
-                                            ? records + 12 * (far & BOUNCE_LEAF_FIRST_MASK)
-                                            : nodes + 16 * far);
-                        stack[sp] = far;
-                        entry[sp++] = back ? e0 : e1;
-                    }
-                    ref = back ? c1 : c0;
+            const int h2 = any_v(slab(p, nd + 12, &e2)), h3 = any_v(slab(p, nd + 18, &e3));
+            if (h0 | h1 | h2 | h3) {
+                const int b0 = (p->order >> (as_uint(nd[28]) & 3u)) & 1;
+                const int b1 = (p->order >> (as_uint(nd[29]) & 3u)) & 1;
+                const int b2 = (p->order >> (as_uint(nd[30]) & 3u)) & 1;
+                // The stack holds 3 entries a level at most (BOUNCE_STACK): never full here.
+#define BOUNCE_PUSH(H, C, E)                  \
+    if (H) {                                  \
+        const uint c = as_uint(nd[24 + (C)]); \
+        prefetch_ref(nodes, records, c);      \
+        stack[sp] = c;                        \
+        entry[sp++] = (E);                    \
+    }
+#define BOUNCE_PUSH_PAIR0                             \
+    if (b1) {                                         \
+        BOUNCE_PUSH(h0, 0, e0) BOUNCE_PUSH(h1, 1, e1) \
+    } else {                                          \
+        BOUNCE_PUSH(h1, 1, e1) BOUNCE_PUSH(h0, 0, e0) \
+    }
+#define BOUNCE_PUSH_PAIR1                             \
+    if (b2) {                                         \
+        BOUNCE_PUSH(h2, 2, e2) BOUNCE_PUSH(h3, 3, e3) \
+    } else {                                          \
+        BOUNCE_PUSH(h3, 3, e3) BOUNCE_PUSH(h2, 2, e2) \
+    }
+                if (b0) {
+                    BOUNCE_PUSH_PAIR0
+                    BOUNCE_PUSH_PAIR1
                 } else {
-                    ref = h0 ? c0 : c1;
+                    BOUNCE_PUSH_PAIR1
+                    BOUNCE_PUSH_PAIR0
                 }
+#undef BOUNCE_PUSH_PAIR0
+#undef BOUNCE_PUSH_PAIR1
+#undef BOUNCE_PUSH
+                ref = stack[--sp];
                 continue;
             }
         }
@@ -671,6 +709,12 @@ BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global 
     }
 }
 
+#ifdef BOUNCE_HAS_TRIANGLES
+#define BOUNCE_WOOP_SETUP(p) woop_setup(p)
+#else
+#define BOUNCE_WOOP_SETUP(p) (void)(p)
+#endif
+
 // One work-item per 16 consecutive rays; `count` rays in all (the last packet may be partial).
 #define BOUNCE_INTERSECT_KERNEL(NAME, ANY)                                                 \
     __kernel void NAME(__global const float* restrict rays, __global float* restrict hits, \
@@ -682,6 +726,7 @@ BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global 
         if (first >= count) return;                                                        \
         Packet p;                                                                          \
         packet_load(rays, first, count - first, &p);                                       \
+        BOUNCE_WOOP_SETUP(&p);                                                             \
         trace_packet(&p, nodes, records, root, planes, plane_count, ANY);                  \
         packet_store(&p, hits, rays, records, planes, slots, first, count - first);        \
     }

@@ -2,7 +2,9 @@
 // The traversal over it is checked against brute force in tests/test_intersect.cpp.
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <random>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -21,9 +23,82 @@ bool contains(const Box3f& outer, const Box3f& inner) {
 }
 
 std::string box_str(const Box3f& b) {
-    return "[" + std::to_string(b.lo[0]) + "," + std::to_string(b.lo[1]) + "," +
-           std::to_string(b.lo[2]) + "]-[" + std::to_string(b.hi[0]) + "," +
-           std::to_string(b.hi[1]) + "," + std::to_string(b.hi[2]) + "]";
+    std::ostringstream s;
+    s << "[" << b.lo[0] << "," << b.lo[1] << "," << b.lo[2] << "]-[" << b.hi[0] << "," << b.hi[1]
+      << "," << b.hi[2] << "]";
+    return s.str();
+}
+
+bool same_box(const Box3f& a, const Box3f& b) {
+    return std::memcmp(&a, &b, sizeof(Box3f)) == 0;  // the kernel must see the very same floats
+}
+
+// One leaf or interior subtree as the binary tree has it: the reference's box and, for the
+// comparison with the 4-wide tree, the leaves below in the binary tree's child order.
+struct LeafSeq {
+    std::vector<std::uint32_t> refs;
+    std::vector<Box3f> boxes;
+};
+
+void binary_leaves(const Bvh& bvh, std::uint32_t ref, const Box3f& box, LeafSeq& out) {
+    if (bvh_is_leaf(ref)) {
+        out.refs.push_back(ref), out.boxes.push_back(box);
+        return;
+    }
+    const BvhNode& n = bvh.nodes[ref];
+    for (int c = 0; c < 2; ++c) binary_leaves(bvh, n.child[c], n.child_box[c], out);
+}
+
+// The 4-wide tree's leaves in child order 0..3, skipping unused slots, with the checks of its
+// own invariants: forward references, each node once, unused slots empty and refused, depth
+// within the kernel's stack bound.
+void wide_leaves(const Bvh4& w, std::uint32_t ref, const Box3f& box, std::int64_t parent,
+                 std::size_t depth, std::vector<int>& seen, LeafSeq& out) {
+    if (bvh_is_leaf(ref)) {
+        out.refs.push_back(ref), out.boxes.push_back(box);
+        return;
+    }
+    INFO("wide node " << ref << " parent " << parent << " depth " << depth);
+    REQUIRE(ref < w.nodes.size());
+    REQUIRE(std::int64_t(ref) > parent);
+    REQUIRE(seen[ref]++ == 0);
+    REQUIRE(3 * depth + 4 <= kBvh4MaxStack);  // the pushes of this node fit the kernel's stack
+    const Bvh4Node& n = w.nodes[ref];
+    for (int a = 0; a < 3; ++a) REQUIRE(n.axis[a] < 3);
+    for (int c = 0; c < 4; ++c) {
+        if (n.child[c] == kBvh4Empty) {
+            INFO("unused slot " << c << " box " << box_str(n.child_box[c]));
+            REQUIRE(c % 2 == 1);  // only the second of a pair (a binary leaf child fills the first)
+            for (int a = 0; a < 3; ++a) REQUIRE(n.child_box[c].lo[a] > n.child_box[c].hi[a]);
+            continue;
+        }
+        INFO("slot " << c << " box " << box_str(n.child_box[c]) << " in " << box_str(box));
+        REQUIRE(contains(box, n.child_box[c]));
+        wide_leaves(w, n.child[c], n.child_box[c], std::int64_t(ref), depth + 1, seen, out);
+    }
+}
+
+// The collapse keeps the binary tree's leaves, their boxes bit for bit and their order: the
+// kernel then tests the same boxes and primitives and visits them in the same direction order.
+void check_bvh4(const Bvh& bvh) {
+    const Bvh4 w = collapse_bvh4(bvh);
+    LeafSeq b, c;
+    binary_leaves(bvh, bvh.root, bvh.bounds, b);
+    std::vector<int> seen(w.nodes.size(), 0);
+    REQUIRE(w.root == bvh.root);  // the binary root is node 0 or a leaf; so is the wide one
+    wide_leaves(w, w.root, bvh.bounds, -1, 0, seen, c);
+    REQUIRE(b.refs == c.refs);
+    REQUIRE(b.boxes.size() == c.boxes.size());
+    for (std::size_t i = 0; i < b.boxes.size(); ++i) {
+        INFO("leaf " << i << " binary box " << box_str(b.boxes[i]) << " wide box "
+                     << box_str(c.boxes[i]));
+        REQUIRE(same_box(b.boxes[i], c.boxes[i]));
+    }
+    for (std::size_t i = 0; i < seen.size(); ++i) {
+        INFO("wide node " << i << " unreachable");
+        REQUIRE(seen[i] == 1);
+    }
+    if (!bvh_is_leaf(bvh.root)) CHECK(w.nodes.size() <= bvh.nodes.size());
 }
 
 // Walks the tree from the root and checks every invariant the kernel relies on: each primitive in
@@ -93,6 +168,7 @@ void check_bvh(const Bvh& bvh, std::span<const Box3f> boxes, std::size_t leaf_si
     CHECK(max_depth == bvh.stats.max_depth);
     CHECK(max_depth <= kBvhMaxDepth);
     CHECK(bvh.stats.max_leaf_size <= leaf_size);
+    check_bvh4(bvh);
 }
 
 Box3f random_box(std::mt19937_64& rng, float scale) {

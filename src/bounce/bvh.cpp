@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cfloat>
 #include <chrono>
 #include <cmath>
 #include <future>
@@ -193,6 +194,54 @@ struct Builder {
 };
 
 }  // namespace
+
+Bvh4 collapse_bvh4(const Bvh& bvh) {
+    Bvh4 out;
+    out.root = bvh.root;
+    if (bvh_is_leaf(bvh.root)) return out;
+    out.nodes.reserve(bvh.nodes.size() / 2 + 1);
+    const Box3f empty{{FLT_MAX, FLT_MAX, FLT_MAX}, {-FLT_MAX, -FLT_MAX, -FLT_MAX}};
+    // Pre-order, iteratively: each wide node is written before its children, so references point
+    // to later nodes as in the binary tree.
+    struct Todo {
+        std::uint32_t binary;  // the binary node this wide node collapses
+        std::uint32_t wide;    // its index in out.nodes
+    };
+    std::vector<Todo> todo;
+    out.nodes.push_back({});
+    todo.push_back({bvh.root, 0});
+    while (!todo.empty()) {
+        const Todo t = todo.back();
+        todo.pop_back();
+        const BvhNode& b = bvh.nodes[t.binary];
+        Bvh4Node w;
+        w.axis[0] = b.axis;
+        w.pad = 0;
+        for (int k = 0; k < 2; ++k) {
+            const std::uint32_t c = b.child[k];
+            if (bvh_is_leaf(c)) {
+                w.child_box[2 * k] = b.child_box[k], w.child[2 * k] = c;
+                w.child_box[2 * k + 1] = empty, w.child[2 * k + 1] = kBvh4Empty;
+                w.axis[1 + k] = 0;
+                continue;
+            }
+            const BvhNode& g = bvh.nodes[c];
+            w.axis[1 + k] = g.axis;
+            for (int j = 0; j < 2; ++j) {
+                w.child_box[2 * k + j] = g.child_box[j];
+                if (bvh_is_leaf(g.child[j])) {
+                    w.child[2 * k + j] = g.child[j];
+                } else {
+                    w.child[2 * k + j] = std::uint32_t(out.nodes.size());
+                    out.nodes.push_back({});
+                    todo.push_back({g.child[j], w.child[2 * k + j]});
+                }
+            }
+        }
+        out.nodes[t.wide] = w;
+    }
+    return out;
+}
 
 Box3f outward_box(const double lo[3], const double hi[3]) {
     Box3f b;

@@ -6,6 +6,8 @@
 // tests both), children named by 32-bit references: an interior node's index, or a leaf
 // (kLeafBit | count << kLeafCountShift | first) naming `count` consecutive primitive slots of the
 // leaf order. The root is a reference too, so that a scene of a few primitives is one leaf.
+// The kernel reads the binary tree collapsed into a 4-wide one (Bvh4 below): the same boxes and
+// leaves, half the levels.
 #pragma once
 
 #include <cstddef>
@@ -69,6 +71,33 @@ struct Bvh {
     std::vector<std::uint32_t> order;
     BvhStats stats;
 };
+
+// The kernel's layout: the binary tree collapsed into a 4-wide one (each node takes its binary
+// node's children, or their children where those are interior), which halves the depth and so the
+// dependent node fetches and stack operations of a traversal. Children come in pairs: slots 0, 1
+// from the binary left child (or the left child itself in slot 0 when it is a leaf) and 2, 3 from
+// the right one; axis[0] is the binary node's split axis, axis[1], axis[2] the pairs' (so that a
+// packet visits the children in the binary tree's direction order). An unused slot has the
+// reference kBvh4Empty and an empty box (lo = FLT_MAX, hi = -FLT_MAX) that every slab test refuses.
+// The boxes are the binary tree's, unchanged: the same boxes, so the same hits.
+struct Bvh4Node {
+    Box3f child_box[4];
+    std::uint32_t child[4];
+    std::uint32_t axis[3];
+    std::uint32_t pad;
+};
+static_assert(sizeof(Bvh4Node) == 128, "the kernel reads a 4-wide node as 32 floats");
+inline constexpr std::uint32_t kBvh4Empty = kLeafBit;  // a leaf of 0 primitives
+// A 4-wide traversal pushes at most 3 children a level over at most ceil(kBvhMaxDepth / 2) levels.
+inline constexpr std::size_t kBvh4MaxStack = 3 * ((kBvhMaxDepth + 1) / 2) + 1;
+
+struct Bvh4 {
+    std::vector<Bvh4Node> nodes;
+    std::uint32_t root = bvh_leaf_ref(0, 0);  // a leaf reference when the binary root is a leaf
+};
+
+// Collapses `bvh` (as build_bvh returns it) into the 4-wide layout; leaf references unchanged.
+Bvh4 collapse_bvh4(const Bvh& bvh);
 
 // Builds the hierarchy over `boxes` (one per primitive, each non-empty and finite). Throws
 // Error(Exit::bad_input) for a leaf size outside 1..kBvhMaxLeafSize, more than kLeafFirstMask

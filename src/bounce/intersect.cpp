@@ -45,6 +45,7 @@ struct Intersector::Impl {
     std::shared_ptr<Runtime> runtime;
     IntersectOptions options;
     Bvh bvh;
+    Bvh4 wide;  // what the kernel traverses (bvh.hpp)
     std::vector<float> records, planes;
     std::vector<std::uint32_t> slots;
     std::size_t plane_count = 0;
@@ -76,7 +77,7 @@ struct Intersector::Impl {
         k.setArg(2, cl_uint(count));
         k.setArg(3, nodes_buf);
         k.setArg(4, records_buf);
-        k.setArg(5, cl_uint(bvh.root));
+        k.setArg(5, cl_uint(wide.root));
         k.setArg(6, planes_buf);
         k.setArg(7, cl_uint(plane_count));
         k.setArg(8, slots_buf);
@@ -238,6 +239,13 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
     BvhOptions bo;
     bo.leaf_size = options.leaf_size;
     m.bvh = build_bvh(boxes, bo);
+    {
+        // The kernel traverses the 4-wide collapse; its time counts as build time.
+        const auto t0 = std::chrono::steady_clock::now();
+        m.wide = collapse_bvh4(m.bvh);
+        m.bvh.stats.build_seconds +=
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
 
     m.slots.assign(std::size_t(max_prim + 1), 0xffff'ffffu);
     m.records.assign(src.size() * kRecordFloats, 0.0f);
@@ -283,9 +291,12 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
     if (!m.defines.empty()) m.defines.pop_back();
     try {
         m.program = m.runtime->program("intersect", m.defines);
-        std::vector<float> node_floats(m.bvh.nodes.size() * 16);
-        if (!m.bvh.nodes.empty())
-            std::memcpy(node_floats.data(), m.bvh.nodes.data(), node_floats.size() * sizeof(float));
+        // kernels/intersect.cl sizes its traversal stack (BOUNCE_STACK) by the same bound.
+        static_assert(kBvh4MaxStack == 97, "keep BOUNCE_STACK in kernels/intersect.cl equal");
+        std::vector<float> node_floats(m.wide.nodes.size() * 32);
+        if (!m.wide.nodes.empty())
+            std::memcpy(node_floats.data(), m.wide.nodes.data(),
+                        node_floats.size() * sizeof(float));
         m.nodes_buf = m.upload(node_floats);
         m.records_buf = m.upload(m.records);
         m.planes_buf = m.upload(m.planes);
