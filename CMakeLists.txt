@@ -19,15 +19,16 @@ find_package(CLI11 REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(tinyobjloader REQUIRED)
+find_package(PNG REQUIRED)
 
 # Kernels: every kernels/*.cl becomes a raw string in a generated source (cmake/embed_kernels.cmake).
-set(BOUNCE_KERNELS common.cl storage.cl reflect.cl intersect.cl)
+set(BOUNCE_KERNELS common.cl storage.cl reflect.cl intersect.cl render.cl)
 list(TRANSFORM BOUNCE_KERNELS PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/kernels/" OUTPUT_VARIABLE kernel_paths)
 set(embedded "${CMAKE_CURRENT_BINARY_DIR}/generated/embedded_kernels.cpp")
 add_custom_command(
   OUTPUT "${embedded}"
   COMMAND ${CMAKE_COMMAND} -DKERNEL_DIR=${CMAKE_CURRENT_SOURCE_DIR}/kernels -DOUTPUT=${embedded}
-          "-DKERNELS=reflect.cl;intersect.cl" -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_kernels.cmake
+          "-DKERNELS=reflect.cl;intersect.cl;render.cl" -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_kernels.cmake
   DEPENDS ${kernel_paths} ${CMAKE_CURRENT_SOURCE_DIR}/cmake/embed_kernels.cmake
   COMMENT "Embedding OpenCL kernels"
   VERBATIM)
@@ -45,18 +46,22 @@ add_library(bounce
   src/bounce/scene_gen.cpp
   src/bounce/bvh.cpp
   src/bounce/intersect.cpp
+  src/bounce/render_scene.cpp
+  src/bounce/render.cpp
   "${embedded}")
 target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR OpenEXR::OpenEXRCore
                              nlohmann_json::nlohmann_json PRIVATE tinyobjloader::tinyobjloader)
 # OpenMP: the host codecs of the compact reflect variants (src/bounce/reflect.cpp).
 target_link_libraries(bounce PRIVATE OpenMP::OpenMP_CXX)
+# libpng: the sRGB preview of `bounce render` (src/bounce/render.cpp).
+target_link_libraries(bounce PRIVATE PNG::PNG)
 target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 
 add_subdirectory(bench)
 
 add_executable(bounce_cli src/cli/main.cpp src/cli/cmd_reflect.cpp src/cli/cmd_check.cpp
-                          src/cli/cmd_bench.cpp src/cli/cmd_intersect.cpp)
+                          src/cli/cmd_bench.cpp src/cli/cmd_intersect.cpp src/cli/cmd_render.cpp)
 set_target_properties(bounce_cli PROPERTIES OUTPUT_NAME bounce)
 target_link_libraries(bounce_cli PRIVATE bounce bounce_bench CLI11::CLI11)
 

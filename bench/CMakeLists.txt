@@ -18,11 +18,14 @@ const char* const kNumpyPeerScript = R\"bounce_py(@BOUNCE_NUMPY_PEER_SOURCE@)bou
 ")
 
 add_library(bounce_bench STATIC reflect_bench.cpp peers.cpp error_stats.cpp numpy_peer.cpp plot.cpp
-                                intersect_bench.cpp report.cpp
+                                intersect_bench.cpp report.cpp render_bench.cpp
                                 "${CMAKE_CURRENT_BINARY_DIR}/numpy_peer_script.cpp")
 target_include_directories(bounce_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(bounce_bench PUBLIC bounce OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
 set_source_files_properties(peers.cpp PROPERTIES COMPILE_OPTIONS "-O3;-march=native")
+# `bench render` renders the scenes of the source tree's scenes/ unless told otherwise.
+set_source_files_properties(render_bench.cpp PROPERTIES COMPILE_DEFINITIONS
+  "BOUNCE_SCENE_DIR=\"${PROJECT_SOURCE_DIR}/scenes\"")
 
 # Embree 3, the peer of `bounce bench intersect`: optional, and for the bench only. Without it the
 # bench runs bounce alone and says why there is no peer (bench/embree_peer.hpp: kHaveEmbree).

@@ -2,10 +2,12 @@
 #pragma once
 
 #include <stdlib.h>
+#include <sys/wait.h>
 
 #include <algorithm>
 #include <catch2/catch.hpp>
 #include <cstdint>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <memory>
@@ -63,5 +65,27 @@ struct TempDir {
         return names;
     }
 };
+
+#ifdef BOUNCE_CLI
+// What `bounce` printed and its exit code (-1 when it did not exit normally).
+struct CliResult {
+    int code = -1;
+    std::string output;  // stdout and stderr together
+};
+
+// Runs `bounce <args>` (the program of this build: BOUNCE_CLI) with `env` prefixed (VAR=value ...),
+// through the shell, as a user would.
+inline CliResult run(const std::string& args, const std::string& env = "") {
+    const std::string cmd = env + " '" BOUNCE_CLI "' " + args + " 2>&1";
+    CliResult r;
+    FILE* p = popen(cmd.c_str(), "r");
+    REQUIRE(p);
+    char buf[4096];
+    while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) r.output.append(buf, n);
+    const int status = pclose(p);
+    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    return r;
+}
+#endif
 
 }  // namespace bounce::test

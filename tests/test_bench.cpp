@@ -23,6 +23,7 @@
 #include "numpy_peer.hpp"
 #include "plot.hpp"
 #include "reflect_bench.hpp"
+#include "render_bench.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;
@@ -792,4 +793,115 @@ TEST_CASE("bench intersect runs a named bench scene", "[bench][intersect]") {
     REQUIRE(rep.scenes[0].kinds.size() == 2);
     CHECK(rep.scenes[0].kinds[0].rays == 16 * 9);
     CHECK(rep.scenes[0].kinds[0].embree1_s == 0);  // not asked for
+}
+
+namespace {
+
+// One `bench render` run on two scenes of scenes/ at a tiny size, shared by the sections.
+const RenderBenchReport& tiny_render_report() {
+    static const RenderBenchReport report = [] {
+        RenderBenchOptions opt;
+        opt.scenes = {"default", "hall"};
+        opt.width = 32, opt.height = 18, opt.spp = 2, opt.max_depth = 3;
+        opt.repeats = 3, opt.trace_repeats = 1;
+        std::ostringstream log;
+        return run_render_bench(*test::runtime(), opt, log);
+    }();
+    return report;
+}
+
+}  // namespace
+
+TEST_CASE("bench render on tiny images: the figures add up, the table, the JSON keys",
+          "[bench][render]") {
+    const RenderBenchReport& rep = tiny_render_report();
+    INFO((rep.skips.empty() ? "" : rep.skips[0].what + ": " + rep.skips[0].reason));
+    REQUIRE(rep.skips.empty());
+    REQUIRE(rep.scenes.size() == 2);
+    CHECK(rep.scenes[0].name == "default");
+    CHECK(rep.scenes[1].name == "hall");
+    for (const RenderSceneResult& s : rep.scenes) {
+        INFO(s.name);
+        const RenderStats& st = s.stats;
+        REQUIRE(s.frames_s.size() == 3);
+        std::vector<double> sorted = s.frames_s;
+        std::sort(sorted.begin(), sorted.end());
+        // Three frames: the median is the middle one, and its stages are the ones reported.
+        CHECK(s.frame_s == sorted[1]);
+        CHECK(s.frame_min_s == sorted[0]);
+        CHECK(st.seconds == s.frame_s);
+        CHECK(st.camera_rays == 32 * 18 * 2);
+        CHECK(st.mirror_rays > 0);  // both scenes have mirrors in view
+        CHECK(st.shadow_rays > 0);
+        CHECK(st.shadow_rays <= st.shadow_slots);
+        CHECK(s.rays() == st.camera_rays + st.shadow_rays + st.mirror_rays);
+        // Each stage is timed inside the render, so together they take no longer than it.
+        CHECK(st.stages() <= st.seconds);
+        CHECK(st.intersect() > 0);
+        // The peer traced exactly the batches the frame handed its intersector: every camera and
+        // mirror ray, and every shadow slot, empty ones included; two batches a depth reached.
+        CHECK(s.trace_slots == st.camera_rays + st.mirror_rays + st.shadow_slots);
+        CHECK(s.trace_batches % 2 == 0);
+        CHECK(s.trace_batches >= 2);
+        CHECK(s.trace_batches <= 2 * (3 + 1) * 2);  // depths 0..3, two samples
+        CHECK(s.trace_s > 0);
+        CHECK(s.ratio() == s.frame_s / s.trace_s);
+        CHECK_THAT(s.mrays(), WithinRel(double(s.rays()) / s.frame_s * 1e-6, 1e-12));
+    }
+
+    SECTION("the table names the device, the date and every scene") {
+        std::ostringstream out;
+        print_render_bench(out, rep);
+        const std::string t = out.str();
+        for (const std::string& what :
+             {rep.device, rep.build_options, rep.date, std::string("default"), std::string("hall")})
+            CHECK(t.find(what) != std::string::npos);
+        CHECK(t.find("Stages of the median frame") != std::string::npos);
+        CHECK(t.find("ratio") != std::string::npos);
+    }
+
+    SECTION("--json: the documented keys, written atomically") {
+        TempDir dir;
+        const fs::path path = dir.path / "render.json";
+        write_render_bench_json(path, rep);
+        CHECK(dir.entries() == std::vector<std::string>{"render.json"});
+        const auto j = nlohmann::json::parse(read_all(path));
+        for (const char* key : {"bench", "device", "build_options", "date", "other_cpu_fraction",
+                                "options", "scenes", "skipped"})
+            CHECK(j.contains(key));
+        CHECK(j["bench"] == "render");
+        REQUIRE(j["scenes"].size() == 2);
+        for (const auto& js : j["scenes"]) {
+            for (const char* key :
+                 {"name", "file", "width", "height", "spp", "max_depth", "setup_s", "frames_s",
+                  "frame_s", "frame_min_s", "rays", "camera_rays", "shadow_rays", "mirror_rays",
+                  "mrays_per_s", "stages_s", "intersect_alone", "ratio"})
+                CHECK(js.contains(key));
+            for (const char* key : {"camera", "camera_intersect", "mirror_intersect",
+                                    "shadow_intersect", "shade", "compact", "spawn", "other"})
+                CHECK(js["stages_s"].contains(key));
+            CHECK(js["intersect_alone"].contains("seconds"));
+        }
+    }
+}
+
+TEST_CASE("bench render: options and scene names are checked, naming the option",
+          "[bench][render]") {
+    RenderBenchOptions opt;
+    opt.width = 0;
+    CHECK_THROWS_WITH(check_options(opt), Catch::Contains("--width"));
+    opt = {};
+    opt.spp = 0;
+    CHECK_THROWS_WITH(check_options(opt), Catch::Contains("--spp"));
+    opt = {};
+    opt.repeats = 0;
+    CHECK_THROWS_WITH(check_options(opt), Catch::Contains("--repeats"));
+    opt = {};
+    opt.scenes = {"no-such-scene"};
+    CHECK_THROWS_WITH(render_bench_scenes(opt), Catch::Contains("no-such-scene"));
+    // The default: every scene of scenes/, sorted, each a file.
+    const auto all = render_bench_scenes({});
+    REQUIRE(all.size() >= 5);
+    CHECK(std::is_sorted(all.begin(), all.end()));
+    CHECK(std::find(all.begin(), all.end(), default_scene_dir() / "default.json") != all.end());
 }

@@ -1,6 +1,5 @@
 // The bounce program as a user runs it: exit codes, messages that name the file and what was
 // expected, and no output file left behind by a failed run.
-#include <sys/wait.h>
 
 #include <cstdio>
 #include <cstring>
@@ -17,27 +16,10 @@
 
 namespace fs = std::filesystem;
 
+using bounce::test::run;
 using bounce::test::TempDir;
 
 namespace {
-
-struct Result {
-    int code = -1;
-    std::string output;  // stdout and stderr together
-};
-
-// Runs `bounce <args>` with `env` prefixed (VAR=value ...), through the shell.
-Result run(const std::string& args, const std::string& env = "") {
-    const std::string cmd = env + " '" BOUNCE_CLI "' " + args + " 2>&1";
-    Result r;
-    FILE* p = popen(cmd.c_str(), "r");
-    REQUIRE(p);
-    char buf[4096];
-    while (std::size_t n = std::fread(buf, 1, sizeof buf, p)) r.output.append(buf, n);
-    const int status = pclose(p);
-    r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    return r;
-}
 
 std::vector<float> random_unit(std::size_t rays, std::mt19937_64& rng) {
     std::normal_distribution<double> g;

@@ -1,5 +1,6 @@
-// `bounce bench reflect` and `bounce bench intersect`: the benchmarks of bench/reflect_bench.cpp
-// and bench/intersect_bench.cpp, on any OpenCL device.
+// `bounce bench reflect`, `bounce bench intersect` and `bounce bench render`: the benchmarks of
+// bench/reflect_bench.cpp, bench/intersect_bench.cpp and bench/render_bench.cpp, on any OpenCL
+// device.
 #include <iostream>
 
 #include "bounce/error.hpp"
@@ -9,6 +10,7 @@
 #include "intersect_bench.hpp"
 #include "plot.hpp"
 #include "reflect_bench.hpp"
+#include "render_bench.hpp"
 
 namespace bounce::cli {
 
@@ -63,6 +65,51 @@ Run add_bench_intersect(CLI::App& bench) {
     };
 }
 
+// `bounce bench render`: registered on `bench`; returns what runs it.
+Run add_bench_render(CLI::App& bench) {
+    auto* cmd = bench.add_subcommand(
+        "render",
+        "Seconds a frame and Mrays/s of the renderer on each scene of scenes/, the time of each "
+        "stage, and the same rays traced alone by the intersector in the same run (the ratio)");
+    struct Opts {
+        std::string device;
+        bench::RenderBenchOptions bench;
+        std::string json;
+    };
+    auto o = std::make_shared<Opts>();
+    cmd->add_option("--device", o->device,
+                    "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
+    cmd->add_option("--scenes", o->bench.scenes,
+                    "Scene names of --scene-dir (default, hall, ...) or scene files (default: "
+                    "every *.json of --scene-dir)");
+    cmd->add_option("--scene-dir", o->bench.scene_dir, "Where named scenes are")
+        ->default_str(bench::default_scene_dir().string());
+    cmd->add_option("--width", o->bench.width, "Image width in pixels")->capture_default_str();
+    cmd->add_option("--height", o->bench.height, "Image height in pixels")->capture_default_str();
+    cmd->add_option("--spp", o->bench.spp, "Samples per pixel")->capture_default_str();
+    cmd->add_option("--max-depth", o->bench.max_depth, "Mirror bounces")->capture_default_str();
+    cmd->add_option("--seed", o->bench.seed, "Seed of the samples")->capture_default_str();
+    cmd->add_option("--repeats", o->bench.repeats, "Timed frames after the warm-up frame")
+        ->capture_default_str();
+    cmd->add_option("--target-time", o->bench.target_s,
+                    "Seconds of timed frames per scene instead of --repeats (3 to 100 frames)");
+    cmd->add_option("--trace-repeats", o->bench.trace_repeats,
+                    "Calls per batch of the intersect-alone peer (their median)")
+        ->capture_default_str();
+    cmd->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
+    return [o] {
+        bench::check_options(o->bench);
+        auto rt = Runtime::open(o->device);
+        auto report = bench::run_render_bench(*rt, o->bench, std::cerr);
+        bench::print_render_bench(std::cout, report);
+        if (!o->json.empty()) {
+            bench::write_render_bench_json(o->json, report);
+            std::cerr << "wrote " << o->json << "\n";
+        }
+        return 0;
+    };
+}
+
 }  // namespace
 
 Command add_bench(CLI::App& app) {
@@ -72,6 +119,8 @@ Command add_bench(CLI::App& app) {
     // `bench` runs the one subcommand that the parse selected.
     Run intersect_run = add_bench_intersect(*bench);
     CLI::App* intersect_app = bench->get_subcommand("intersect");
+    Run render_run = add_bench_render(*bench);
+    CLI::App* render_app = bench->get_subcommand("render");
     auto* reflect = bench->add_subcommand(
         "reflect",
         "Speed against error of every reflect variant and layout over batch sizes, beside STREAM "
@@ -115,8 +164,9 @@ Command add_bench(CLI::App& app) {
                      "Write speed against error as SVG to FILE (at 16777216 rays, or the largest "
                      "size run)")
         ->type_name("FILE.svg");
-    return {bench, [o, intersect_app, intersect_run] {
+    return {bench, [o, intersect_app, intersect_run, render_app, render_run] {
                 if (intersect_app->parsed()) return intersect_run();
+                if (render_app->parsed()) return render_run();
                 bench::ReflectBenchOptions opt;
                 if (!o->sizes.empty()) {
                     opt.sizes.clear();

@@ -19,5 +19,6 @@ Command add_reflect(CLI::App& app);
 Command add_check(CLI::App& app);
 Command add_bench(CLI::App& app);
 Command add_intersect(CLI::App& app);
+Command add_render(CLI::App& app);
 
 }  // namespace bounce::cli

@@ -42,7 +42,7 @@ int main(int argc, char** argv) {
     app.require_subcommand(1);
     app.set_version_flag("--version", "bounce 0.1.0");
     std::map<CLI::App*, cli::Run> runs;
-    for (auto add : {cli::add_devices, cli::add_reflect, cli::add_intersect,
+    for (auto add : {cli::add_devices, cli::add_reflect, cli::add_intersect, cli::add_render,
                       cli::add_check, cli::add_bench}) {
         auto [sub, run] = add(app);
         runs[sub] = std::move(run);

@@ -1,0 +1,630 @@
+#include "bounce/render.hpp"
+
+#include <Imath/half.h>
+#include <OpenEXR/ImfChannelList.h>
+#include <OpenEXR/ImfFrameBuffer.h>
+#include <OpenEXR/ImfHeader.h>
+#include <OpenEXR/ImfOutputFile.h>
+#include <png.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <csetjmp>
+#include <cstddef>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+#include <new>
+#include <string>
+
+#include "bounce/aligned.hpp"
+#include "bounce/atomic_file.hpp"
+#include "bounce/error.hpp"
+#include "bounce/intersect.hpp"
+
+namespace bounce {
+
+namespace {
+
+// kernels/render.cl's structs, field for field.
+struct Path {
+    float thr[3];
+    std::int32_t pixel;
+};
+static_assert(sizeof(Path) == 16);
+
+struct GpuMaterial {
+    float albedo[3];
+    std::int32_t checker;
+    float checker_albedo[3];
+    float checker_size;
+    float highlight_strength;
+    float highlight_exponent;
+    std::int32_t fresnel;
+    std::int32_t is_mirror;
+    float mirror[3];
+    float pad;
+};
+static_assert(sizeof(GpuMaterial) == 64 && offsetof(GpuMaterial, mirror) == 48);
+
+struct GpuLight {
+    std::int32_t type;
+    float v[3];
+    float intensity[3];
+    float pad;
+};
+static_assert(sizeof(GpuLight) == 32);
+
+struct Params {
+    float cam_org[3];
+    std::int32_t width;
+    float cam_corner[3];
+    std::int32_t height;
+    float cam_du[3];
+    std::int32_t sample;
+    float cam_dv[3];
+    std::int32_t strata;
+    float cam_fwd[3];
+    std::int32_t bg_type;
+    float bg_color[3];
+    std::int32_t env_width;
+    float bg_zenith[3];
+    std::int32_t env_height;
+    float bg_horizon[3];
+    float env_scale;
+    float bg_ground[3];
+    std::uint32_t seed_key;
+    std::int32_t nlights;
+    std::int32_t depth;
+    std::int32_t max_depth;
+    std::int32_t aov;
+};
+static_assert(sizeof(Params) == 160 && offsetof(Params, seed_key) == 140 &&
+              offsetof(Params, aov) == 156);
+
+constexpr std::size_t kBlock = 256;  // RN_BLOCK in render.cl
+constexpr std::size_t kLocal = 64;   // work-group size of the per-path kernels
+
+std::uint32_t pcg(std::uint32_t v) {
+    const std::uint32_t state = v * 747796405u + 2891336453u;
+    const std::uint32_t word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+
+void copy3(float* dst, const Float3& v) { dst[0] = v[0], dst[1] = v[1], dst[2] = v[2]; }
+
+using Clock = std::chrono::steady_clock;
+double since(Clock::time_point t0) {
+    return std::chrono::duration<double>(Clock::now() - t0).count();
+}
+
+// Host memory the kernels use in place (CL_MEM_USE_HOST_PTR: no copies on a CPU device), kept
+// across renders and grown on demand. Not value-initialized: every element is written before it
+// is read, and zero-filling the ~600 MB of a 1080p frame would cost more than shading it.
+template <class T>
+struct Shared {
+    struct Free {
+        void operator()(T* p) const { ::operator delete[](p, std::align_val_t(4096)); }
+    };
+    std::unique_ptr<T[], Free> host;
+    std::size_t size = 0;
+    cl::Buffer buffer;
+    void reserve(const cl::Context& context, std::size_t n) {
+        n = std::max<std::size_t>(n, 1);
+        if (n <= size) return;
+        buffer = cl::Buffer();
+        host.reset(static_cast<T*>(::operator new[](n * sizeof(T), std::align_val_t(4096))));
+        size = n;
+        buffer =
+            cl::Buffer(context, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR, n * sizeof(T), host.get());
+    }
+    T* data() { return host.get(); }
+    T& operator[](std::size_t i) { return host[i]; }
+};
+
+// The wavefront's buffers, one chunk of paths deep.
+struct Buffers {
+    Shared<Ray> rays[2], srays;
+    Shared<Hit> hits[2], shits;
+    Shared<SurfacePoint> surf;
+    Shared<Path> paths[2];
+    Shared<std::uint8_t> live;
+    Shared<std::uint32_t> counts, scounts;
+    Shared<float> scontrib, radiance, aov_z, aov_n, aov_b;
+    Shared<Params> params;
+};
+
+}  // namespace
+
+struct Renderer::Impl {
+    std::shared_ptr<Runtime> runtime;
+    RenderCamera camera;
+    std::size_t nlights = 0;
+    RenderBackground background;  // without its texels, which live in `env`
+    Intersector intersector;
+    cl::Program program;
+    cl::Kernel camera_k, shade, shadow_add, count, compact;
+    cl::Buffer materials, prim_material, lights, env;
+    Buffers buf;
+
+    Impl(std::shared_ptr<Runtime> rt, const RenderScene& s)
+        : runtime(rt),
+          camera(s.camera),
+          nlights(s.lights.size()),
+          intersector(rt, s.shapes),
+          program(rt->program("render")) {
+        background.type = s.background.type;
+        background.color = s.background.color;
+        background.zenith = s.background.zenith;
+        background.horizon = s.background.horizon;
+        background.ground = s.background.ground;
+        background.scale = s.background.scale;
+        background.env_width = s.background.env_width;
+        background.env_height = s.background.env_height;
+        try {
+            camera_k = cl::Kernel(program, "render_camera");
+            shade = cl::Kernel(program, "render_shade");
+            shadow_add = cl::Kernel(program, "render_shadow_add");
+            count = cl::Kernel(program, "render_count");
+            compact = cl::Kernel(program, "render_compact");
+            const auto& ctx = runtime->context();
+            constexpr cl_mem_flags ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
+            std::vector<GpuMaterial> mats;
+            for (const auto& m : s.materials) {
+                GpuMaterial g{};
+                copy3(g.albedo, m.albedo);
+                g.checker = m.checker;
+                copy3(g.checker_albedo, m.checker_albedo);
+                g.checker_size = m.checker_size;
+                g.highlight_strength = m.highlight_strength;
+                g.highlight_exponent = m.highlight_exponent;
+                g.fresnel = m.fresnel;
+                g.is_mirror = m.is_mirror();
+                copy3(g.mirror, m.mirror);
+                mats.push_back(g);
+            }
+            materials = cl::Buffer(ctx, ro, mats.size() * sizeof(GpuMaterial), mats.data());
+            std::vector<std::int32_t> pm = s.primitive_materials();
+            if (pm.empty()) pm.push_back(0);
+            prim_material = cl::Buffer(ctx, ro, pm.size() * sizeof(std::int32_t), pm.data());
+            std::vector<GpuLight> ls;
+            for (const auto& l : s.lights) {
+                GpuLight g{};
+                g.type = l.type == LightType::point ? 0 : 1;
+                copy3(g.v, l.type == LightType::point ? l.position : l.direction);
+                copy3(g.intensity, l.intensity);
+                ls.push_back(g);
+            }
+            if (ls.empty()) ls.push_back(GpuLight{});
+            lights = cl::Buffer(ctx, ro, ls.size() * sizeof(GpuLight), ls.data());
+            std::vector<float> texels = s.background.env_rgb;
+            if (texels.empty()) texels.assign(3, 0.0f);
+            env = cl::Buffer(ctx, ro, texels.size() * sizeof(float), texels.data());
+        } catch (const cl::Error& e) {
+            throw_cl_error(e, "setting up the renderer");
+        }
+    }
+
+    // An exact launch of n work-items, so that the kernels need no bounds test: whole work-groups
+    // of kLocal, then the rest as work-groups of 32, 16, ..., 1 at increasing offsets (OpenCL 1.2
+    // has no non-uniform work-groups). PoCL compiles a work-group function per local size, so the
+    // local sizes are these seven whatever n is; a work-group of exactly the rest would cost a
+    // compilation for every new count of live paths.
+    void launch(cl::Kernel& k, std::size_t n) {
+        auto& q = runtime->queue(0);
+        const std::size_t main = n / kLocal * kLocal;
+        if (main) q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(main), cl::NDRange(kLocal));
+        std::size_t offset = main;
+        for (std::size_t local = kLocal / 2; local > 0; local /= 2)
+            if ((n - offset) >= local) {
+                q.enqueueNDRangeKernel(k, cl::NDRange(offset), cl::NDRange(local),
+                                       cl::NDRange(local));
+                offset += local;
+            }
+    }
+};
+
+Renderer::Renderer(std::shared_ptr<Runtime> runtime, const RenderScene& scene)
+    : impl_(std::make_unique<Impl>(std::move(runtime), scene)) {}
+
+Renderer::~Renderer() = default;
+
+double Renderer::bvh_build_seconds() const { return impl_->intersector.build_seconds(); }
+
+RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_out) {
+    Impl& I = *impl_;
+    const RenderCamera& cam = I.camera;
+    const int W = options.width > 0 ? options.width : cam.width;
+    const int H = options.height > 0 ? options.height : cam.height;
+    if (options.width < 0 || options.height < 0 || W > 16384 || H > 16384)
+        bad_input("render: width and height must be in [1, 16384]");
+    if (std::uint64_t(W) * std::uint64_t(H) > (std::uint64_t(1) << 26))
+        bad_input("render: at most 2^26 pixels (" + std::to_string(W) + " x " + std::to_string(H) +
+                  " asked)");
+    if (options.spp < 1 || options.spp > 65536)
+        bad_input("render: samples per pixel must be in [1, 65536]");
+    if (options.max_depth < 0 || options.max_depth > 1000)
+        bad_input("render: max depth must be in [0, 1000]");
+    if (options.chunk_pixels < 1 || options.chunk_pixels > (std::size_t(1) << 26))
+        bad_input("render: the chunk must be in [1, 2^26] pixels");
+
+    const auto t_start = Clock::now();
+    RenderStats st;
+    const std::size_t npix = std::size_t(W) * std::size_t(H);
+    const std::size_t nl = I.nlights;
+    const std::size_t chunk = std::min(npix, options.chunk_pixels);
+    const auto& ctx = I.runtime->context();
+    auto& q = I.runtime->queue(0);
+
+    // The camera frame in double, rounded once to float: pixel (x, y)'s image point is
+    // corner + x du + y dv (docs/SCENES.md).
+    double f[3], r[3], u[3];
+    for (int i = 0; i < 3; ++i) f[i] = double(cam.look_at[i]) - double(cam.position[i]);
+    auto normalize = [](double* v) {
+        const double l = std::sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
+        for (int i = 0; i < 3; ++i) v[i] /= l;
+    };
+    normalize(f);
+    const double up[3] = {cam.up[0], cam.up[1], cam.up[2]};
+    r[0] = f[1] * up[2] - f[2] * up[1], r[1] = f[2] * up[0] - f[0] * up[2],
+    r[2] = f[0] * up[1] - f[1] * up[0];
+    normalize(r);
+    u[0] = r[1] * f[2] - r[2] * f[1], u[1] = r[2] * f[0] - r[0] * f[2],
+    u[2] = r[0] * f[1] - r[1] * f[0];
+    const double th = std::tan(double(cam.vfov_deg) * M_PI / 360.0);
+    const double tw = th * double(W) / double(H);
+
+    Params P{};
+    copy3(P.cam_org, cam.position);
+    for (int i = 0; i < 3; ++i) {
+        P.cam_corner[i] = float(f[i] - tw * r[i] + th * u[i]);
+        P.cam_du[i] = float(2 * tw * r[i] / W);
+        P.cam_dv[i] = float(-2 * th * u[i] / H);
+        P.cam_fwd[i] = float(f[i]);
+    }
+    P.width = W;
+    P.height = H;
+    P.strata = int(std::floor(std::sqrt(double(options.spp))));
+    while ((P.strata + 1) * (P.strata + 1) <= options.spp) ++P.strata;
+    while (P.strata * P.strata > options.spp) --P.strata;
+    const RenderBackground& bg = I.background;
+    P.bg_type = bg.type == BackgroundType::constant ? 0 : bg.type == BackgroundType::sky ? 1 : 2;
+    copy3(P.bg_color, bg.color);
+    copy3(P.bg_zenith, bg.zenith);
+    copy3(P.bg_horizon, bg.horizon);
+    copy3(P.bg_ground, bg.ground);
+    P.env_width = bg.env_width;
+    P.env_height = bg.env_height;
+    P.env_scale = bg.scale;
+    P.seed_key = pcg(std::uint32_t(options.seed) ^ pcg(std::uint32_t(options.seed >> 32)));
+    P.nlights = int(nl);
+    P.max_depth = options.max_depth;
+    P.aov = options.aov;
+
+    RenderImage img;
+    img.width = W;
+    img.height = H;
+    Buffers& B = I.buf;
+    auto& rays = B.rays;
+    auto& hits = B.hits;
+    auto& paths = B.paths;
+    auto& srays = B.srays;
+    auto& shits = B.shits;
+    auto& surf = B.surf;
+    auto& live = B.live;
+    auto& counts = B.counts;
+    auto& scounts = B.scounts;
+    auto& scontrib = B.scontrib;
+    auto& radiance = B.radiance;
+    auto& aov_z = B.aov_z;
+    auto& aov_n = B.aov_n;
+    auto& aov_b = B.aov_b;
+    auto& params = B.params;
+    try {
+        for (int k = 0; k < 2; ++k) {
+            rays[k].reserve(ctx, chunk);
+            hits[k].reserve(ctx, chunk);
+            paths[k].reserve(ctx, chunk);
+        }
+        surf.reserve(ctx, chunk);
+        live.reserve(ctx, chunk);
+        counts.reserve(ctx, (chunk + kBlock - 1) / kBlock);
+        scounts.reserve(ctx, (chunk + kBlock - 1) / kBlock);
+        srays.reserve(ctx, chunk * nl);
+        shits.reserve(ctx, chunk * nl);
+        scontrib.reserve(ctx, 3 * chunk * nl);
+        params.reserve(ctx, 1);
+        // The kernels index the full image by pixel: radiance and AOVs cover all of it.
+        radiance.reserve(ctx, 3 * npix);
+        aov_z.reserve(ctx, options.aov ? npix : 1);
+        aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
+        aov_b.reserve(ctx, options.aov ? npix : 1);
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "allocating the render buffers");
+    }
+    std::fill_n(radiance.data(), 3 * npix, 0.0f);
+    st.setup = since(t_start);
+
+    const std::size_t chunks = (npix + chunk - 1) / chunk;
+    const double total_steps = double(options.spp) * double(chunks) * double(options.max_depth + 1);
+    double steps = 0;
+    try {
+        for (int s = 0; s < options.spp; ++s) {
+            for (std::size_t c = 0; c < chunks; ++c) {
+                const std::size_t first = c * chunk;
+                const std::size_t count = std::min(chunk, npix - first);
+                P.sample = s;
+                P.depth = 0;
+                auto t0 = Clock::now();
+                params[0] = P;
+                I.camera_k.setArg(0, params.buffer);
+                I.camera_k.setArg(1, rays[0].buffer);
+                I.camera_k.setArg(2, paths[0].buffer);
+                I.camera_k.setArg(3, cl_uint(first));
+                I.launch(I.camera_k, count);
+                q.finish();
+                st.camera += since(t0);
+                st.camera_rays += count;
+                std::size_t n = count;
+                int cur = 0;
+                st.carried.resize(std::size_t(options.max_depth) + 1, 0.0);
+                st.carried[0] += double(count);
+                for (int depth = 0; depth <= options.max_depth && n > 0; ++depth) {
+                    std::span<const Ray> rs(rays[cur].data(), n);
+                    std::span<Hit> hs(hits[cur].data(), n);
+                    if (options.on_trace) options.on_trace(rs, Query::closest);
+                    t0 = Clock::now();
+                    st.intersect_kernel +=
+                        I.intersector.intersect(rs, hs, Query::closest).kernel_seconds;
+                    (depth == 0 ? st.camera_intersect : st.mirror_intersect) += since(t0);
+                    t0 = Clock::now();
+                    I.intersector.surface(rs, hs, std::span<SurfacePoint>(surf.data(), n));
+                    st.surface += since(t0);
+
+                    t0 = Clock::now();
+                    P.depth = depth;
+                    params[0] = P;
+                    int a = 0;
+                    for (const cl::Buffer* b :
+                         {&params.buffer, &rays[cur].buffer, &surf.buffer, &paths[cur].buffer,
+                          &I.materials, &I.prim_material, &I.lights, &I.env, &radiance.buffer,
+                          &srays.buffer, &scontrib.buffer, &live.buffer, &aov_z.buffer,
+                          &aov_n.buffer, &aov_b.buffer})
+                        I.shade.setArg(a++, *b);
+                    I.launch(I.shade, n);
+                    q.finish();
+                    st.shade += since(t0);
+
+                    // Per block of paths: the live ones and the shadow rays that are not empty.
+                    t0 = Clock::now();
+                    const std::size_t blocks = (n + kBlock - 1) / kBlock;
+                    I.count.setArg(0, live.buffer);
+                    I.count.setArg(1, counts.buffer);
+                    I.count.setArg(2, scounts.buffer);
+                    I.count.setArg(3, cl_uint(n));
+                    I.launch(I.count, blocks);
+                    q.finish();
+                    std::size_t traced = 0;
+                    for (std::size_t b = 0; b < blocks; ++b) traced += scounts[b];
+                    st.shadow_rays += traced;
+                    st.shadow_slots += n * nl;
+                    st.compact += since(t0);
+
+                    if (nl > 0) {
+                        const std::span<const Ray> shadow(srays.data(), n * nl);
+                        if (options.on_trace) options.on_trace(shadow, Query::any);
+                        t0 = Clock::now();
+                        st.intersect_kernel +=
+                            I.intersector
+                                .intersect(shadow, std::span<Hit>(shits.data(), n * nl), Query::any)
+                                .kernel_seconds;
+                        st.shadow_intersect += since(t0);
+                        t0 = Clock::now();
+                        a = 0;
+                        for (const cl::Buffer* b :
+                             {&params.buffer, &paths[cur].buffer, &shits.buffer, &srays.buffer,
+                              &scontrib.buffer, &radiance.buffer})
+                            I.shadow_add.setArg(a++, *b);
+                        I.launch(I.shadow_add, n);
+                        q.finish();
+                        st.shadow_add += since(t0);
+                    }
+                    steps += 1;
+                    if (depth == options.max_depth) break;
+
+                    // Compaction: the live paths with their rays and hits, in order.
+                    t0 = Clock::now();
+                    std::uint32_t total = 0;
+                    for (std::size_t b = 0; b < blocks; ++b) {
+                        const std::uint32_t v = counts[b];
+                        counts[b] = total;
+                        total += v;
+                    }
+                    const int nxt = cur ^ 1;
+                    if (total > 0) {
+                        a = 0;
+                        I.compact.setArg(a++, live.buffer);
+                        I.compact.setArg(a++, counts.buffer);
+                        I.compact.setArg(a++, cl_uint(n));
+                        for (const cl::Buffer* b :
+                             {&paths[cur].buffer, &rays[cur].buffer, &hits[cur].buffer,
+                              &paths[nxt].buffer, &rays[nxt].buffer, &hits[nxt].buffer})
+                            I.compact.setArg(a++, *b);
+                        I.launch(I.compact, blocks);
+                        q.finish();
+                    }
+                    st.compact += since(t0);
+                    n = total;
+                    if (n == 0) break;
+                    // The mirror rays of the live paths, spawned from their (compacted) hits into
+                    // the buffer that was just read from.
+                    t0 = Clock::now();
+                    I.intersector.spawn_reflected(std::span<const Ray>(rays[nxt].data(), n),
+                                                  std::span<const Hit>(hits[nxt].data(), n),
+                                                  std::span<Ray>(rays[cur].data(), n));
+                    // The paths move with them: swap the compacted ones into `cur`.
+                    std::swap(paths[cur], paths[nxt]);
+                    st.spawn += since(t0);
+                    st.mirror_rays += n;
+                    double carried = 0;
+                    for (std::size_t k = 0; k < n; ++k) {
+                        const float* t = paths[cur][k].thr;
+                        carried += (double(t[0]) + t[1] + t[2]) / 3;
+                    }
+                    st.carried[std::size_t(depth) + 1] += carried;
+                    // rays[cur] holds the mirror rays, paths[cur] their paths: go on with cur.
+                    if (options.progress)
+                        options.progress(std::min(1.0, steps / total_steps), st.rays());
+                }
+                steps = double(s * chunks + c + 1) * double(options.max_depth + 1);
+                if (options.progress)
+                    options.progress(std::min(1.0, steps / total_steps), st.rays());
+            }
+        }
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "rendering");
+    }
+
+    const auto t_resolve = Clock::now();
+    img.rgb.resize(3 * npix);
+    const float inv = 1.0f / float(options.spp);
+    for (std::size_t i = 0; i < 3 * npix; ++i) img.rgb[i] = radiance[i] * inv;
+    if (options.aov) {
+        img.depth.assign(aov_z.data(), aov_z.data() + npix);
+        img.normal.assign(aov_n.data(), aov_n.data() + 3 * npix);
+        img.bounces.assign(aov_b.data(), aov_b.data() + npix);
+    }
+    st.resolve = since(t_resolve);
+    st.seconds = since(t_start);
+    if (stats_out) *stats_out = st;
+    return img;
+}
+
+void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,
+                      bool aov) {
+    const int W = image.width, H = image.height;
+    const std::size_t n = std::size_t(W) * std::size_t(H);
+    if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
+        throw std::invalid_argument("write_render_exr: the image has no pixels or the wrong size");
+    if (aov &&
+        (image.depth.size() != n || image.normal.size() != 3 * n || image.bounces.size() != n))
+        throw std::invalid_argument("write_render_exr: AOVs asked for but not rendered");
+    const bool as_half = pixel == ExrPixel::half;
+    const Imf::PixelType type = as_half ? Imf::HALF : Imf::FLOAT;
+
+    // Every channel as its own plane: (name, source, stride in floats, component).
+    struct Plane {
+        const char* name;
+        const float* src;
+        int stride;
+    };
+    const std::vector<float> ones(n, 1.0f);
+    std::vector<Plane> planes = {{"R", image.rgb.data(), 3},
+                                 {"G", image.rgb.data() + 1, 3},
+                                 {"B", image.rgb.data() + 2, 3},
+                                 {"A", ones.data(), 1}};
+    if (aov) {
+        planes.push_back({"Z", image.depth.data(), 1});
+        planes.push_back({"N.X", image.normal.data(), 3});
+        planes.push_back({"N.Y", image.normal.data() + 1, 3});
+        planes.push_back({"N.Z", image.normal.data() + 2, 3});
+        planes.push_back({"bounces", image.bounces.data(), 1});
+    }
+    std::vector<std::vector<Imath::half>> halves;
+    std::vector<std::vector<float>> floats;
+    Imf::Header header(W, H);
+    header.compression() = Imf::ZIP_COMPRESSION;
+    Imf::FrameBuffer fb;
+    for (const Plane& p : planes) {
+        header.channels().insert(p.name, Imf::Channel(type));
+        if (as_half) {
+            auto& h = halves.emplace_back(n);
+            for (std::size_t i = 0; i < n; ++i)
+                h[i] = Imath::half(p.src[std::size_t(p.stride) * i]);
+            fb.insert(p.name,
+                      Imf::Slice(type, reinterpret_cast<char*>(h.data()), sizeof(Imath::half),
+                                 sizeof(Imath::half) * std::size_t(W)));
+        } else {
+            auto& f = floats.emplace_back(n);
+            for (std::size_t i = 0; i < n; ++i) f[i] = p.src[std::size_t(p.stride) * i];
+            fb.insert(p.name, Imf::Slice(type, reinterpret_cast<char*>(f.data()), sizeof(float),
+                                         sizeof(float) * std::size_t(W)));
+        }
+    }
+    write_atomically(path, [&](const std::filesystem::path& temp) {
+        try {
+            Imf::OutputFile out(temp.c_str(), header);
+            out.setFrameBuffer(fb);
+            out.writePixels(H);
+        } catch (const std::exception& e) {
+            throw Error(Exit::io, path.string() + ": cannot write OpenEXR file: " + e.what());
+        }
+    });
+}
+
+namespace {
+
+// sRGB's transfer function (IEC 61966-2-1) of a linear value in [0, 1].
+double srgb_encode(double c) {
+    return c <= 0.0031308 ? 12.92 * c : 1.055 * std::pow(c, 1 / 2.4) - 0.055;
+}
+
+struct PngError {
+    std::jmp_buf jump;
+    char message[256] = "";
+};
+
+void png_fail(png_structp png, png_const_charp msg) {
+    auto* e = static_cast<PngError*>(png_get_error_ptr(png));
+    std::snprintf(e->message, sizeof e->message, "%s", msg);
+    std::longjmp(e->jump, 1);
+}
+void png_warn(png_structp, png_const_charp) {}
+
+}  // namespace
+
+void write_render_png(const std::filesystem::path& path, const RenderImage& image,
+                      double exposure_ev) {
+    const int W = image.width, H = image.height;
+    const std::size_t n = std::size_t(W) * std::size_t(H);
+    if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
+        throw std::invalid_argument("write_render_png: the image has no pixels or the wrong size");
+    const double gain = std::exp2(exposure_ev);
+    std::vector<png_byte> bytes(3 * n);
+    for (std::size_t i = 0; i < 3 * n; ++i) {
+        double v = double(image.rgb[i]) * gain;
+        v = v > 0 ? (v < 1 ? v : 1) : 0;  // NaN -> 0
+        bytes[i] = png_byte(std::lround(255.0 * srgb_encode(v)));
+    }
+    std::vector<png_bytep> rows(H);
+    for (int y = 0; y < H; ++y) rows[y] = bytes.data() + 3 * std::size_t(W) * y;
+    write_atomically(path, [&](const std::filesystem::path& temp) {
+        std::FILE* file = std::fopen(temp.c_str(), "wb");
+        if (!file)
+            throw Error(Exit::io, path.string() + ": cannot open " + temp.string() + ": " +
+                                      std::strerror(errno));
+        PngError err;
+        png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, &err, png_fail, png_warn);
+        png_infop info = png ? png_create_info_struct(png) : nullptr;
+        // No C++ object with a destructor lives between setjmp and the writes below.
+        if (!png || !info || setjmp(err.jump)) {
+            png_destroy_write_struct(&png, &info);
+            std::fclose(file);
+            throw Error(Exit::io, path.string() + ": cannot write PNG: " +
+                                      std::string(err.message[0] ? err.message : "out of memory"));
+        }
+        png_init_io(png, file);
+        png_set_IHDR(png, info, png_uint_32(W), png_uint_32(H), 8, PNG_COLOR_TYPE_RGB,
+                     PNG_INTERLACE_NONE, PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+        png_set_sRGB(png, info, PNG_sRGB_INTENT_PERCEPTUAL);
+        png_write_info(png, info);
+        png_write_image(png, rows.data());
+        png_write_end(png, nullptr);
+        png_destroy_write_struct(&png, &info);
+        if (std::fclose(file) != 0)
+            throw Error(Exit::io, path.string() + ": cannot write PNG: " + std::strerror(errno));
+    });
+}
+
+}  // namespace bounce

@@ -1,0 +1,108 @@
+// Host wrapper of kernels/render.cl: a wavefront renderer built from the batch kernels. Each
+// sample pass traces every pixel's camera ray, then repeats up to max_depth times: closest hits
+// and surface points (bounce::Intersector), shading (render_shade: the background for misses, one
+// shadow ray per light, the mirror's throughput), any-hit shadow rays (Intersector), their
+// contributions (render_shadow_add), compaction of the live paths (render_count/render_compact)
+// and their mirror rays (Intersector::spawn_reflected). The shading model: docs/SCENES.md.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "bounce/exr_io.hpp"
+#include "bounce/intersect.hpp"
+#include "bounce/render_scene.hpp"
+#include "bounce/runtime.hpp"
+
+namespace bounce {
+
+struct RenderOptions {
+    int width = 0;  // 0: the scene camera's
+    int height = 0;
+    int spp = 1;        // samples per pixel, >= 1
+    int max_depth = 4;  // mirror bounces, >= 0 (0: no reflections)
+    std::uint64_t seed = 0;
+    bool aov = false;  // also fill RenderImage's depth, normal and bounces (sample 0 of each pixel)
+    // Pixels traced together in one wavefront: the device buffers hold this many paths (about
+    // 300 bytes each with two lights). 2^21 holds a 1920 x 1080 frame.
+    std::size_t chunk_pixels = std::size_t(1) << 21;
+    // Called after each wavefront with the fraction of the estimated work done and the rays so far.
+    std::function<void(double fraction, std::size_t rays)> progress;
+    // Called with each batch of rays just before it goes to the intersector (closest hits of the
+    // camera and mirror rays; any hits of the shadow rays, empty slots included), for a bench that
+    // traces the very same batches alone (bench/render_bench.cpp). Its time is no stage's: it
+    // counts in RenderStats::seconds only.
+    std::function<void(std::span<const Ray> rays, Query query)> on_trace;
+};
+
+struct RenderImage {
+    int width = 0, height = 0;
+    std::vector<float> rgb;    // 3 floats a pixel, rows top to bottom: mean radiance
+    std::vector<float> depth;  // AOV: camera-space depth of the first hit (+inf where none)
+    std::vector<float>
+        normal;  // AOV: 3 floats, the first hit's unit normal facing the camera (0: none)
+    std::vector<float> bounces;  // AOV: mirror reflections that sample 0 took
+};
+
+// Seconds of each stage, summed over every pass and wavefront (host wall clock around each step).
+// On a CPU device every buffer is host memory used in place (CL_MEM_USE_HOST_PTR): no stage copies
+// rays to or from the device, and what the intersector spends beyond its kernels (wrapping the
+// batch in buffers, mapping the hits back) is intersect() less intersect_kernel.
+struct RenderStats {
+    double seconds = 0;           // the whole render
+    double setup = 0;             // buffers reserved (grown on demand) and the image cleared
+    double camera = 0;            // camera rays generated
+    double camera_intersect = 0;  // closest hits of the camera rays
+    double mirror_intersect = 0;  // closest hits of the mirror rays
+    double shadow_intersect = 0;  // any hits of the shadow rays
+    double intersect_kernel = 0;  // of the three, the intersect kernels' profiling time
+    double surface = 0, shade = 0, shadow_add = 0, compact = 0, spawn = 0;
+    double resolve = 0;  // the mean radiance (and the AOVs) copied out into the RenderImage
+    double intersect() const { return camera_intersect + mirror_intersect + shadow_intersect; }
+    // The stages' sum: seconds less this is the loop's own bookkeeping (progress, carried energy).
+    double stages() const {
+        return setup + camera + intersect() + surface + shade + shadow_add + compact + spawn +
+               resolve;
+    }
+    std::size_t camera_rays = 0, shadow_rays = 0, mirror_rays = 0;  // rays traced (non-empty)
+    std::size_t shadow_slots = 0;  // shadow rays handed to the any-hit query, empty ones included
+    // The energy each bounce carries: the sum over the paths that trace a ray at depth k of their
+    // throughput (mean of R, G, B); [0] is the number of camera rays.
+    std::vector<double> carried;
+    std::size_t rays() const { return camera_rays + shadow_rays + mirror_rays; }
+};
+
+class Renderer {
+  public:
+    // Builds the BVH and the programs for the scene and uploads it.
+    Renderer(std::shared_ptr<Runtime> runtime, const RenderScene& scene);
+    ~Renderer();
+    Renderer(const Renderer&) = delete;
+    Renderer& operator=(const Renderer&) = delete;
+
+    // Throws Error(Exit::bad_input) for options out of range (before any work).
+    RenderImage render(const RenderOptions& options, RenderStats* stats = nullptr);
+
+    double bvh_build_seconds() const;
+
+  private:
+    struct Impl;
+    std::unique_ptr<Impl> impl_;
+};
+
+// The image as OpenEXR: channels R, G, B, A (A = 1) in half or float, and with `aov` the layers Z
+// (depth), N.X/N.Y/N.Z (normal) and bounces, through a temporary file renamed into place.
+// Throws Error(Exit::io).
+void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,
+                      bool aov);
+
+// An 8-bit sRGB PNG preview: each value times 2^exposure_ev, clamped to [0, 1], sRGB-encoded.
+void write_render_png(const std::filesystem::path& path, const RenderImage& image,
+                      double exposure_ev);
+
+}  // namespace bounce
