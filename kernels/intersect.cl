@@ -21,9 +21,12 @@
 // Data (all float arrays; ints stored as their bits):
 //   nodes     32 floats a 4-wide node: child boxes 0..3 (lo xyz, hi xyz each), child refs 0..3,
 //             split axes 0..2, 0 (src/bounce/bvh.hpp Bvh4Node)
-//   records   12 floats a BVH primitive slot, in leaf order:
+//   records   BOUNCE_RECORD_FLOATS a BVH primitive slot, in leaf order:
 //               triangle: v0 xyz, v1 xyz, v2 xyz, prim, type = 1, 0
 //               sphere:   center xyz, radius, 0 x5, prim, type = 0, 0
+//             12 floats with spheres; 10 in triangle-only programs (v0 xyz, v1 xyz, v2 xyz, prim:
+//             no type word), so that a 4-triangle leaf takes 160 bytes instead of 192: the
+//             leaf's first record load was the traversal's largest wait on the 2M-triangle mesh
 //   planes    16 floats a plane: point xyz, normal xyz, Duff basis b1 xyz, b2 xyz, prim, 0, 0, 0
 //   slots     per global prim id: its record slot, or BOUNCE_PLANE_BIT | plane index
 #include "common.cl"
@@ -45,6 +48,14 @@ typedef uint16 vu;
 #define BOUNCE_PLANE_BIT 0x80000000u
 #define BOUNCE_TYPE_SPHERE 0
 #define BOUNCE_TYPE_TRIANGLE 1
+// Floats a record (src/bounce/intersect.cpp passes the same count) and its type test.
+#ifdef BOUNCE_HAS_SPHERES
+#define BOUNCE_RECORD 12
+#define BOUNCE_IS_SPHERE(r) (as_int((r)[10]) == BOUNCE_TYPE_SPHERE)
+#else
+#define BOUNCE_RECORD 10
+#define BOUNCE_IS_SPHERE(r) 0
+#endif
 
 // gamma(n) = n eps / (1 - n eps), eps = 2^-24 (pbrt-v4 util/float.h), evaluated in float at
 // compile time by the front end: every use is a constant.
@@ -505,16 +516,17 @@ BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) 
 #endif
 
 // Starts fetching what a reference names, every cache line of it: a node's two (128 bytes), or a
-// leaf's records (48 bytes a primitive). On the 2M-triangle mesh most of the traversal's time
-// was the wait for these lines (perf annotate: the first load of a record and of a node).
+// leaf's records (BOUNCE_RECORD floats a primitive). On the 2M-triangle mesh most of the
+// traversal's time was the wait for these lines (perf annotate: the first load of a record and of
+// a node).
 BOUNCE_INLINE void prefetch_ref(__global const float* nodes, __global const float* records,
                                 uint ref) {
     if (ref & BOUNCE_LEAF_BIT) {
-        __global const float* r = records + 12 * (ref & BOUNCE_LEAF_FIRST_MASK);
+        __global const float* r = records + BOUNCE_RECORD * (ref & BOUNCE_LEAF_FIRST_MASK);
         const uint n = (ref >> BOUNCE_LEAF_SHIFT) & 15u;
         // Lines at 64-byte steps from the first record's start, and the last record's last line.
-        for (uint k = 0; 16 * k < 12 * n; ++k) BOUNCE_PREFETCH(r + 16 * k);
-        if (n) BOUNCE_PREFETCH(r + 12 * n - 1);
+        for (uint k = 0; 16 * k < BOUNCE_RECORD * n; ++k) BOUNCE_PREFETCH(r + 16 * k);
+        if (n) BOUNCE_PREFETCH(r + BOUNCE_RECORD * n - 1);
     } else {
         BOUNCE_PREFETCH(nodes + 32 * ref);
         BOUNCE_PREFETCH(nodes + 32 * ref + 16);
@@ -551,9 +563,9 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
             p->n_prims += end - first;
 #endif
             for (uint k = first; k < end; ++k) {
-                __global const float* r = records + 12 * k;
+                __global const float* r = records + BOUNCE_RECORD * k;
 #if defined(BOUNCE_HAS_SPHERES) && defined(BOUNCE_HAS_TRIANGLES)
-                if (as_int(r[10]) == BOUNCE_TYPE_SPHERE)
+                if (BOUNCE_IS_SPHERE(r))
                     sphere_test(p, r, inv_a, sqrt_a, any_hit);
                 else
                     triangle_test(p, r, any_hit);
@@ -675,8 +687,8 @@ BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global 
 #endif
 #ifdef BOUNCE_HAS_SPHERES
             if (!(slot & BOUNCE_PLANE_BIT)) {
-                __global const float* r = records + 12 * slot;
-                if (as_int(r[10]) == BOUNCE_TYPE_SPHERE) {
+                __global const float* r = records + BOUNCE_RECORD * slot;
+                if (BOUNCE_IS_SPHERE(r)) {
                     const vec3f w = make_vec3f(px - r[0], py - r[1], pz - r[2]);
                     ua[k] = sphere_u(w.x, w.y);
                     va[k] = sphere_v(w.z, sqrt(dot3(w, w)));
@@ -785,8 +797,8 @@ BOUNCE_INLINE Surface surface_of(__global const float* ray, __global const float
         s.n = s.side = face_against(n, d);
         return s;
     }
-    __global const float* r = records + 12 * slot;
-    if (as_int(r[10]) == BOUNCE_TYPE_SPHERE) {
+    __global const float* r = records + BOUNCE_RECORD * slot;
+    if (BOUNCE_IS_SPHERE(r)) {
         // Sphere: w = p - c re-projected to radius r, p = c + w. Error: gamma(5) |w_i| (pbrt-v4's
         // bound for the re-projected point) plus the rounding of adding c back, gamma(1) |p_i|.
         const vec3f c = load3(r);

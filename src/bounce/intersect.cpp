@@ -16,7 +16,9 @@ namespace bounce {
 namespace {
 
 // Record layouts of kernels/intersect.cl (its header comment).
-constexpr std::size_t kRecordFloats = 12;
+// Records hold 12 floats where spheres are in the BVH, 10 (no type word) in triangle-only scenes:
+// kernels/intersect.cl BOUNCE_RECORD.
+constexpr std::size_t kRecordFloats = 12, kTriangleRecordFloats = 10;
 constexpr std::size_t kPlaneFloats = 16;
 constexpr std::uint32_t kPlaneBit = 0x8000'0000u;
 constexpr int kTypeSphere = 0, kTypeTriangle = 1;
@@ -248,10 +250,11 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
     }
 
     m.slots.assign(std::size_t(max_prim + 1), 0xffff'ffffu);
-    m.records.assign(src.size() * kRecordFloats, 0.0f);
+    const std::size_t record_floats = scene.spheres.empty() ? kTriangleRecordFloats : kRecordFloats;
+    m.records.assign(src.size() * record_floats, 0.0f);
     for (std::size_t k = 0; k < src.size(); ++k) {
         const Source& s = src[m.bvh.order[k]];
-        float* r = &m.records[k * kRecordFloats];
+        float* r = &m.records[k * record_floats];
         std::int32_t prim;
         if (s.type == kTypeSphere) {
             const Sphere& sp = scene.spheres[s.index];
@@ -265,7 +268,7 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
             prim = mesh.first_prim + std::int32_t(s.tri);
         }
         r[9] = int_bits(prim);
-        r[10] = int_bits(s.type);
+        if (record_floats > 10) r[10] = int_bits(s.type);
         m.slots[std::size_t(prim)] = std::uint32_t(k);
     }
     m.plane_count = scene.planes.size();
