@@ -292,6 +292,22 @@ BOUNCE_INLINE void accept(Packet* p, vi take, vf t, int prim, vf u, vf v, int an
     if (any_hit) p->tmin = select(p->tmin, (vf)INFINITY, take);
 }
 
+// The ray's [tmin, tlim] clipped by the three slabs' near and far t, the far end enlarged by
+// 1 + 2 gamma(3) (pbrt-v4) so that rounding never loses a box the ray touches.
+BOUNCE_INLINE vi slab_interval(const Packet* p, vf nx, vf fx, vf ny, vf fy, vf nz, vf fz,
+                              vf* entry) {
+    vf t0 = p->tmin, t1 = p->tlim;
+    t0 = select(t0, nx, nx > t0);
+    t0 = select(t0, ny, ny > t0);
+    t0 = select(t0, nz, nz > t0);
+    t1 = select(t1, fx, fx < t1);
+    t1 = select(t1, fy, fy < t1);
+    t1 = select(t1, fz, fz < t1);
+    const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
+    *entry = select((vf)INFINITY, t0, in);
+    return in;
+}
+
 // ---- slab test (pbrt-v4 Bounds3::IntersectP) ------------------------------------------------
 // Per axis t = (b - o) * (1/d) for both planes; the near one is chosen by the direction's sign,
 // not by comparing the values, so that a NaN (0 * inf: the origin on a slab plane with d parallel
@@ -308,16 +324,7 @@ BOUNCE_INLINE vi slab(const Packet* p, __global const float* b, vf* entry) {
         const vf nx = (b[p->near_x] - ox) * p->ix, fx = (b[3 - p->near_x] - ox) * p->ix;
         const vf ny = (b[1 + p->near_y] - oy) * p->iy, fy = (b[4 - p->near_y] - oy) * p->iy;
         const vf nz = (b[2 + p->near_z] - oz) * p->iz, fz = (b[5 - p->near_z] - oz) * p->iz;
-        vf t0 = p->tmin, t1 = p->tlim;
-        t0 = select(t0, nx, nx > t0);
-        t0 = select(t0, ny, ny > t0);
-        t0 = select(t0, nz, nz > t0);
-        t1 = select(t1, fx, fx < t1);
-        t1 = select(t1, fy, fy < t1);
-        t1 = select(t1, fz, fz < t1);
-        const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
-        *entry = select((vf)INFINITY, t0, in);
-        return in;
+        return slab_interval(p, nx, fx, ny, fy, nz, fz, entry);
     }
     vf lx, hx, ly, hy, lz, hz;
     if (p->shared_origin) {
@@ -335,16 +342,7 @@ BOUNCE_INLINE vi slab(const Packet* p, __global const float* b, vf* entry) {
     const vf nx = select(lx, hx, sx), fx = select(hx, lx, sx);
     const vf ny = select(ly, hy, sy), fy = select(hy, ly, sy);
     const vf nz = select(lz, hz, sz), fz = select(hz, lz, sz);
-    vf t0 = p->tmin, t1 = p->tlim;
-    t0 = select(t0, nx, nx > t0);
-    t0 = select(t0, ny, ny > t0);
-    t0 = select(t0, nz, nz > t0);
-    t1 = select(t1, fx, fx < t1);
-    t1 = select(t1, fy, fy < t1);
-    t1 = select(t1, fz, fz < t1);
-    const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
-    *entry = select((vf)INFINITY, t0, in);
-    return in;
+    return slab_interval(p, nx, fx, ny, fy, nz, fz, entry);
 }
 
 #ifdef BOUNCE_HAS_SPHERES

@@ -5,6 +5,8 @@
 #include <sys/wait.h>
 
 #include <algorithm>
+#include <cinttypes>
+#include <cstdio>
 #include <catch2/catch.hpp>
 #include <cstdint>
 #include <cstdio>
@@ -25,6 +27,14 @@ inline std::uint64_t seed() {
     if (const char* s = std::getenv("BOUNCE_TEST_SEED"); s && *s)
         return std::strtoull(s, nullptr, 0);
     return 0x5eed'b0a1'ce00'0001ULL;
+}
+
+// What a failing random test prints so that it can be replayed.
+inline std::string seed_text() {
+    char buf[128];
+    std::snprintf(buf, sizeof buf, "seed 0x%016" PRIx64 " (replay: BOUNCE_TEST_SEED=0x%016" PRIx64 ")",
+                  seed(), seed());
+    return buf;
 }
 
 // The device under test: $BOUNCE_DEVICE, or the first CPU device; opened once per process.

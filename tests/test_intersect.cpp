@@ -67,13 +67,7 @@ struct Rng {
 
 std::uint64_t stream(std::uint64_t k) { return test::seed() ^ (0x1000193ULL * (k + 1)); }
 
-std::string seed_text() {
-    char buf[128];
-    std::snprintf(buf, sizeof buf,
-                  "seed 0x%016" PRIx64 " (replay: BOUNCE_TEST_SEED=0x%016" PRIx64 ")", test::seed(),
-                  test::seed());
-    return buf;
-}
+using bounce::test::seed_text;
 std::string ray_text(const Ray& r) {
     char buf[320];
     std::snprintf(buf, sizeof buf, "org (%a, %a, %a) dir (%a, %a, %a) tmin %a tmax %a", r.org[0],

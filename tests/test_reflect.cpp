@@ -51,13 +51,7 @@ std::vector<Case> cases() {
     return out;
 }
 
-std::string seed_text() {
-    char buf[128];
-    std::snprintf(buf, sizeof buf,
-                  "seed 0x%016" PRIx64 " (replay: BOUNCE_TEST_SEED=0x%016" PRIx64 ")", test::seed(),
-                  test::seed());
-    return buf;
-}
+using bounce::test::seed_text;
 
 const RayBatch& random_batch() {
     static const RayBatch batch = random_rays(kRandomRays, test::seed());
