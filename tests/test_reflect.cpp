@@ -15,6 +15,7 @@
 #include <limits>
 #include <map>
 #include <memory>
+#include <optional>
 #include <random>
 #include <sstream>
 #include <string>
@@ -194,19 +195,33 @@ void check_family(const std::string& name, const FamilyRun& fr) {
 
 const char* layout_text(Layout l) { return l == Layout::aos ? "aos" : "soa"; }
 
+// Variant c.name in layout c.layout on the shared random batch; nothing (after a WARN with the
+// reason) where the device cannot build the variant (f64 without cl_khr_fp64).
+struct RandomRun {
+    Setup s;
+    std::vector<float> r;
+};
+std::optional<RandomRun> run_random(const Case& c) {
+    RandomRun ran{setup(c.name), {}};
+    if (!ran.s.reflector) {
+        WARN("skipped: " << ran.s.skip);
+        return std::nullopt;
+    }
+    ran.r = run(*ran.s.reflector, c.layout, random_batch());
+    return ran;
+}
+
 }  // namespace
 
 TEST_CASE("reflect kernels equal the scalar formula bit for bit", "[reflect][kernel][bitexact]") {
     const Case c = GENERATE(from_range(cases()));
+    auto ran = run_random(c);
+    if (!ran) return;
     const std::string& name = c.name;
     const Layout layout = c.layout;
-    Setup s = setup(name);
-    if (!s.reflector) {
-        WARN("skipped: " << s.skip);
-        return;
-    }
+    Setup& s = ran->s;
     const RayBatch& b = random_batch();
-    const auto r = run(*s.reflector, layout, b);
+    const std::vector<float>& r = ran->r;
     // The reference as reference.hpp writes it: ref::reflect<float>, after ref::normalize<float>
     // for f32-normalize, (float)ref::reflect<double> for f64; for f16 and oct32 the float API's
     // round trip through the host codecs and the kernel's arithmetic (docs/ACCURACY.md §13, §14).
@@ -229,15 +244,13 @@ TEST_CASE("reflect kernels equal the scalar formula bit for bit", "[reflect][ker
 
 TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][kernel][accuracy]") {
     const Case c = GENERATE(from_range(cases()));
+    auto ran = run_random(c);
+    if (!ran) return;
     const std::string& name = c.name;
     const Layout layout = c.layout;
-    Setup s = setup(name);
-    if (!s.reflector) {
-        WARN("skipped: " << s.skip);
-        return;
-    }
+    Setup& s = ran->s;
     const RayBatch& b = random_batch();
-    const auto r = run(*s.reflector, layout, b);
+    const std::vector<float>& r = ran->r;
     Summary sum;
     for (std::size_t i = 0; i < b.size(); ++i) {
         const Truth t = truth(s.model, b.dir(i), b.normal(i));
@@ -279,15 +292,13 @@ TEST_CASE("reflect kernels stay within the derived error bounds", "[reflect][ker
 
 TEST_CASE("reflected rays keep the seed's properties", "[reflect][kernel][properties]") {
     const Case c = GENERATE(from_range(cases()));
+    auto ran = run_random(c);
+    if (!ran) return;
     const std::string& name = c.name;
     const Layout layout = c.layout;
-    Setup s = setup(name);
-    if (!s.reflector) {
-        WARN("skipped: " << s.skip);
-        return;
-    }
+    Setup& s = ran->s;
     const RayBatch& b = random_batch();
-    const auto r = run(*s.reflector, layout, b);
+    const std::vector<float>& r = ran->r;
     RayBatch back;
     back.d = r;
     back.n = b.n;

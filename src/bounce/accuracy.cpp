@@ -769,6 +769,17 @@ V3f to_float(V3d v) { return static_cast<V3f>(v); }
 V3d scale(double s, V3d v) { return {s * v.x, s * v.y, s * v.z}; }
 V3d unit_of(V3d v) { return scale(1 / std::sqrt(v.x * v.x + v.y * v.y + v.z * v.z), v); }
 V3f neg(V3f v) { return {-v.x, -v.y, -v.z}; }
+// Scales d so that its largest component is +-edge (its sign kept), the others in proportion
+// (rounded from double); returns that component's index.
+int scale_largest_to(V3f& d, float edge) {
+    int j = 0;
+    for (int k = 1; k < 3; ++k)
+        if (std::fabs(get(d, k)) > std::fabs(get(d, j))) j = k;
+    for (int k = 0; k < 3; ++k)
+        if (k != j) at(d, k) = float(double(get(d, k)) / std::fabs(get(d, j)) * edge);
+    at(d, j) = std::copysign(edge, get(d, j));
+    return j;
+}
 V3f axis(int i, float s) {
     V3f v{0, 0, 0};
     at(v, i) = s;
@@ -948,12 +959,7 @@ std::vector<HardCase> hard_cases(std::uint64_t seed, std::size_t rays_per_family
                 b.push(d, to_float(scale(rng.uniform() < 0.5 ? -1 : 1, unit_of(dd))));
                 continue;
             }
-            int j = 0;
-            for (int k = 1; k < 3; ++k)
-                if (std::fabs(get(d, k)) > std::fabs(get(d, j))) j = k;
-            for (int k = 0; k < 3; ++k)
-                if (k != j) at(d, k) = float(double(get(d, k)) / std::fabs(get(d, j)) * edge);
-            at(d, j) = std::copysign(edge, get(d, j));
+            const int j = scale_largest_to(d, edge);
             b.push(d, i % 4 == 0 ? axis(j, 1.0f) : to_float(rng.unit()));
         }
     }
@@ -1026,12 +1032,7 @@ std::vector<HardCase> hard_cases(std::uint64_t seed, std::size_t rays_per_family
         for (std::size_t i = 0; i < few; ++i) {
             const float edge = edges[i % std::size(edges)];
             V3f d = to_float(rng.unit());
-            int j = 0;
-            for (int k = 1; k < 3; ++k)
-                if (std::fabs(get(d, k)) > std::fabs(get(d, j))) j = k;
-            for (int k = 0; k < 3; ++k)
-                if (k != j) at(d, k) = float(double(get(d, k)) / std::fabs(get(d, j)) * edge);
-            at(d, j) = std::copysign(edge, get(d, j));
+            const int j = scale_largest_to(d, edge);
             b.push(d, i % 2 ? axis(j, 1.0f) : to_float(rng.unit()));
         }
     }
