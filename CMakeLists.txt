@@ -10,6 +10,7 @@ endif()
 # -ffp-contract=off: the scalar reference must round exactly where it says (docs/ACCURACY.md);
 # a compiler that fuses a*b+c on its own would change its bits on FMA targets.
 add_compile_options(-Wall -Wextra -ffp-contract=off)
+include(cmake/sanitizers.cmake)  # BOUNCE_SANITIZE: ASan + UBSan builds
 
 option(BOUNCE_BUILD_TESTS "Build the Catch2 test suite" ON)
 
@@ -68,4 +69,10 @@ target_link_libraries(bounce_cli PRIVATE bounce bounce_bench CLI11::CLI11)
 if(BOUNCE_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
+endif()
+
+# libFuzzer programs for the file readers: a clang build of its own (tests/fuzz/CMakeLists.txt).
+option(BOUNCE_FUZZ "Build the libFuzzer targets (needs clang; see scripts/fuzz.sh)" OFF)
+if(BOUNCE_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

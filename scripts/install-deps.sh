@@ -11,6 +11,7 @@ packages=(
   python3-numpy
   libembree-dev  # optional: the Embree peer of `bounce bench intersect`
   libpng-dev     # PNG previews of `bounce render`
+  clang-14 libclang-rt-14-dev libomp-14-dev  # libFuzzer targets (scripts/fuzz.sh, tests/fuzz/)
 )
 
 missing=()

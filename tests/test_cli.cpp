@@ -83,7 +83,8 @@ TEST_CASE("bounce reflect refuses bad .npy input and leaves no output", "[cli][n
     auto d = random_unit(10, rng);
     bounce::write_npy_f32(dir / "d.npy", d, 10, 3);
     bounce::write_npy_f32(dir / "n9.npy", std::span<const float>(d).first(27), 9, 3);
-    bounce::write_npy_f32(dir / "n4.npy", std::span<const float>(d).first(40), 10, 4);
+    const auto d4 = random_unit(14, rng);  // 42 floats: room for a (10, 4) array
+    bounce::write_npy_f32(dir / "n4.npy", std::span<const float>(d4).first(40), 10, 4);
     {
         std::ifstream in(dir / "d.npy", std::ios::binary);
         std::string bytes((std::istreambuf_iterator<char>(in)), {});

@@ -70,7 +70,8 @@ std::vector<float> random_floats(std::size_t n, std::uint64_t seed) {
 }
 
 bool same_bits(std::span<const float> a, std::span<const float> b) {
-    return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size_bytes()) == 0;
+    return a.size() == b.size() &&
+           (a.empty() || std::memcmp(a.data(), b.data(), a.size_bytes()) == 0);
 }
 
 // Calls `f`, which must throw Error(Exit::bad_input) whose message holds every one of `parts`.

@@ -18,7 +18,7 @@ void fill(aligned_vector<float>& v, std::mt19937_64& rng) {
 }
 
 bool same_bits(const float* a, const float* b, std::size_t n) {
-    return std::memcmp(a, b, n * 4) == 0;
+    return n == 0 || std::memcmp(a, b, n * 4) == 0;  // memcmp's pointers must not be null
 }
 
 }  // namespace

@@ -1,6 +1,8 @@
 // Scene files (JSON + OBJ) and the scene generators: good scenes load with the right primitive ids
 // and transforms, every bad input gets Error(bad_input) naming the file and the JSON path or OBJ
 // line, and the generated meshes are closed, outward-wound, counted and deterministic.
+#include <sys/stat.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstring>
@@ -501,6 +503,16 @@ TEST_CASE("scene files that cannot be read", "[scene][bad]") {
         std::filesystem::resize_file(dir.path / "big.json", (std::uintmax_t(64) << 20) + 1);
         auto m = bad_input_message([&] { bounce::load_scene(dir / "big.json"); });
         CHECK_THAT(m, Catch::Contains(dir / "big.json: larger than the limit of 67108864 bytes"));
+    }
+    SECTION("a mesh path naming a device or a FIFO, which would read to the cap or block") {
+        const std::string fifo = (dir / "mesh.obj");
+        REQUIRE(mkfifo(fifo.c_str(), 0600) == 0);
+        for (const std::string& obj : {std::string("/dev/zero"), fifo}) {
+            INFO(obj);
+            write(dir / "s.json", R"({"shapes": [{"type": "mesh", "obj": ")" + obj + R"("}]})");
+            auto m = bad_input_message([&] { bounce::load_scene(dir / "s.json"); });
+            CHECK_THAT(m, Catch::Contains(obj + ": not a regular file, expected a Wavefront OBJ"));
+        }
     }
 }
 

@@ -10,11 +10,12 @@ namespace bounce {
 
 enum class Exit : int {
     ok = 0,
-    check_failed = 1,  // `bounce check`: a kernel broke its accuracy bound
-    no_device = 2,     // no OpenCL platform or device, or the selector matched none
-    bad_input = 3,     // a file or an argument the user gave cannot be used
-    device_fault = 4,  // an OpenCL call or a kernel build failed
-    io = 5,            // an output could not be written
+    check_failed = 1,   // `bounce check`: a kernel broke its accuracy bound
+    no_device = 2,      // no OpenCL platform or device, or the selector matched none
+    bad_input = 3,      // a file or an argument the user gave cannot be used
+    device_fault = 4,   // an OpenCL call or a kernel build failed
+    io = 5,             // an output could not be written
+    interrupted = 130,  // SIGINT or SIGTERM: stopped cleanly, no output written (128 + SIGINT)
 };
 
 class Error : public std::runtime_error {

@@ -17,6 +17,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <cstring>
+#include <fstream>
 #include <stdexcept>
 
 #include "bounce/atomic_file.hpp"
@@ -177,6 +178,29 @@ void check_expansion(const fs::path& path, const CoreHeader& core, int part, std
                           std::to_string(h) + " pixels, " + std::to_string(std::uint64_t(need)) +
                           " bytes of samples, which a " + std::to_string(file_bytes) + "-byte " +
                           compression_name(comp) + " file cannot hold");
+
+    // For a tiled part the C++ reader also allocates one whole tile's samples, and its codec as
+    // much again, whatever the data window: tests/fuzz found a 1543-byte file whose tiles
+    // declare 1.4 GB (kept as tests/fuzz/regressions/exr_vectors/oom-huge-tiles.exr, a seed of
+    // ours with the same 64 x 3801152 tiles). A real tile's
+    // samples are in the file too, so the same bound applies to one tile.
+    exr_storage_t storage = EXR_STORAGE_SCANLINE;
+    check(path, exr_get_storage(core.get(), part, &storage), "storage type");
+    if (storage != EXR_STORAGE_TILED) return;
+    uint32_t tx = 0, ty = 0;
+    exr_tile_level_mode_t level;
+    exr_tile_round_mode_t round;
+    check(path, exr_get_tile_descriptor(core.get(), part, &tx, &ty, &level, &round),
+          "tile description");
+    long double tile = 0;
+    for (int i = 0; i < list->num_channels; ++i)
+        tile += (long double)(tx)*ty * (list->entries[i].pixel_type == EXR_PIXEL_HALF ? 2 : 4);
+    if (tile > (long double)(max_expansion(comp)) * file_bytes)
+        damaged(path, "part " + std::to_string(part) + " declares tiles of " + std::to_string(tx) +
+                          " x " + std::to_string(ty) + " pixels, " +
+                          std::to_string(std::uint64_t(tile)) + " bytes of samples each, which a " +
+                          std::to_string(file_bytes) + "-byte " + compression_name(comp) +
+                          " file cannot hold");
 }
 
 const exr_attr_chlist_entry_t* find_channel(const exr_attr_chlist_t* list,
@@ -265,6 +289,139 @@ std::size_t band_rows(const fs::path& path, const CoreHeader& core, const Chosen
     return std::size_t(chunks * chunk_rows);
 }
 
+// ---- header attributes as the C++ API reads them -----------------------------------------------
+//
+// OpenEXR 3.1's C++ header parser (Header::readFrom) allocates each attribute value by what the
+// file says before reading it: a string attribute's 4-byte length, a string vector's element
+// lengths, a preview's width x height. Its walk through the header also differs from
+// OpenEXRCore's (most types are read at their fixed length whatever the size field says), so
+// Core's strict check does not cover what the C++ parser sees: tests/fuzz found a 12895-byte
+// multi-part file that makes it allocate 1.7 GB. (Kept, rebuilt from a seed of ours: an int
+// attribute whose size field covers a string attribute with a 1.9 GB length that only the C++
+// parser reads, tests/fuzz/regressions/exr_envmap/int-size-hides-string-1.9GB.exr.) So every
+// header is walked here the way the C++ parser walks it, and a value that claims more bytes than
+// the file has left is refused before that parser runs.
+
+class HeaderWalk {
+  public:
+    HeaderWalk(const fs::path& path, std::uint64_t file_bytes)
+        : path_(path), in_(path, std::ios::binary), size_(file_bytes) {
+        if (!in_) damaged(path, "cannot be opened");
+    }
+
+    void run() {
+        bytes(4);  // magic
+        const std::uint64_t version = u32();
+        const bool multipart = version & 0x1000;  // MULTI_PART_FILE_FLAG
+        for (int part = 0;; ++part) {
+            int attributes = 0;
+            for (;;) {
+                const std::string name = nul_terminated("an attribute name");
+                if (name.empty()) break;
+                ++attributes;
+                const std::string type = nul_terminated("the type of attribute '" + name + "'");
+                const std::uint32_t size = u32();
+                if (size > 0x7fffffffu) fail(name, "has a negative size");
+                value(name, type, size);
+            }
+            // A multi-part file's headers end with an empty one; a single part has one header.
+            if (!multipart || attributes == 0) break;
+        }
+    }
+
+  private:
+    [[noreturn]] void fail(const std::string& name, const std::string& what) {
+        damaged(path_, "header attribute '" + printable(name, 64) + "' " + what);
+    }
+
+    std::uint64_t left() { return size_ - pos_; }
+
+    void bytes(std::uint64_t n, const std::string& name = "") {
+        if (n > left())
+            fail(name, "claims " + std::to_string(n) + " bytes at offset " + std::to_string(pos_) +
+                           "; the file has " + std::to_string(left()) + " left");
+        in_.seekg(std::streamoff(n), std::ios::cur);
+        pos_ += n;
+    }
+    std::uint32_t u32(const std::string& name = "") {
+        if (left() < 4) fail(name, "is cut short by the end of the file");
+        unsigned char b[4];
+        in_.read(reinterpret_cast<char*>(b), 4);
+        if (!in_) damaged(path_, "read error in the header");
+        pos_ += 4;
+        return std::uint32_t(b[0]) | std::uint32_t(b[1]) << 8 | std::uint32_t(b[2]) << 16 |
+               std::uint32_t(b[3]) << 24;
+    }
+    // Xdr::read(is, Name::MAX_LENGTH, s): up to 256 characters, the last of them the NUL.
+    std::string nul_terminated(const std::string& what) {
+        std::string s;
+        for (int i = 0; i < 256; ++i) {
+            if (left() == 0) damaged(path_, what + " is cut short by the end of the file");
+            const int c = in_.get();
+            if (c == std::char_traits<char>::eof()) damaged(path_, "read error in the header");
+            ++pos_;
+            if (c == 0) return s;
+            s += char(c);
+        }
+        damaged(path_, what + " is longer than 255 characters");
+    }
+
+    // What TypedAttribute<T>::readValueFrom reads for each type OpenEXR 3.1 registers; unknown
+    // types become OpaqueAttribute, which reads `size` bytes.
+    void value(const std::string& name, const std::string& type, std::uint32_t size) {
+        static constexpr std::pair<std::string_view, int> fixed[] = {{"box2i", 16},
+                                                                     {"box2f", 16},
+                                                                     {"chromaticities", 32},
+                                                                     {"compression", 1},
+                                                                     {"deepImageState", 1},
+                                                                     {"double", 8},
+                                                                     {"envmap", 1},
+                                                                     {"float", 4},
+                                                                     {"int", 4},
+                                                                     {"keycode", 28},
+                                                                     {"lineOrder", 1},
+                                                                     {"m33d", 72},
+                                                                     {"m33f", 36},
+                                                                     {"m44d", 128},
+                                                                     {"m44f", 64},
+                                                                     {"rational", 8},
+                                                                     {"tiledesc", 9},
+                                                                     {"timecode", 8},
+                                                                     {"v2d", 16},
+                                                                     {"v2f", 8},
+                                                                     {"v2i", 8},
+                                                                     {"v3d", 24},
+                                                                     {"v3f", 12},
+                                                                     {"v3i", 12}};
+        for (const auto& [t, n] : fixed)
+            if (type == t) return bytes(std::uint64_t(n), name);
+        if (type == "chlist") {  // entries until an empty name; the size field is not used
+            while (!nul_terminated("a channel name in '" + name + "'").empty()) bytes(16, name);
+        } else if (type == "preview") {
+            const std::uint64_t w = u32(name), h = u32(name);
+            bytes(4 * w * h, name);  // 2^64 > 4 * (2^32)^2 / 4: no overflow
+        } else if (type == "stringvector") {
+            const std::uint64_t end = pos_ + size;
+            if (size > left()) bytes(size, name);  // fails with the sizes
+            while (pos_ < end) {
+                const std::uint32_t n = u32(name);
+                if (n > 0x7fffffffu) fail(name, "holds a string of negative length");
+                bytes(n, name);
+            }
+        } else if (type == "idmanifest") {
+            if (size < 4) fail(name, "is " + std::to_string(size) + " bytes; expected at least 4");
+            bytes(size, name);
+        } else {  // string, floatvector, and opaque values: `size` bytes
+            bytes(size, name);
+        }
+    }
+
+    const fs::path& path_;
+    std::ifstream in_;
+    std::uint64_t size_;
+    std::uint64_t pos_ = 0;
+};
+
 // ---- pixels through the C++ API ----------------------------------------------------------------
 
 void read_pixels(const fs::path& path, const ChosenPart& chosen, std::size_t band,
@@ -279,13 +436,15 @@ void read_pixels(const fs::path& path, const ChosenPart& chosen, std::size_t ban
     const std::size_t w = std::size_t(out.width), h = std::size_t(out.height);
     out.xyz.reserve(w * h * 3);  // address space only; pages are touched band by band
     out.xyz.resize(std::min(h, band) * w * 3);
-    // The frame buffer is addressed by pixel coordinates, so its origin is the data window's
-    // corner: base + 12 * (x + y * w) for pixel (x, y).
-    char* base = reinterpret_cast<char*>(out.xyz.data()) -
-                 (std::ptrdiff_t(dw.min.x) + std::ptrdiff_t(dw.min.y) * std::ptrdiff_t(w)) * 12;
+    // The frame buffer is addressed by pixel coordinates: pixel (x, y) is at
+    // data + 12 * ((x - min.x) + (y - min.y) * w). Slice::Make moves the origin to the data
+    // window's corner in integer arithmetic; computing that pointer here would be undefined
+    // behaviour for a window far from (0, 0) (y = 10^9 takes it below address 0; UBSan's
+    // report on tests/fuzz/regressions/exr_vectors/far-data-window.exr).
+    char* data = reinterpret_cast<char*>(out.xyz.data());
     Imf::FrameBuffer fb;
     for (int c = 0; c < 3; ++c)
-        fb.insert(names[c], Imf::Slice(Imf::FLOAT, base + 4 * c, 12, 12 * w));
+        fb.insert(names[c], Imf::Slice::Make(Imf::FLOAT, data + 4 * c, dw, 12, 12 * w));
     part.setFrameBuffer(fb);
 
     for (std::size_t row = 0; row < h; row += band) {
@@ -295,7 +454,8 @@ void read_pixels(const fs::path& path, const ChosenPart& chosen, std::size_t ban
     }
 }
 
-ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, std::uint64_t max_pixels) {
+ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, const ResourceLimits& limits) {
+    const std::uint64_t max_pixels = limits.max_pixels;
     struct stat st {};
     if (::stat(path.c_str(), &st) != 0)
         bad_input(path.string() + ": cannot open (" + std::strerror(errno) + ")");
@@ -306,6 +466,7 @@ ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, std::uint64_
     int parts = 0;
     check(path, exr_get_count(core.get(), &parts), "part count");
     check_chunk_tables(path, core, parts, std::uint64_t(st.st_size));
+    HeaderWalk(path, std::uint64_t(st.st_size)).run();
     const ChosenPart chosen = choose_part(path, core, parts, wanted);
 
     const auto& win = chosen.window;
@@ -316,7 +477,10 @@ ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, std::uint64_
     if (std::uint64_t(w) * std::uint64_t(h) > max_pixels)
         bad_input(path.string() + ": data window is " + std::to_string(w) + " x " +
                   std::to_string(h) + " = " + std::to_string(w * h) + " pixels; expected at most " +
-                  std::to_string(max_pixels) + " (the pixel limit)");
+                  std::to_string(max_pixels) + " (the pixel limit)" + raise_hint("--max-pixels N"));
+    check_buffer(path.string() + ": the " + std::to_string(w) + " x " + std::to_string(h) +
+                     " vectors of " + wanted.what,
+                 std::uint64_t(w) * std::uint64_t(h) * 3 * sizeof(float), limits);
     check_expansion(path, core, chosen.index, w, h, std::uint64_t(st.st_size));
 
     ExrVectors out;
@@ -400,15 +564,26 @@ std::array<std::string, 3> exr_layer_channels(std::string_view layer) {
 
 ExrVectors read_exr_vectors(const fs::path& path, std::string_view layer,
                             std::uint64_t max_pixels) {
+    return read_exr_vectors(
+        path, layer, ResourceLimits{.max_pixels = max_pixels, .max_buffer_bytes = UINT64_MAX});
+}
+
+ExrVectors read_exr_vectors(const fs::path& path, std::string_view layer,
+                            const ResourceLimits& limits) {
     const std::string what = layer.empty() ? "unnamed layer" : "layer '" + std::string(layer) + "'";
-    return read_vectors(path, {exr_layer_channels(layer), what, true}, max_pixels);
+    return read_vectors(path, {exr_layer_channels(layer), what, true}, limits);
 }
 
 ExrVectors read_exr_channels(const fs::path& path, const std::array<std::string, 3>& channels,
                              std::uint64_t max_pixels) {
-    return read_vectors(path,
-                        {channels, "channels " + join({channels.begin(), channels.end()}), false},
-                        max_pixels);
+    return read_exr_channels(
+        path, channels, ResourceLimits{.max_pixels = max_pixels, .max_buffer_bytes = UINT64_MAX});
+}
+
+ExrVectors read_exr_channels(const fs::path& path, const std::array<std::string, 3>& channels,
+                             const ResourceLimits& limits) {
+    return read_vectors(
+        path, {channels, "channels " + join({channels.begin(), channels.end()}), false}, limits);
 }
 
 void write_exr_layers(const fs::path& path, int width, int height, std::span<const ExrLayer> layers,

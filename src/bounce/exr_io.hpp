@@ -10,10 +10,13 @@
 #include <string_view>
 #include <vector>
 
+#include "bounce/limits.hpp"
+
 namespace bounce {
 
-// Default cap on the data window a read accepts: 2^28 pixels (16384 x 16384), 3 GiB of floats.
-inline constexpr std::uint64_t kDefaultMaxExrPixels = std::uint64_t(1) << 28;
+// Default cap on the data window a read accepts: ResourceLimits' image limit, 2^28 pixels (16384 x
+// 16384), 3 GiB of float vectors.
+inline constexpr std::uint64_t kDefaultMaxExrPixels = ResourceLimits{}.max_pixels;
 
 struct ExrVectors {
     int width = 0;  // of the data window
@@ -35,6 +38,14 @@ ExrVectors read_exr_vectors(const std::filesystem::path& path, std::string_view 
 ExrVectors read_exr_channels(const std::filesystem::path& path,
                              const std::array<std::string, 3>& channels,
                              std::uint64_t max_pixels = kDefaultMaxExrPixels);
+
+// Both under `limits`: max_pixels, and max_buffer_bytes for the 12 bytes a pixel of the result,
+// each checked on the header before anything is allocated.
+ExrVectors read_exr_vectors(const std::filesystem::path& path, std::string_view layer,
+                            const ResourceLimits& limits);
+ExrVectors read_exr_channels(const std::filesystem::path& path,
+                             const std::array<std::string, 3>& channels,
+                             const ResourceLimits& limits);
 
 enum class ExrPixel { half, float32 };
 

@@ -9,6 +9,7 @@
 #include <limits>
 #include <sstream>
 #include <string>
+#include <vector>
 
 #include "bounce/aligned.hpp"
 #include "bounce/error.hpp"
@@ -295,7 +296,7 @@ ReflectStats Reflector::reflect_floats(Layout layout, const std::vector<const fl
         for (auto* p : in) s.in.push_back(reinterpret_cast<const std::byte*>(p));
         for (auto* p : out) s.out.push_back(reinterpret_cast<std::byte*>(p));
         s.width = floats_per_ray * sizeof(float);
-        return stream(layout, s, rays);
+        return stream(layout, s, rays, 0, rays);
     }
     // Compact storage from float input: encode a block, reflect it, decode it, in bounded staging.
     const auto t0 = std::chrono::steady_clock::now();
@@ -315,10 +316,12 @@ ReflectStats Reflector::reflect_floats(Layout layout, const std::vector<const fl
         }
         for (auto& o : sout) s.out.push_back(o.data());
         s.width = width;
-        const ReflectStats part = stream(layout, s, count);
+        const ReflectStats part = stream(layout, s, count, first, rays);
         for (std::size_t p = 0; p < out.size(); ++p)
             decode_vectors(*variant_, {sout[p].data(), count * width}, {out[p] + first * floats_per_ray, count * floats_per_ray});
         total.chunks += part.chunks;
+        total.retries += part.retries;
+        total.chunk_rays = part.chunk_rays;
         total.kernel_seconds += part.kernel_seconds;
         total.zero_copy = part.zero_copy;
     }
@@ -355,7 +358,7 @@ ReflectStats Reflector::reflect_stored(const void* d, const void* n, void* r, st
     if (!same_or_disjoint(d, rays * width, r, rays * width) || !same_or_disjoint(n, rays * width, r, rays * width))
         bad_input("reflect: the output overlaps an input only in part");
     Stream s{{static_cast<const std::byte*>(d), static_cast<const std::byte*>(n)}, {static_cast<std::byte*>(r)}, width};
-    return stream(Layout::aos, s, rays);
+    return stream(Layout::aos, s, rays, 0, rays);
 }
 
 ReflectStats Reflector::reflect(std::span<const std::uint16_t> dirs, std::span<const std::uint16_t> normals,
@@ -397,13 +400,84 @@ bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t 
     return true;
 }
 
-ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays) {
+namespace {
+
+// What a device answers when it has no room for a buffer: at clCreateBuffer, or (drivers may
+// allocate lazily) at the first command that uses it.
+bool out_of_memory(cl_int err) {
+    return err == CL_MEM_OBJECT_ALLOCATION_FAILURE || err == CL_OUT_OF_RESOURCES ||
+           err == CL_OUT_OF_HOST_MEMORY;
+}
+
+}  // namespace
+
+void Reflector::drain() noexcept {
+    for (int i = 0; i < 2; ++i) {
+        try {
+            runtime_->queue(i).finish();  // no transfer may still write into the caller's memory
+        } catch (const cl::Error&) {
+        }
+    }
+}
+
+ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays, std::size_t base,
+                               std::size_t total) {
     const auto t0 = std::chrono::steady_clock::now();
     ReflectStats stats;
     stats.rays = rays;
     if (rays == 0) return stats;
-    const std::size_t chunk = std::min(options_.chunk_rays, rays);
-    const std::size_t bytes = chunk * s.width;  // of each plane's chunk
+    // No plane's chunk larger than the device allocates in one buffer.
+    const std::size_t max_alloc_rays =
+        std::max<std::size_t>(1, std::size_t(runtime_->info().max_alloc_bytes / s.width));
+    std::size_t chunk = std::min({options_.chunk_rays, rays, max_alloc_rays});
+    const std::size_t floor = std::min({options_.min_chunk_rays, chunk});
+    std::size_t done = 0;  // rays [0, done) are reflected and counted
+    for (;;) {
+        try {
+            stream_chunks(layout, s, rays, chunk, done, stats, base, total);
+            break;
+        } catch (const cl::Error& e) {
+            drain();
+            // A full device: the rays not yet done again, in chunks half as large (their
+            // buffers are gone with the attempt), down to the floor. Each ray's result depends
+            // on that ray alone, so the output is the same bit for bit.
+            if (out_of_memory(e.err()) && chunk > floor) {
+                chunk = std::max(floor, chunk / 2);
+                ++stats.retries;
+                continue;
+            }
+            std::ostringstream what;
+            what << "reflecting " << rays << " rays with " << variant_->kernel << "_"
+                 << layout_name(layout) << " in chunks of " << chunk;
+            if (out_of_memory(e.err())) {
+                std::ostringstream msg;
+                msg << "the device ran out of memory " << what.str() << " rays ("
+                    << s.in.size() + s.out.size() << " buffers of " << chunk * s.width
+                    << " bytes a chunk, two chunks in flight), the smallest chunk tried after "
+                    << stats.retries << " halvings: " << e.what() << " returned "
+                    << cl_error_name(e.err()) << "; free device memory or use another device";
+                if (runtime_->alloc_budget())
+                    msg << " (an allocation budget of " << runtime_->alloc_budget()
+                        << " bytes is set: BOUNCE_MAX_ALLOC_BYTES)";
+                throw Error(Exit::device_fault, msg.str());
+            }
+            throw_cl_error(e, what.str());
+        } catch (...) {
+            drain();  // a cancelled run (progress threw): nothing may still be in flight
+            throw;
+        }
+    }
+    stats.chunk_rays = chunk;
+    stats.wall_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return stats;
+}
+
+void Reflector::stream_chunks(Layout layout, const Stream& s, std::size_t rays, std::size_t chunk,
+                              std::size_t& done, ReflectStats& stats, std::size_t base,
+                              std::size_t total) {
+    const std::size_t left = rays - done;
+    const std::size_t bytes = std::min(chunk, left) * s.width;  // of each plane's chunk
 
     // Two slots, each with its own queue, buffers and kernels: while one slot's chunk computes, the
     // other's is being written or read back.
@@ -416,82 +490,76 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays)
         bool busy = false;
     };
     std::array<Slot, 2> slots;
-    const bool in_place = can_run_in_place(s, rays, chunk);
+    // The chunks of this attempt start at `done`: aligned when `done` is a multiple of the chunk.
+    const bool in_place =
+        can_run_in_place(s, rays, chunk) && (done == 0 || can_run_in_place(s, rays, done));
     stats.zero_copy = in_place;
-    const std::size_t nslots = rays > chunk ? 2 : 1;
-    try {
-        for (std::size_t si = 0; si < nslots && !in_place; ++si) {
-            Slot& slot = slots[si];
-            for (std::size_t i = 0; i < s.in.size(); ++i)
-                slot.buffers.emplace_back(runtime_->context(), CL_MEM_READ_ONLY, bytes);
-            for (std::size_t i = 0; i < s.out.size(); ++i)
-                slot.buffers.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY, bytes);
-            slot.kernels = make_kernels(layout, slot.buffers);
-        }
-        auto retire = [&](Slot& slot) {
-            if (!slot.busy) return;
-            slot.done.wait();
-            for (auto& e : slot.kernel_events) stats.kernel_seconds += event_seconds(e);
-            stats.non_finite += count_non_finite(variant_->storage, layout, s.out, slot.first, slot.count);
-            slot.busy = false;
-        };
-        for (std::size_t first = 0, c = 0; first < rays; first += chunk, ++c) {
-            Slot& slot = slots[c % nslots];
-            // In place there is no transfer to overlap: one queue, so that kernels do not split the
-            // cores between them (and their profiled times do not overlap).
-            auto& q = runtime_->queue(in_place ? 0 : int(c % 2));
-            retire(slot);
-            slot.first = first;
-            slot.count = std::min(chunk, rays - first);
-            const std::size_t offset = first * s.width, size = slot.count * s.width;
-            if (in_place) {
-                // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards is
-                // the synchronisation point OpenCL requires before the host reads them.
-                slot.buffers.clear();
-                for (auto* p : s.in)
-                    slot.buffers.emplace_back(runtime_->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
-                                              size, const_cast<std::byte*>(p + offset));
-                for (auto* p : s.out)
-                    slot.buffers.emplace_back(runtime_->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
-                                              size, p + offset);
-                slot.kernels = make_kernels(layout, slot.buffers);
-                slot.kernel_events = launch(q, slot.kernels, slot.count);
-                for (std::size_t i = 0; i < s.out.size(); ++i) {
-                    cl::Buffer& buf = slot.buffers[s.in.size() + i];
-                    void* mapped = q.enqueueMapBuffer(buf, CL_FALSE, CL_MAP_READ, 0, size);
-                    const bool last = i + 1 == s.out.size();
-                    q.enqueueUnmapMemObject(buf, mapped, nullptr, last ? &slot.done : nullptr);
-                }
-            } else {
-                for (std::size_t i = 0; i < s.in.size(); ++i)
-                    q.enqueueWriteBuffer(slot.buffers[i], CL_FALSE, 0, size, s.in[i] + offset);
-                slot.kernel_events = launch(q, slot.kernels, slot.count);
-                for (std::size_t i = 0; i < s.out.size(); ++i) {
-                    const bool last = i + 1 == s.out.size();
-                    q.enqueueReadBuffer(slot.buffers[s.in.size() + i], CL_FALSE, 0, size, s.out[i] + offset,
-                                        nullptr, last ? &slot.done : nullptr);
-                }
-            }
-            q.flush();
-            slot.busy = true;
-            ++stats.chunks;
-        }
-        for (auto& slot : slots) retire(slot);
-    } catch (const cl::Error& e) {
-        for (int i = 0; i < 2; ++i) {
-            try {
-                runtime_->queue(i).finish();  // no transfer may still write into the caller's memory
-            } catch (const cl::Error&) {
-            }
-        }
-        std::ostringstream what;
-        what << "reflecting " << rays << " rays with " << variant_->kernel << "_" << layout_name(layout)
-             << " in chunks of " << chunk;
-        throw_cl_error(e, what.str());
+    const std::size_t nslots = left > chunk ? 2 : 1;
+    for (std::size_t si = 0; si < nslots && !in_place; ++si) {
+        Slot& slot = slots[si];
+        for (std::size_t i = 0; i < s.in.size(); ++i)
+            slot.buffers.push_back(runtime_->buffer(CL_MEM_READ_ONLY, bytes));
+        for (std::size_t i = 0; i < s.out.size(); ++i)
+            slot.buffers.push_back(runtime_->buffer(CL_MEM_WRITE_ONLY, bytes));
+        slot.kernels = make_kernels(layout, slot.buffers);
     }
-    stats.wall_seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    return stats;
+    // Chunks retire in order (each slot's before its next use, the older slot first at the end),
+    // so `done` always ends a run of finished chunks.
+    auto retire = [&](Slot& slot) {
+        if (!slot.busy) return;
+        slot.done.wait();
+        for (auto& e : slot.kernel_events) stats.kernel_seconds += event_seconds(e);
+        stats.non_finite +=
+            count_non_finite(variant_->storage, layout, s.out, slot.first, slot.count);
+        slot.busy = false;
+        slot.buffers.resize(in_place ? 0 : slot.buffers.size());  // in place: one chunk's wraps
+        ++stats.chunks;
+        done = slot.first + slot.count;
+        if (options_.progress) options_.progress(base + done, total);
+    };
+    for (std::size_t first = done, c = 0; first < rays; first += chunk, ++c) {
+        Slot& slot = slots[c % nslots];
+        // In place there is no transfer to overlap: one queue, so that kernels do not split the
+        // cores between them (and their profiled times do not overlap).
+        auto& q = runtime_->queue(in_place ? 0 : int(c % 2));
+        retire(slot);
+        slot.first = first;
+        slot.count = std::min(chunk, rays - first);
+        const std::size_t offset = first * s.width, size = slot.count * s.width;
+        if (in_place) {
+            // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards is
+            // the synchronisation point OpenCL requires before the host reads them.
+            slot.buffers.clear();
+            for (auto* p : s.in)
+                slot.buffers.push_back(runtime_->buffer(CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
+                                                        size, const_cast<std::byte*>(p + offset)));
+            for (auto* p : s.out)
+                slot.buffers.push_back(
+                    runtime_->buffer(CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, size, p + offset));
+            slot.kernels = make_kernels(layout, slot.buffers);
+            slot.kernel_events = launch(q, slot.kernels, slot.count);
+            for (std::size_t i = 0; i < s.out.size(); ++i) {
+                cl::Buffer& buf = slot.buffers[s.in.size() + i];
+                void* mapped = q.enqueueMapBuffer(buf, CL_FALSE, CL_MAP_READ, 0, size);
+                const bool last = i + 1 == s.out.size();
+                q.enqueueUnmapMemObject(buf, mapped, nullptr, last ? &slot.done : nullptr);
+            }
+        } else {
+            for (std::size_t i = 0; i < s.in.size(); ++i)
+                q.enqueueWriteBuffer(slot.buffers[i], CL_FALSE, 0, size, s.in[i] + offset);
+            slot.kernel_events = launch(q, slot.kernels, slot.count);
+            for (std::size_t i = 0; i < s.out.size(); ++i) {
+                const bool last = i + 1 == s.out.size();
+                q.enqueueReadBuffer(slot.buffers[s.in.size() + i], CL_FALSE, 0, size,
+                                    s.out[i] + offset, nullptr, last ? &slot.done : nullptr);
+            }
+        }
+        q.flush();
+        slot.busy = true;
+    }
+    Slot& older = slots[0].first <= slots[1].first ? slots[0] : slots[1];
+    retire(older);
+    retire(&older == &slots[0] ? slots[1] : slots[0]);
 }
 
 }  // namespace bounce

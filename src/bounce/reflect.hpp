@@ -4,6 +4,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <span>
 #include <string_view>
@@ -59,12 +60,22 @@ struct ReflectOptions {
     // buffer is aligned to the device's base address alignment (128 bytes on PoCL). Otherwise
     // chunks are copied.
     bool zero_copy = true;
+    // A device out of memory (CL_MEM_OBJECT_ALLOCATION_FAILURE, CL_OUT_OF_RESOURCES or
+    // CL_OUT_OF_HOST_MEMORY) makes the rays not yet done run again in chunks half as large, down to
+    // this many rays; below it the failure is an Error(Exit::device_fault).
+    std::size_t min_chunk_rays = 1024;
+    // Called after each chunk with the rays done and the rays of the call. It may throw (a CLI's
+    // cancel check): reflect() then rethrows once no transfer is in flight into the caller's
+    // buffers.
+    std::function<void(std::size_t done, std::size_t rays)> progress = {};
 };
 
 struct ReflectStats {
     std::size_t rays = 0;
     std::size_t non_finite = 0;  // rays whose R has an Inf or NaN component
     std::size_t chunks = 0;
+    std::size_t retries = 0;     // chunk halvings after the device ran out of memory
+    std::size_t chunk_rays = 0;  // the chunk the rays went through in the end
     bool zero_copy = false;     // the kernels ran on the caller's memory, without copies
     double kernel_seconds = 0;  // sum of the kernels' profiling times
     double wall_seconds = 0;    // the whole call, transfers included
@@ -121,7 +132,13 @@ class Reflector {
     struct Kernels {
         cl::Kernel main, tail;  // tail: only for variants of several rays a work-item
     };
-    ReflectStats stream(Layout layout, const Stream& s, std::size_t rays);
+    // Rays [0, rays) of `s`; progress reports base + rays done out of `total`.
+    ReflectStats stream(Layout layout, const Stream& s, std::size_t rays, std::size_t base,
+                        std::size_t total);
+    // One attempt at chunks of `chunk` rays from `done` on; advances `done` as chunks finish.
+    void stream_chunks(Layout layout, const Stream& s, std::size_t rays, std::size_t chunk,
+                       std::size_t& done, ReflectStats& stats, std::size_t base, std::size_t total);
+    void drain() noexcept;  // waits for both queues, ignoring their errors
     ReflectStats reflect_floats(Layout layout, const std::vector<const float*>& in,
                                 const std::vector<float*>& out, std::size_t rays);
     ReflectStats reflect_stored(const void* d, const void* n, void* r, std::size_t rays);

@@ -32,8 +32,10 @@ struct Checker {
     void keys(const json& obj, const std::string& path, const char* what,
               std::initializer_list<const char*> allowed) const {
         if (!obj.is_object()) fail(path, "must be an object, got " + show(obj));
-        for (const auto& [key, value] : obj.items()) {
-            (void)value;
+        for (const auto& item : obj.items()) {
+            // Not a structured binding: clang before 16 cannot capture one in the lambda below
+            // (the libFuzzer build, tests/fuzz/, uses clang 14).
+            const std::string& key = item.key();
             if (std::none_of(allowed.begin(), allowed.end(),
                              [&](const char* a) { return key == a; })) {
                 std::string list;
@@ -186,7 +188,7 @@ RenderMaterial parse_material(const Checker& c, const json& j, const std::string
 }
 
 RenderBackground parse_background(const Checker& c, const json& j,
-                                  const std::filesystem::path& file) {
+                                  const std::filesystem::path& file, const ResourceLimits& limits) {
     const std::string p = "background";
     if (!j.is_object()) c.fail(p, "must be an object, got " + Checker::show(j));
     const json& type = c.required(j, p, "type");
@@ -213,10 +215,10 @@ RenderBackground parse_background(const Checker& c, const json& j,
             b.scale = c.in_range(j["scale"], p + ".scale", 0, 1e30, false, "a number >= 0");
         if (!std::filesystem::is_regular_file(b.exr))
             c.fail(p + ".exr", "names " + b.exr.string() + ", which is not a readable file");
-        // 2^24 texels (a 4096 x 4096 map, 192 MiB of floats) is more than any mirror needs.
+        // Under the image and buffer limits, checked on the header before reading.
         ExrVectors map;
         try {
-            map = read_exr_channels(b.exr, {"R", "G", "B"}, std::uint64_t(1) << 24);
+            map = read_exr_channels(b.exr, {"R", "G", "B"}, limits);
         } catch (const Error& e) {
             c.fail(p + ".exr",
                    std::string("could not be read as an RGB environment map: ") + e.what());
@@ -249,7 +251,8 @@ std::vector<std::int32_t> RenderScene::primitive_materials() const {
     return out;
 }
 
-RenderScene parse_render_scene(const json& doc, const std::filesystem::path& file) {
+RenderScene parse_render_scene(const json& doc, const std::filesystem::path& file,
+                               const ResourceLimits& limits) {
     const Checker c{file.empty() ? std::string("<built-in scene>") : file.string()};
     if (!doc.is_object())
         c.fail("(the document)", "must be a JSON object, got " + Checker::show(doc));
@@ -320,11 +323,12 @@ RenderScene parse_render_scene(const json& doc, const std::filesystem::path& fil
         }
     }
 
-    if (doc.contains("background")) rs.background = parse_background(c, doc["background"], file);
+    if (doc.contains("background"))
+        rs.background = parse_background(c, doc["background"], file, limits);
 
     // The copy no longer holds the render keys; naming them as extra keys only makes the shapes
     // layer's messages about unknown keys list every key a scene takes.
-    SceneOptions options;
+    SceneOptions options = scene_options(limits);
     options.extra_top_keys = {"camera", "lights", "materials", "background", "description"};
     options.extra_shape_keys = {"material"};
     rs.shapes = parse_scene(shapes_doc, file, options);
@@ -334,10 +338,10 @@ RenderScene parse_render_scene(const json& doc, const std::filesystem::path& fil
     return rs;
 }
 
-RenderScene load_render_scene(const std::filesystem::path& file) {
+RenderScene load_render_scene(const std::filesystem::path& file, const ResourceLimits& limits) {
     // The shapes layer's checked read: the size cap, and malformed JSON reported at its line and
     // column.
-    return parse_render_scene(read_scene_json(file), file);
+    return parse_render_scene(read_scene_json(file, scene_options(limits)), file, limits);
 }
 
 std::string_view default_scene_json() {

@@ -84,10 +84,13 @@ struct RenderScene {
 
 // Reads a scene file (shapes and render keys). Errors throw Error(Exit::bad_input) naming the file
 // and the JSON path: "scene.json: lights[1].intensity must be 3 numbers >= 0".
-RenderScene load_render_scene(const std::filesystem::path& file);
+// Under `limits` (src/bounce/limits.hpp): the scene file's size, the triangles, the environment
+// map's pixels and bytes.
+RenderScene load_render_scene(const std::filesystem::path& file, const ResourceLimits& limits = {});
 // The same from a parsed document; `file` names it in messages and anchors relative paths (OBJ
 // meshes, the environment map).
-RenderScene parse_render_scene(const nlohmann::json& doc, const std::filesystem::path& file);
+RenderScene parse_render_scene(const nlohmann::json& doc, const std::filesystem::path& file,
+                               const ResourceLimits& limits = {});
 
 // The built-in default scene (the text of scenes/default.json, embedded at build time) and the
 // scene parsed from it.

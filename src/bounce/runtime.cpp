@@ -219,12 +219,67 @@ std::shared_ptr<Runtime> Runtime::open(std::string_view selector) {
 }
 
 Runtime::Runtime(DeviceInfo info) : info_(std::move(info)) {
+    device_max_alloc_bytes_ = info_.max_alloc_bytes;
+    if (const char* env = std::getenv("BOUNCE_MAX_ALLOC_BYTES"); env && *env) {
+        std::uint64_t bytes = 0;
+        const std::string_view text(env);
+        auto [ptr, ec] = std::from_chars(text.data(), text.data() + text.size(), bytes);
+        if (ec != std::errc() || ptr != text.data() + text.size() || bytes == 0)
+            throw Error(Exit::bad_input, "BOUNCE_MAX_ALLOC_BYTES='" + std::string(text) +
+                                             "': expected a positive number of bytes");
+        set_alloc_budget(bytes);
+    }
     try {
         context_ = cl::Context(info_.device);
         for (auto& q : queues_)
             q = cl::CommandQueue(context_, info_.device, CL_QUEUE_PROFILING_ENABLE);
     } catch (const cl::Error& e) {
         throw_cl_error(e, "creating a context on " + info_.name);
+    }
+}
+
+void Runtime::set_alloc_budget(std::uint64_t bytes) {
+    budget_ = bytes;
+    info_.max_alloc_bytes =
+        bytes ? std::min<cl_ulong>(device_max_alloc_bytes_, bytes) : device_max_alloc_bytes_;
+}
+
+namespace {
+
+// What a budgeted buffer's destructor callback gives back.
+struct BudgetShare {
+    std::shared_ptr<std::atomic<std::uint64_t>> allocated;
+    std::uint64_t bytes;
+};
+
+void CL_CALLBACK return_budget(cl_mem, void* user_data) {
+    auto* share = static_cast<BudgetShare*>(user_data);
+    share->allocated->fetch_sub(share->bytes);
+    delete share;
+}
+
+}  // namespace
+
+cl::Buffer Runtime::buffer(cl_mem_flags flags, std::size_t bytes, void* host_ptr) {
+    if (budget_ == 0) return cl::Buffer(context_, flags, bytes, host_ptr);
+    // What a full device answers (clCreateBuffer may also defer the failure to the first command
+    // that uses the buffer, as CL_MEM_OBJECT_ALLOCATION_FAILURE or CL_OUT_OF_RESOURCES).
+    if (bytes > budget_ || allocated_->fetch_add(bytes) + bytes > budget_) {
+        if (bytes <= budget_) allocated_->fetch_sub(bytes);
+        throw cl::Error(CL_MEM_OBJECT_ALLOCATION_FAILURE, "clCreateBuffer");
+    }
+    try {
+        cl::Buffer buf(context_, flags, bytes, host_ptr);
+        auto* share = new BudgetShare{allocated_, bytes};
+        if (const cl_int err = clSetMemObjectDestructorCallback(buf(), return_budget, share);
+            err != CL_SUCCESS) {
+            delete share;
+            throw cl::Error(err, "clSetMemObjectDestructorCallback");
+        }
+        return buf;
+    } catch (...) {
+        allocated_->fetch_sub(bytes);
+        throw;
     }
 }
 

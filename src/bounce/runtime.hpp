@@ -2,6 +2,7 @@
 // its command queues and its cache of built programs.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -61,8 +62,27 @@ class Runtime : public std::enable_shared_from_this<Runtime> {
     // failure throws Error(Exit::device_fault) with the file, the options and the whole build log.
     cl::Program program(std::string_view family, std::string_view extra_options = {});
 
+    // A buffer of this context. Under an allocation budget it fails as a device out of memory
+    // does (cl::Error CL_MEM_OBJECT_ALLOCATION_FAILURE from clCreateBuffer) when `bytes` is over
+    // the budget or the buffers made here and still alive would hold more than it, so that the
+    // drivers' recovery from a full device can be tested on any device.
+    cl::Buffer buffer(cl_mem_flags flags, std::size_t bytes, void* host_ptr = nullptr);
+
+    // The budget: at most `bytes` in buffers from buffer() at once, and info().max_alloc_bytes
+    // lowered to it; 0 lifts it. Runtime::open() sets it from $BOUNCE_MAX_ALLOC_BYTES (a byte
+    // count) when that is set: a tiny CL_DEVICE_MAX_MEM_ALLOC_SIZE and device memory, simulated.
+    void set_alloc_budget(std::uint64_t bytes);
+    std::uint64_t alloc_budget() const { return budget_; }
+    // Bytes held by live buffers made by buffer() since the budget was set.
+    std::uint64_t allocated_bytes() const { return allocated_->load(); }
+
   private:
     DeviceInfo info_;
+    cl_ulong device_max_alloc_bytes_ = 0;  // what the device reports, before any budget
+    std::uint64_t budget_ = 0;
+    // Shared with the buffers' destructor callbacks, which may run after the Runtime is gone.
+    std::shared_ptr<std::atomic<std::uint64_t>> allocated_ =
+        std::make_shared<std::atomic<std::uint64_t>>(0);
     cl::Context context_;
     cl::CommandQueue queues_[2];
     std::mutex mutex_;

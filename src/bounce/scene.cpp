@@ -21,6 +21,7 @@
 #include <system_error>
 
 #include "bounce/error.hpp"
+#include "bounce/limits.hpp"
 
 namespace bounce {
 
@@ -44,11 +45,13 @@ constexpr std::size_t kMaxFaceVertices = 256;
 struct Limits {
     std::uintmax_t max_scene_bytes;                          // the JSON file
     std::size_t max_triangles;                               // all meshes of a scene together
-    std::uintmax_t max_obj_bytes = std::uintmax_t(2) << 30;  // each OBJ file
+    std::uintmax_t max_obj_bytes;                            // each OBJ file
     int max_depth = 64;                                      // JSON nesting; a scene needs 6 levels
 
     explicit Limits(const SceneOptions& o)
-        : max_scene_bytes(o.max_file_bytes), max_triangles(o.max_triangles) {}
+        : max_scene_bytes(o.max_file_bytes),
+          max_triangles(o.max_triangles),
+          max_obj_bytes(o.max_obj_bytes) {}
 };
 
 // ---- formatting --------------------------------------------------------------------------------
@@ -60,7 +63,10 @@ std::string num(double x) {
     return std::string(buf, r.ptr);
 }
 
-std::string quote(std::string_view s) { return json(std::string(s)).dump(); }
+// OBJ tokens are arbitrary bytes: invalid UTF-8 is shown as U+FFFD rather than thrown about.
+std::string quote(std::string_view s) {
+    return json(std::string(s)).dump(-1, ' ', false, json::error_handler_t::replace);
+}
 
 // A JSON value as it appeared, cut short for messages.
 std::string show(const json& j) {
@@ -150,7 +156,9 @@ std::string read_capped(const std::filesystem::path& file, std::uintmax_t cap, c
         text.append(buf, std::size_t(in.gcount()));
         if (text.size() > cap)
             bad_input(file.string() + ": larger than the limit of " + std::to_string(cap) +
-                      " bytes for " + what);
+                      " bytes for " + what +
+                      raise_hint("--max-buffer-mb N: a scene file may hold 1/64 of it, an OBJ "
+                                 "file 1/2"));
     }
     if (in.bad()) bad_input(file.string() + ": read error in " + what);
     return text;
@@ -252,7 +260,8 @@ ObjCounts check_obj(std::string_view text, const std::string& name, std::size_t 
         counts.triangles += tok.size() - 2;
         if (counts.triangles > max_triangles)
             fail("more triangles than a scene may have: " + std::to_string(max_triangles) +
-                 " left of the limit of " + std::to_string(scene_limit));
+                 " left of the limit of " + std::to_string(scene_limit) +
+                 raise_hint("--max-triangles N"));
     }
     if (std::size_t(max_index) > counts.vertices) {
         line_no = max_index_line;
@@ -266,6 +275,13 @@ ObjCounts check_obj(std::string_view text, const std::string& name, std::size_t 
 TriangleMesh load_obj_limited(const std::filesystem::path& file, const Limits& limits,
                               std::size_t max_triangles) {
     const std::string name = file.string();
+    // A mesh path comes from a scene file, which may be someone else's: a device or a FIFO there
+    // (/dev/zero, /dev/stdin) would read up to the size cap or block, so only regular files.
+    std::error_code ec;
+    if (const auto st = std::filesystem::status(file, ec);
+        !ec && std::filesystem::exists(st) && !std::filesystem::is_regular_file(st) &&
+        !std::filesystem::is_directory(st))
+        bad_input(name + ": not a regular file, expected a Wavefront OBJ file");
     std::string text = read_capped(file, limits.max_obj_bytes, "a Wavefront OBJ file");
     ObjCounts counts = check_obj(text, name, max_triangles, limits.max_triangles);
 
@@ -544,7 +560,10 @@ class Reader {
     // `extra`: the keys of another layer of the format, accepted and left to it.
     void check_keys(const Node& n, std::span<const KeyRule> rules, const std::string& what,
                     const std::vector<std::string>& extra = {}) const {
-        for (const auto& [key, value] : n.j.items()) {
+        for (const auto& item : n.j.items()) {
+            // Not a structured binding: clang before 16 cannot capture one in the lambda below
+            // (the libFuzzer build, tests/fuzz/, uses clang 14).
+            const std::string& key = item.key();
             bool known = std::any_of(rules.begin(), rules.end(),
                                      [&](const KeyRule& r) { return r.name == key; }) ||
                          std::find(extra.begin(), extra.end(), key) != extra.end();
@@ -655,7 +674,8 @@ class Reader {
         }
         if (cached->second.triangle_count() > budget)
             fail(obj, "brings the scene past the limit of " +
-                          std::to_string(limits_.max_triangles) + " triangles");
+                          std::to_string(limits_.max_triangles) + " triangles" +
+                          raise_hint("--max-triangles N"));
         TriangleMesh m = cached->second;
         if (xf) apply(*xf, m, child(n, "transform"));
         build([&] { scene.add_mesh(std::move(m), n.path); });

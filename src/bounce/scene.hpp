@@ -5,6 +5,7 @@
 // shapes 0..k-1; a sphere or a plane is one primitive, a mesh one primitive per triangle.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -14,6 +15,8 @@
 #include <vector>
 
 #include <nlohmann/json_fwd.hpp>
+
+#include "bounce/limits.hpp"
 
 namespace bounce {
 
@@ -75,8 +78,19 @@ struct Scene {
 struct SceneOptions {
     std::uintmax_t max_file_bytes = std::uintmax_t(64) << 20;  // the scene JSON
     std::size_t max_triangles = 50'000'000;                    // all meshes together
+    std::uintmax_t max_obj_bytes = std::uintmax_t(2) << 30;    // each OBJ file
     std::vector<std::string> extra_top_keys, extra_shape_keys;
 };
+
+// The scene readers' share of the command's limits (src/bounce/limits.hpp): the JSON and OBJ text
+// held in memory under the buffer limit, and the triangle limit.
+inline SceneOptions scene_options(const ResourceLimits& limits) {
+    SceneOptions o;
+    o.max_file_bytes = limits.max_json_bytes();
+    o.max_obj_bytes = limits.max_obj_bytes();
+    o.max_triangles = std::size_t(std::min<std::uint64_t>(limits.max_triangles, SIZE_MAX));
+    return o;
+}
 
 // Reads a scene file. Every error throws Error(Exit::bad_input) with the file's path and the JSON
 // path of the bad value ("scene.json: shapes[3].radius must be > 0, got -1"), or for a mesh the OBJ

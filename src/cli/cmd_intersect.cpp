@@ -2,9 +2,10 @@
 // direction, or (n, 8) with tmin and tmax) against a JSON scene, written as a .npy of hit records.
 #include <algorithm>
 #include <cmath>
+#include <cstddef>
+#include <cstdio>
 #include <iomanip>
 #include <iostream>
-#include <cstddef>
 #include <limits>
 #include <optional>
 
@@ -28,6 +29,7 @@ struct IntersectArgs {
     std::string scene, rays, output, device;
     bool any_hit = false;
     std::size_t chunk = std::size_t(1) << 20;
+    ResourceLimits limits;
 };
 
 // The column count of a ray file: 6 or 8, from its header, before the exact size check.
@@ -45,7 +47,7 @@ int run(const IntersectArgs& a) {
     in.require_f32(cols);
     const std::size_t n = in.rows();
 
-    Scene scene = load_scene(a.scene);
+    Scene scene = load_scene(a.scene, scene_options(a.limits));
     IntersectOptions opt;
     opt.chunk_rays = a.chunk;
     Intersector tracer(Runtime::open(a.device), scene, opt);
@@ -60,7 +62,15 @@ int run(const IntersectArgs& a) {
     aligned_vector<Hit> scratch(out ? 0 : std::min(block, n));
     const std::span<const float> f = in.floats();
     IntersectStats total;
+    const bool show = progress_wanted();
     for (std::size_t first = 0; first < n; first += block) {
+        if (interrupt_signal())
+            check_interrupt("intersect", "after " + std::to_string(first) + " of " +
+                                             std::to_string(n) + " rays" +
+                                             output_note(out ? a.output : std::string()));
+        if (show)
+            std::fprintf(stderr, "intersect %3.0f%%  %zu of %zu rays %s",
+                         100.0 * double(first) / double(n), first, n, progress_end());
         const std::size_t count = std::min(block, n - first);
         for (std::size_t i = 0; i < count; ++i) {
             const float* r = &f[(first + i) * cols];
@@ -82,6 +92,7 @@ int run(const IntersectArgs& a) {
         in.release(first, count);
         if (out) out->release(first, count);
     }
+    progress_clear();
     if (out) out->commit();
 
     const auto mrays = [](std::size_t rays, double s) { return s > 0 ? double(rays) / s / 1e6 : 0; };
@@ -118,9 +129,11 @@ Command add_intersect(CLI::App& app) {
     cmd->add_flag("--any-hit", a->any_hit, "Any hit in [tmin, tmax] (shadow rays), not the closest");
     cmd->add_option("--device", a->device,
                     "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
-    cmd->add_option("--chunk", a->chunk, "Rays per device chunk")
-        ->check(CLI::Range(std::size_t(1), std::size_t(1) << 26))
+    // At least a packet: the kernel traces 16 consecutive rays together.
+    cmd->add_option("--chunk", a->chunk, "Rays per device chunk (at least 16)")
+        ->check(CLI::Range(std::size_t(16), std::size_t(1) << 26))
         ->capture_default_str();
+    add_limit_options(*cmd, a->limits);
     return {cmd, [a] { return run(*a); }};
 }
 

@@ -3,6 +3,7 @@
 // double.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <iomanip>
 #include <iostream>
@@ -12,6 +13,7 @@
 #include "bounce/aligned.hpp"
 #include "bounce/error.hpp"
 #include "bounce/exr_io.hpp"
+#include "bounce/limits.hpp"
 #include "bounce/npy.hpp"
 #include "bounce/reference.hpp"
 #include "bounce/reflect.hpp"
@@ -35,7 +37,28 @@ struct ReflectArgs {
     std::size_t chunk = std::size_t(1) << 20;
     bool error = false;
     bool half = false;
+    ResourceLimits limits;
 };
+
+// Where a reflect is: rays done before the current reflect() call, and rays in all.
+struct Progress {
+    std::size_t base = 0, total = 0;
+    std::string output;  // "" for a generated buffer
+};
+
+// The reflector's per-chunk callback: the cancel check, and a progress line where wanted.
+void on_chunk(const Progress& p, std::size_t done, std::size_t rays) {
+    const std::size_t all = p.total ? p.total : rays, now = p.base + done;
+    const double pct = all ? 100.0 * double(now) / double(all) : 100;
+    if (interrupt_signal()) {
+        std::ostringstream how;
+        how << "after " << now << " of " << all << " rays (" << std::fixed << std::setprecision(0)
+            << pct << "%)" << output_note(p.output);
+        check_interrupt("reflect", how.str());
+    }
+    if (progress_wanted())
+        std::fprintf(stderr, "reflect %3.0f%%  %zu of %zu rays %s", pct, now, all, progress_end());
+}
 
 enum class Format { npy, exr };
 
@@ -107,6 +130,9 @@ void print_stats(const std::string& what, const Reflector& r, const ReflectStats
               << (s.kernel_seconds > 0 ? s.rays / s.kernel_seconds * 1e-6 : 0)
               << " Mrays/s in the kernels\n"
               << "  non-finite rays: " << s.non_finite << "\n";
+    if (s.retries)
+        std::cout << "  the device ran out of memory: " << s.retries
+                  << " chunk halvings, finished in chunks of " << s.chunk_rays << " rays\n";
 }
 
 void print_error(const ErrorSummary& e) {
@@ -117,11 +143,12 @@ void print_error(const ErrorSummary& e) {
               << e.bound_angle_deg << ")" << std::defaultfloat << "\n";
 }
 
-int run_generated(const ReflectArgs& a) {
+int run_generated(const ReflectArgs& a, ReflectOptions opt) {
     if (!(a.rays >= 1 && a.rays <= 1e9)) bad_input("--rays must be between 1 and 1e9");
     const std::size_t rays = std::size_t(a.rays);
-    ReflectOptions opt;
-    opt.chunk_rays = a.chunk;
+    // D, N and R, and for SoA their planes too.
+    check_buffer("reflect: " + std::to_string(rays) + " generated rays (" + a.layout + ")",
+                 std::uint64_t(rays) * 36 * (a.layout == "aos" ? 1 : 2), a.limits);
     Reflector reflector(Runtime::open(a.device), a.variant, opt);
     aligned_vector<float> d(3 * rays), n(3 * rays), r(3 * rays);
     fill_unit_vectors(d, rays, 3, 1, 2 * a.seed);  // uniform unit D and N alike
@@ -150,12 +177,13 @@ int run_generated(const ReflectArgs& a) {
     }
     std::ostringstream what;
     what << " (generated uniform unit D and N, seed " << a.seed << ", " << a.layout << ")";
+    progress_clear();
     print_stats(what.str(), reflector, s);
     print_error(measure_error(reflector.variant(), d, n, r));
     return 0;
 }
 
-int run_npy(const ReflectArgs& a, Reflector& reflector) {
+int run_npy(const ReflectArgs& a, Reflector& reflector, Progress& progress) {
     MappedNpy d = open_npy_f32(a.dirs, 3);
     MappedNpy n = open_npy_f32(a.normals, 3);
     if (d.rows() != n.rows())
@@ -163,6 +191,7 @@ int run_npy(const ReflectArgs& a, Reflector& reflector) {
                   " rays but --dirs " + a.dirs + " holds " + std::to_string(d.rows()) +
                   "; expected the same number");
     NpyWriter out(a.output, d.rows(), 3);
+    progress.total = d.rows();
     // Blocks of rays through the reflector, each released afterwards: resident memory stays bounded
     // however large the files are.
     const std::size_t block = std::max<std::size_t>(a.chunk, std::size_t(1) << 22);
@@ -173,6 +202,7 @@ int run_npy(const ReflectArgs& a, Reflector& reflector) {
         auto ds = d.floats().subspan(3 * first, 3 * count),
              ns = n.floats().subspan(3 * first, 3 * count);
         auto rs = out.floats().subspan(3 * first, 3 * count);
+        progress.base = first;
         ReflectStats s = reflector.reflect(ds, ns, rs);
         if (a.error) {
             ErrorSummary e = measure_error(reflector.variant(), ds, ns, rs);
@@ -184,6 +214,8 @@ int run_npy(const ReflectArgs& a, Reflector& reflector) {
         total.rays += s.rays;
         total.non_finite += s.non_finite;
         total.chunks += s.chunks;
+        total.retries += s.retries;
+        total.chunk_rays = s.chunk_rays;
         total.kernel_seconds += s.kernel_seconds;
         total.wall_seconds += s.wall_seconds;
         total.zero_copy = s.zero_copy || total.zero_copy;
@@ -192,14 +224,19 @@ int run_npy(const ReflectArgs& a, Reflector& reflector) {
         out.release(first, count);
     }
     out.commit();
+    progress_clear();
     print_stats(" (" + a.dirs + ", " + a.normals + " -> " + a.output + ")", reflector, total);
     if (a.error) print_error(err);
     return 0;
 }
 
 int run_exr(const ReflectArgs& a, Reflector& reflector) {
-    ExrVectors d = read_exr_vectors(a.dirs, a.dir_layer);
-    ExrVectors n = read_exr_vectors(a.normals, a.normal_layer);
+    ExrVectors d = read_exr_vectors(a.dirs, a.dir_layer, a.limits);
+    // D, N and R are held at once.
+    check_buffer("reflect: D, N and R of " + std::to_string(d.width) + " x " +
+                     std::to_string(d.height) + " pixels",
+                 3 * std::uint64_t(d.xyz.size()) * sizeof(float), a.limits);
+    ExrVectors n = read_exr_vectors(a.normals, a.normal_layer, a.limits);
     if (d.width != n.width || d.height != n.height)
         bad_input("--normals " + a.normals + " is " + std::to_string(n.width) + "x" +
                   std::to_string(n.height) + " but --dirs " + a.dirs + " is " +
@@ -210,6 +247,7 @@ int run_exr(const ReflectArgs& a, Reflector& reflector) {
     ExrWriteOptions wo;
     wo.pixel = a.half ? ExrPixel::half : ExrPixel::float32;
     write_exr_vectors(a.output, "R", d.width, d.height, r, wo);
+    progress_clear();
     print_stats(" (" + a.dirs + " layer " + a.dir_layer + ", " + a.normals + " layer " +
                     a.normal_layer + " -> " + a.output + " layer R)",
                 reflector, s);
@@ -252,25 +290,31 @@ Command add_reflect(CLI::App& app) {
         ->capture_default_str();
     cmd->add_flag("--error", a->error,
                   "Also measure the error against long double for file inputs");
-    return {cmd, [a] {
-                const int given = !a->dirs.empty() + !a->normals.empty() + !a->output.empty();
-                if (given == 0) return run_generated(*a);
-                if (given != 3)
-                    bad_input(
-                        "reflect: --dirs, --normals and -o go together (or none, for a generated "
-                        "buffer)");
-                const Format fd = format_of(a->dirs, "--dirs"),
-                             fn = format_of(a->normals, "--normals"),
-                             fo = format_of(a->output, "-o");
-                if (fd != fn || fd != fo)
-                    bad_input(
-                        "reflect: --dirs, --normals and -o must be of one format (all .npy or all "
-                        ".exr)");
-                ReflectOptions opt;
-                opt.chunk_rays = a->chunk;
-                Reflector reflector(Runtime::open(a->device), a->variant, opt);
-                return fd == Format::npy ? run_npy(*a, reflector) : run_exr(*a, reflector);
-            }};
+    add_limit_options(*cmd, a->limits);
+    return {
+        cmd, [a] {
+            auto progress = std::make_shared<Progress>();
+            ReflectOptions opt;
+            opt.chunk_rays = a->chunk;
+            opt.progress = [progress](std::size_t done, std::size_t rays) {
+                on_chunk(*progress, done, rays);
+            };
+            const int given = !a->dirs.empty() + !a->normals.empty() + !a->output.empty();
+            if (given == 0) return run_generated(*a, opt);
+            if (given != 3)
+                bad_input(
+                    "reflect: --dirs, --normals and -o go together (or none, for a generated "
+                    "buffer)");
+            const Format fd = format_of(a->dirs, "--dirs"), fn = format_of(a->normals, "--normals"),
+                         fo = format_of(a->output, "-o");
+            if (fd != fn || fd != fo)
+                bad_input(
+                    "reflect: --dirs, --normals and -o must be of one format (all .npy or all "
+                    ".exr)");
+            progress->output = a->output;
+            Reflector reflector(Runtime::open(a->device), a->variant, opt);
+            return fd == Format::npy ? run_npy(*a, reflector, *progress) : run_exr(*a, reflector);
+        }};
 }
 
 }  // namespace bounce::cli

@@ -1,7 +1,7 @@
 // `bounce render`: a scene (or the built-in default) rendered by the wavefront renderer to an
 // OpenEXR image, with an optional sRGB PNG preview.
-#include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "bounce/error.hpp"
+#include "bounce/limits.hpp"
 #include "bounce/render.hpp"
 #include "bounce/render_scene.hpp"
 #include "commands.hpp"
@@ -24,17 +25,61 @@ struct RenderArgs {
     int width = 0, height = 0, spp = 1, max_depth = 4;
     std::uint64_t seed = 0;
     bool float32 = false, aov = false;
+    ResourceLimits limits;
 };
 
 double mrays(std::size_t rays, double seconds) {
     return seconds > 0 ? double(rays) / seconds / 1e6 : 0;
 }
 
+// Host memory a render holds at its peak, from the renderer's buffers (src/bounce/render.cpp):
+// per pixel the radiance (12 bytes), the image (12) and the AOVs (20, twice: device buffers and
+// image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
+// per path of a wavefront its rays, hits and paths (two of each: 64 + 32 + 32), its surface point
+// (48), a live flag (4), and per light a shadow ray, hit and contribution (32 + 16 + 12).
+std::uint64_t render_bytes(std::uint64_t pixels, std::uint64_t lights, bool aov, bool float32) {
+    const std::uint64_t chunk = std::min<std::uint64_t>(pixels, RenderOptions{}.chunk_pixels);
+    const std::uint64_t channels = aov ? 9 : 4;
+    const std::uint64_t per_pixel = 12 + 12 + (aov ? 40 : 0) + channels * (float32 ? 4 : 2) + 4;
+    return pixels * per_pixel + chunk * (180 + 60 * lights);
+}
+
+// "37% (5 of 16 sample passes done, 12.5 M rays traced)": how far a render got.
+std::string how_far(double fraction, int spp, std::size_t rays) {
+    std::ostringstream s;
+    s << std::fixed << std::setprecision(0) << 100 * fraction << "% ("
+      << int(std::floor(fraction * spp + 1e-9)) << " of " << spp << " sample passes done, "
+      << std::setprecision(1) << double(rays) / 1e6 << " M rays traced)";
+    return s.str();
+}
+
 int run(const RenderArgs& a) {
     // Everything the user gave is checked before any rendering starts.
-    const RenderScene scene = a.scene.empty() ? default_render_scene() : load_render_scene(a.scene);
     if (a.output.empty()) bad_input("render: an output file is required (-o FILE.exr)");
+    const ResourceLimits& lim = a.limits;
+    if (a.max_depth > lim.max_depth)
+        bad_input("render: --max-depth " + std::to_string(a.max_depth) + " is over the limit of " +
+                  std::to_string(lim.max_depth) + " mirror bounces" +
+                  raise_hint("--max-depth-limit N, at most 1000"));
+    const RenderScene scene =
+        a.scene.empty() ? default_render_scene() : load_render_scene(a.scene, lim);
+    const int W = a.width > 0 ? a.width : scene.camera.width;
+    const int H = a.height > 0 ? a.height : scene.camera.height;
+    ResourceLimits render_lim = lim;  // the renderer stops short of the readers' ceiling
+    render_lim.max_pixels = std::min(lim.max_pixels, kMaxRenderPixels);
+    check_pixels("render: the image", std::uint64_t(W), std::uint64_t(H), render_lim,
+                 lim.max_pixels > kMaxRenderPixels
+                     ? std::string(" (the renderer's own ceiling)")
+                     : raise_hint("--max-pixels N, at most " + std::to_string(kMaxRenderPixels) +
+                                  ", the renderer's own ceiling"));
+    check_buffer(
+        "render: a " + std::to_string(W) + " x " + std::to_string(H) +
+            " image with its wavefront buffers",
+        render_bytes(std::uint64_t(W) * std::uint64_t(H), scene.lights.size(), a.aov, a.float32),
+        lim);
+    const std::string not_written = output_note(a.output);
     Renderer renderer(Runtime::open(a.device), scene);
+    check_interrupt("render", "before it started" + not_written);
 
     RenderOptions opt;
     opt.width = a.width;
@@ -43,20 +88,25 @@ int run(const RenderArgs& a) {
     opt.max_depth = a.max_depth;
     opt.seed = a.seed;
     opt.aov = a.aov;
-    const bool tty = isatty(STDERR_FILENO);
+    const bool show = progress_wanted();
     const auto t0 = std::chrono::steady_clock::now();
-    if (tty)
-        opt.progress = [t0](double fraction, std::size_t rays) {
-            const double s =
-                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-            const double left = fraction > 0 ? s * (1 - fraction) / fraction : 0;
-            std::fprintf(stderr, "\rrender %3.0f%%  %7.1f Mrays/s  %6.1f s left ", 100 * fraction,
-                         mrays(rays, s), left);
-            std::fflush(stderr);
-        };
+    // Installed always: it is where an interrupt stops the renderer, between two stages (the
+    // renderer's queue is idle there and its buffers are its own, so the exception unwinds
+    // cleanly).
+    opt.progress = [&](double fraction, std::size_t rays) {
+        check_interrupt("render", "at " + how_far(fraction, a.spp, rays) + not_written);
+        if (!show) return;
+        const double s =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        const double left = fraction > 0 ? s * (1 - fraction) / fraction : 0;
+        std::fprintf(stderr, "render %3.0f%%  %7.1f Mrays/s  %6.1f s left %s", 100 * fraction,
+                     mrays(rays, s), left, progress_end());
+        std::fflush(stderr);
+    };
     RenderStats st;
     const RenderImage image = renderer.render(opt, &st);
-    if (tty) std::fprintf(stderr, "\r%60s\r", "");
+    progress_clear();
+    check_interrupt("render", "after rendering, before writing" + not_written);
 
     write_render_exr(a.output, image, a.float32 ? ExrPixel::float32 : ExrPixel::half, a.aov);
     if (!a.png.empty()) write_render_png(a.png, image, a.exposure);
@@ -103,6 +153,7 @@ Command add_render(CLI::App& app) {
     cmd->add_flag("--aov", a->aov, "Also write the layers Z (depth), N (normal) and bounces");
     cmd->add_option("--device", a->device,
                     "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
+    add_limit_options(*cmd, a->limits);
     return {cmd, [a] { return run(*a); }};
 }
 

@@ -5,6 +5,9 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <string>
+
+#include "bounce/limits.hpp"
 
 namespace bounce::cli {
 
@@ -20,5 +23,28 @@ Command add_check(CLI::App& app);
 Command add_bench(CLI::App& app);
 Command add_intersect(CLI::App& app);
 Command add_render(CLI::App& app);
+
+// The limit options that the commands reading user files share (--max-pixels, --max-buffer-mb,
+// --max-depth-limit, --max-triangles; docs/ROBUSTNESS.md), read into `limits`.
+void add_limit_options(CLI::App& cmd, ResourceLimits& limits);
+
+// SIGINT and SIGTERM set a flag (and restore the default action, so that a second one ends the
+// process at once); the commands poll it between stages through check_interrupt().
+void install_interrupt_handlers();
+int interrupt_signal();  // the signal received, 0 when none
+// Throws Error(Exit::interrupted, "<what> interrupted <how_far>") once a signal has arrived.
+void check_interrupt(const std::string& what, const std::string& how_far = {});
+
+// "; OUT keeps its previous contents" or "; OUT was not written" ("" for no output): what an
+// interrupt message says about the output, which is renamed into place only at the end.
+std::string output_note(const std::string& output);
+
+// Whether to print progress on stderr: when it is a terminal, or always when $BOUNCE_PROGRESS is 1
+// (the interrupt tests wait for the first progress line before they send the signal).
+bool progress_wanted();
+// "\r" on a terminal (the line is redrawn), "\n" otherwise.
+const char* progress_end();
+// Clears a redrawn progress line (on a terminal) before the command prints its result.
+void progress_clear();
 
 }  // namespace bounce::cli
