@@ -20,7 +20,8 @@
 //
 // Data (all float arrays; ints stored as their bits):
 //   nodes     32 floats a 4-wide node: child boxes 0..3 (lo xyz, hi xyz each), child refs 0..3,
-//             split axes 0..2, 0 (src/bounce/bvh.hpp Bvh4Node)
+//             the visit orders of the 8 direction octants (2 words), 0, 0 (src/bounce/bvh.hpp
+//             Bvh4Node)
 //   records   BOUNCE_RECORD_FLOATS a BVH primitive slot, in leaf order:
 //               triangle: v0 xyz, v1 xyz, v2 xyz, prim, type = 1, 0
 //               sphere:   center xyz, radius, 0 x5, prim, type = 0, 0
@@ -42,9 +43,9 @@ typedef uint16 vu;
 #define BOUNCE_LEAF_BIT 0x80000000u
 #define BOUNCE_LEAF_SHIFT 27
 #define BOUNCE_LEAF_FIRST_MASK 0x07ffffffu
-// The traversal stack: 3 entries a level of the 4-wide tree, whose depth is at most half the
-// binary tree's (<= 64, checked by the builder): src/bounce/bvh.hpp kBvh4MaxStack.
-#define BOUNCE_STACK 97
+// The traversal stack: 3 entries a level of the 4-wide tree, whose depth is at most the binary
+// tree's (<= 64, checked by the builder): src/bounce/bvh.hpp kBvh4MaxStack.
+#define BOUNCE_STACK 193
 #define BOUNCE_PLANE_BIT 0x80000000u
 #define BOUNCE_TYPE_SPHERE 0
 #define BOUNCE_TYPE_TRIANGLE 1
@@ -444,8 +445,10 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     vf V = ax * cy - ay * cx;
     // Most tests miss: lanes whose first two edge functions have strictly opposite signs are out
     // whatever W is (and the double recomputation below only changes zeros, which pass here).
-    if (!any_v((((U >= 0.0f) & (V >= 0.0f)) | ((U <= 0.0f) & (V <= 0.0f))) & (p->tmin <= p->tlim)))
-        return;
+    // !(U V < 0) lets through every lane with U, V >= 0 or U, V <= 0, and a few more that the
+    // exact test below refuses (a product that underflows to -0; a NaN, from 0 * inf where an
+    // edge function overflowed): one product and one compare instead of four compares.
+    if (!any_v(~(U * V < 0.0f) & (p->tmin <= p->tlim))) return;
     vf W = bx * ay - by * ax;
 #ifdef cl_khr_fp64
     if (any_v((U == 0.0f) | (V == 0.0f) | (W == 0.0f))) {
@@ -463,6 +466,11 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     const vf T = (U * az + V * bz) + W * cz;
     const vf inv_det = 1.0f / det;
     const vf t = T * inv_det;
+    const int prim = as_int(r[9]);
+    // Lanes whose t is no better than their best need no error bound: most hits found behind a
+    // closer one end here.
+    const vi better_t = ok & better(p, t, prim);
+    if (!any_v(better_t)) return;
     // pbrt-v4's bound deltaT on the error of t (Triangle::Intersect, §6.8.7): a t within it of
     // tmin may belong to a surface the ray starts on (a secondary ray's own triangle) and is
     // refused.
@@ -478,8 +486,7 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     const vf delta_t = 3.0f *
                        ((BOUNCE_GAMMA(3) * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *
                        abs_vf(inv_det);
-    const int prim = as_int(r[9]);
-    const vi take = ok & (t > p->tmin + delta_t) & better(p, t, prim);
+    const vi take = better_t & (t > p->tmin + delta_t);
     if (any_v(take)) accept(p, take, t, prim, V * inv_det, W * inv_det, any_hit);
 }
 
@@ -576,10 +583,9 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
             if (any_hit && !any_v(p->tmin <= p->tlim)) break;
         } else {
             // A 4-wide node (src/bounce/bvh.hpp Bvh4Node): child boxes at 6 c, references at
-            // 24 + c, the binary tree's split axes at 28 (the pairs {0, 1} and {2, 3}), 29 (within
-            // pair 0) and 30 (pair 1). All four boxes are tested (an unused slot's box is empty),
-            // then the children hit are pushed in reverse visit order (the packet's direction
-            // sign on each split axis, as the binary tree's order), and the nearest is popped.
+            // 24 + c, the visit orders at 28 and 29. All four boxes are tested (an unused slot's
+            // box is empty), then the children hit are pushed in reverse visit order, and the
+            // first is popped.
             __global const float* nd = nodes + 32 * ref;
 #ifdef BOUNCE_COUNT
             p->n_nodes++;
@@ -588,39 +594,31 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
             const int h0 = any_v(slab(p, nd, &e0)), h1 = any_v(slab(p, nd + 6, &e1));
             const int h2 = any_v(slab(p, nd + 12, &e2)), h3 = any_v(slab(p, nd + 18, &e3));
             if (h0 | h1 | h2 | h3) {
-                const int b0 = (p->order >> (as_uint(nd[28]) & 3u)) & 1;
-                const int b1 = (p->order >> (as_uint(nd[29]) & 3u)) & 1;
-                const int b2 = (p->order >> (as_uint(nd[30]) & 3u)) & 1;
-                // The stack holds 3 entries a level at most (BOUNCE_STACK): never full here.
-#define BOUNCE_PUSH(H, C, E)                  \
-    if (H) {                                  \
-        const uint c = as_uint(nd[24 + (C)]); \
-        prefetch_ref(nodes, records, c);      \
-        stack[sp] = c;                        \
-        entry[sp++] = (E);                    \
+                // The slots in the order the binary tree visits them for this packet's direction
+                // octant (bvh.hpp Bvh4Node::visit: two bits a slot, the first visited lowest),
+                // pushed last first. The stack holds 3 entries a level at most (BOUNCE_STACK):
+                // never full here.
+                const uint perm =
+                    (as_uint(nd[28 + (p->order >> 2)]) >> (8 * (p->order & 3))) & 0xffu;
+#define BOUNCE_PUSH(K)                                                                   \
+    {                                                                                    \
+        const uint c = (perm >> (2 * (K))) & 3u;                                         \
+        const int h = c == 0 ? h0 : c == 1 ? h1 : c == 2 ? h2 : h3;                      \
+        if (h) {                                                                         \
+            const uint r = as_uint(nd[24 + c]);                                          \
+            stack[sp] = r;                                                               \
+            entry[sp++] = c == 0 ? e0 : c == 1 ? e1 : c == 2 ? e2 : e3;                  \
+        }                                                                                \
     }
-#define BOUNCE_PUSH_PAIR0                             \
-    if (b1) {                                         \
-        BOUNCE_PUSH(h0, 0, e0) BOUNCE_PUSH(h1, 1, e1) \
-    } else {                                          \
-        BOUNCE_PUSH(h1, 1, e1) BOUNCE_PUSH(h0, 0, e0) \
-    }
-#define BOUNCE_PUSH_PAIR1                             \
-    if (b2) {                                         \
-        BOUNCE_PUSH(h2, 2, e2) BOUNCE_PUSH(h3, 3, e3) \
-    } else {                                          \
-        BOUNCE_PUSH(h3, 3, e3) BOUNCE_PUSH(h2, 2, e2) \
-    }
-                if (b0) {
-                    BOUNCE_PUSH_PAIR0
-                    BOUNCE_PUSH_PAIR1
-                } else {
-                    BOUNCE_PUSH_PAIR1
-                    BOUNCE_PUSH_PAIR0
-                }
-#undef BOUNCE_PUSH_PAIR0
-#undef BOUNCE_PUSH_PAIR1
+                const int sp0 = sp;
+                BOUNCE_PUSH(3)
+                BOUNCE_PUSH(2)
+                BOUNCE_PUSH(1)
+                BOUNCE_PUSH(0)
 #undef BOUNCE_PUSH
+                // Prefetched: every pushed child but the one visited next, whose loads follow at
+                // once (its prefetch instructions only cost: 1-4% measured).
+                for (int k = sp0; k < sp - 1; ++k) prefetch_ref(nodes, records, stack[k]);
                 ref = stack[--sp];
                 continue;
             }
@@ -725,6 +723,23 @@ BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global 
 #define BOUNCE_WOOP_SETUP(p) (void)(p)
 #endif
 
+// Starts fetching the rays of the packet two work-items ahead (8 cache lines), and its hits' 4
+// lines for writing: the traversal between two packets' ray loads is too long and irregular for
+// the hardware prefetcher, and the first load of a packet's rays was one of the kernel's largest
+// waits (perf annotate). Measured: 4-7% on the bench's triangle scenes for the rays, 1-3% more for
+// the hits.
+BOUNCE_INLINE void prefetch_ahead(__global const float* rays, __global float* hits, uint first,
+                                  uint count) {
+    const uint ahead = first + 32u;
+    if (ahead + 16u > count) return;
+    __global const float* r = rays + 8 * ahead;
+    for (int k = 0; k < 8; ++k) BOUNCE_PREFETCH(r + 16 * k);
+#if __has_builtin(__builtin_prefetch)
+    __global float* h = hits + 4 * ahead;
+    for (int k = 0; k < 4; ++k) __builtin_prefetch(h + 16 * k, 1);
+#endif
+}
+
 // One work-item per 16 consecutive rays; `count` rays in all (the last packet may be partial).
 #define BOUNCE_INTERSECT_KERNEL(NAME, ANY)                                                 \
     __kernel void NAME(__global const float* restrict rays, __global float* restrict hits, \
@@ -735,6 +750,7 @@ BOUNCE_INLINE void packet_store(const Packet* p, __global float* hits, __global 
         const uint first = 16u * (uint)get_global_id(0);                                   \
         if (first >= count) return;                                                        \
         Packet p;                                                                          \
+        prefetch_ahead(rays, hits, first, count);                                          \
         packet_load(rays, first, count - first, &p);                                       \
         BOUNCE_WOOP_SETUP(&p);                                                             \
         trace_packet(&p, nodes, records, root, planes, plane_count, ANY);                  \

@@ -50,8 +50,8 @@ void binary_leaves(const Bvh& bvh, std::uint32_t ref, const Box3f& box, LeafSeq&
 }
 
 // The 4-wide tree's leaves in child order 0..3, skipping unused slots, with the checks of its
-// own invariants: forward references, each node once, unused slots empty and refused, depth
-// within the kernel's stack bound.
+// own invariants: forward references, each node once, unused slots last, empty and refused, each
+// octant's visit order a permutation of the slots, depth within the kernel's stack bound.
 void wide_leaves(const Bvh4& w, std::uint32_t ref, const Box3f& box, std::int64_t parent,
                  std::size_t depth, std::vector<int>& seen, LeafSeq& out) {
     if (bvh_is_leaf(ref)) {
@@ -64,22 +64,85 @@ void wide_leaves(const Bvh4& w, std::uint32_t ref, const Box3f& box, std::int64_
     REQUIRE(seen[ref]++ == 0);
     REQUIRE(3 * depth + 4 <= kBvh4MaxStack);  // the pushes of this node fit the kernel's stack
     const Bvh4Node& n = w.nodes[ref];
-    for (int a = 0; a < 3; ++a) REQUIRE(n.axis[a] < 3);
+    for (unsigned o = 0; o < 8; ++o) {
+        unsigned mask = 0;
+        for (unsigned k = 0; k < 4; ++k) mask |= 1u << bvh4_visit_slot(n, o, k);
+        INFO("octant " << o);
+        REQUIRE(mask == 15u);
+    }
+    int used = 0;
     for (int c = 0; c < 4; ++c) {
         if (n.child[c] == kBvh4Empty) {
             INFO("unused slot " << c << " box " << box_str(n.child_box[c]));
-            REQUIRE(c % 2 == 1);  // only the second of a pair (a binary leaf child fills the first)
             for (int a = 0; a < 3; ++a) REQUIRE(n.child_box[c].lo[a] > n.child_box[c].hi[a]);
             continue;
         }
+        REQUIRE(used++ == c);  // the used slots come first
         INFO("slot " << c << " box " << box_str(n.child_box[c]) << " in " << box_str(box));
         REQUIRE(contains(box, n.child_box[c]));
         wide_leaves(w, n.child[c], n.child_box[c], std::int64_t(ref), depth + 1, seen, out);
     }
+    REQUIRE(used >= 2);
 }
 
+// The leaves in the order a packet of direction octant `o` visits them (bit a: it travels towards
+// -a): the binary tree near child first (child 0 holds the smaller centroids along the split
+// axis), the wide tree in its nodes' visit orders, skipping unused slots.
+void binary_visit(const Bvh& bvh, std::uint32_t ref, unsigned o, std::vector<std::uint32_t>& out) {
+    if (bvh_is_leaf(ref)) {
+        out.push_back(ref);
+        return;
+    }
+    const BvhNode& n = bvh.nodes[ref];
+    const int first = (o >> n.axis) & 1;
+    binary_visit(bvh, n.child[first], o, out);
+    binary_visit(bvh, n.child[1 - first], o, out);
+}
+void wide_visit(const Bvh4& w, std::uint32_t ref, unsigned o, std::vector<std::uint32_t>& out) {
+    if (bvh_is_leaf(ref)) {
+        if (ref != kBvh4Empty) out.push_back(ref);
+        return;
+    }
+    const Bvh4Node& n = w.nodes[ref];
+    for (unsigned k = 0; k < 4; ++k) wide_visit(w, n.child[bvh4_visit_slot(n, o, k)], o, out);
+}
+
+double half_area(const Box3f& b) {
+    const double x = double(b.hi[0]) - b.lo[0], y = double(b.hi[1]) - b.lo[1],
+                 z = double(b.hi[2]) - b.lo[2];
+    return x * y + y * z + z * x;
+}
+
+// The sum of the wide nodes' areas (each node's box as its parent holds it), which the collapse
+// minimises over the ways to cut the binary tree into treelets of at most 4 slots.
+double wide_cost(const Bvh4& w, std::uint32_t ref, const Box3f& box) {
+    if (bvh_is_leaf(ref)) return 0;
+    double c = half_area(box);
+    for (int s = 0; s < 4; ++s) c += wide_cost(w, w.nodes[ref].child[s], w.nodes[ref].child_box[s]);
+    return c;
+}
+// The same sum for one such cut: the fixed two-level collapse (a wide node takes its binary
+// node's children, or their children where those are interior).
+double two_level_cost(const Bvh& bvh, std::uint32_t ref, const Box3f& box) {
+    if (bvh_is_leaf(ref)) return 0;
+    double c = half_area(box);
+    const BvhNode& n = bvh.nodes[ref];
+    for (int k = 0; k < 2; ++k) {
+        if (bvh_is_leaf(n.child[k])) continue;
+        const BvhNode& g = bvh.nodes[n.child[k]];
+        for (int j = 0; j < 2; ++j) c += two_level_cost(bvh, g.child[j], g.child_box[j]);
+    }
+    return c;
+}
+// Both sums add at most 2^20 positive terms in double, in different orders: each is within
+// n eps < 2^20 2^-53 < 1e-9 of its exact value, relatively (Higham, Accuracy and Stability of
+// Numerical Algorithms, 2nd ed., §4.2).
+constexpr double kSumRel = 1e-9;
+
 // The collapse keeps the binary tree's leaves, their boxes bit for bit and their order: the
-// kernel then tests the same boxes and primitives and visits them in the same direction order.
+// kernel then tests the same boxes and primitives, and for every direction octant visits the
+// leaves in the binary tree's near-child-first order. Its sum of node areas is at most the
+// fixed two-level collapse's.
 void check_bvh4(const Bvh& bvh) {
     const Bvh4 w = collapse_bvh4(bvh);
     LeafSeq b, c;
@@ -98,7 +161,20 @@ void check_bvh4(const Bvh& bvh) {
         INFO("wide node " << i << " unreachable");
         REQUIRE(seen[i] == 1);
     }
-    if (!bvh_is_leaf(bvh.root)) CHECK(w.nodes.size() <= bvh.nodes.size());
+    for (unsigned o = 0; o < 8; ++o) {
+        std::vector<std::uint32_t> vb, vw;
+        binary_visit(bvh, bvh.root, o, vb);
+        wide_visit(w, w.root, o, vw);
+        INFO("octant " << o);
+        REQUIRE(vb == vw);
+    }
+    if (!bvh_is_leaf(bvh.root)) {
+        CHECK(w.nodes.size() <= bvh.nodes.size());
+        const double dp = wide_cost(w, w.root, bvh.bounds);
+        const double two = two_level_cost(bvh, bvh.root, bvh.bounds);
+        INFO("sum of wide node areas " << dp << ", two-level collapse " << two);
+        CHECK(dp <= two * (1 + 2 * kSumRel));
+    }
 }
 
 // Walks the tree from the root and checks every invariant the kernel relies on: each primitive in

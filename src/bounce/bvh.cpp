@@ -1,6 +1,7 @@
 #include "bounce/bvh.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cfloat>
 #include <chrono>
@@ -195,49 +196,136 @@ struct Builder {
 
 }  // namespace
 
+namespace {
+
+double box_half_area(const Box3f& b) {
+    if (b.lo[0] > b.hi[0]) return 0;
+    const double x = double(b.hi[0]) - b.lo[0], y = double(b.hi[1]) - b.lo[1],
+                 z = double(b.hi[2]) - b.lo[2];
+    return x * y + y * z + z * x;
+}
+
+// Appends to `order` the slots below binary reference `ref` in the visit order of `octant`: a
+// slot's reference ends the descent, an opened node visits first the child on the side the
+// packet comes from (child 0 holds the smaller centroids along the split axis).
+void visit_order(const Bvh& bvh, std::uint32_t ref, const std::uint32_t slot_ref[4], int slots,
+                 unsigned octant, std::vector<std::uint32_t>& order) {
+    for (int s = 0; s < slots; ++s)
+        if (slot_ref[s] == ref) {
+            order.push_back(std::uint32_t(s));
+            return;
+        }
+    const BvhNode& n = bvh.nodes[ref];
+    const int first = (octant >> n.axis) & 1;
+    visit_order(bvh, n.child[first], slot_ref, slots, octant, order);
+    visit_order(bvh, n.child[1 - first], slot_ref, slots, octant, order);
+}
+
+// Appends the slots of binary node `node`, opened inside a treelet and giving it j >= 2 slots
+// (split[node][j] of them from child 0), left to right.
+void treelet_slots(const Bvh& bvh, const std::vector<std::array<std::uint8_t, 5>>& split,
+                   std::uint32_t node, int j, std::uint32_t ref[4], Box3f box[4], int& slots) {
+    const BvhNode& b = bvh.nodes[node];
+    const int j0 = split[node][std::size_t(j)];
+    for (int k = 0; k < 2; ++k) {
+        const int jk = k == 0 ? j0 : j - j0;
+        if (jk == 1) {
+            ref[slots] = b.child[k], box[slots++] = b.child_box[k];
+        } else {
+            treelet_slots(bvh, split, b.child[k], jk, ref, box, slots);
+        }
+    }
+}
+
+}  // namespace
+
 Bvh4 collapse_bvh4(const Bvh& bvh) {
     Bvh4 out;
     out.root = bvh.root;
     if (bvh_is_leaf(bvh.root)) return out;
-    out.nodes.reserve(bvh.nodes.size() / 2 + 1);
+    const std::size_t nn = bvh.nodes.size();
+    // Which binary nodes become wide nodes, by dynamic programming over the binary tree (children
+    // have larger indices than their parent). A traversal pays each wide node it enters with four
+    // box tests, whatever its fill, and a ray enters a node in proportion to its surface area
+    // (the SAH's argument): so the collapse minimises the sum of the wide nodes' areas over the
+    // ways to cut the binary tree into treelets of at most 4 slots. cost[n][j], j = 2..4: the
+    // least cost of n's subtree when n is opened inside a treelet and its subtree gives that
+    // treelet j slots; cost[n][1]: n as a slot, i.e. a wide node of its own: its area plus the best
+    // of cost[n][2..4] (a leaf as a slot costs 0, and gives no more than 1 slot).
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    std::vector<double> area(nn, 0);
+    area[0] = box_half_area(bvh.bounds);
+    for (std::size_t n = 0; n < nn; ++n)
+        for (int k = 0; k < 2; ++k)
+            if (!bvh_is_leaf(bvh.nodes[n].child[k]))
+                area[bvh.nodes[n].child[k]] = box_half_area(bvh.nodes[n].child_box[k]);
+    std::vector<std::array<double, 5>> cost(nn);
+    std::vector<std::array<std::uint8_t, 5>> split(nn);  // j >= 2: slots from child 0; [1]: best j
+    auto sub = [&](std::uint32_t ref, int j) {
+        if (bvh_is_leaf(ref)) return j == 1 ? 0.0 : kInf;
+        return cost[ref][std::size_t(j)];
+    };
+    for (std::size_t n = nn; n-- > 0;) {
+        const BvhNode& b = bvh.nodes[n];
+        for (int j = 2; j <= 4; ++j) {
+            double best = kInf;
+            int arg = 1;
+            for (int j0 = 1; j0 < j; ++j0) {
+                const double c = sub(b.child[0], j0) + sub(b.child[1], j - j0);
+                if (c < best) best = c, arg = j0;
+            }
+            cost[n][std::size_t(j)] = best, split[n][std::size_t(j)] = std::uint8_t(arg);
+        }
+        int bj = 2;
+        for (int j = 3; j <= 4; ++j)
+            if (cost[n][std::size_t(j)] <= cost[n][std::size_t(bj)]) bj = j;  // ties: more slots
+        cost[n][1] = area[n] + cost[n][std::size_t(bj)];
+        split[n][1] = std::uint8_t(bj);
+    }
+
+    out.nodes.reserve(nn / 3 + 2);
     const Box3f empty{{FLT_MAX, FLT_MAX, FLT_MAX}, {-FLT_MAX, -FLT_MAX, -FLT_MAX}};
     // Pre-order, iteratively: each wide node is written before its children, so references point
-    // to later nodes as in the binary tree.
+    // to later nodes as in the binary tree; siblings get consecutive indices.
     struct Todo {
         std::uint32_t binary;  // the binary node this wide node collapses
         std::uint32_t wide;    // its index in out.nodes
     };
     std::vector<Todo> todo;
+    std::vector<std::uint32_t> order;
     out.nodes.push_back({});
     todo.push_back({bvh.root, 0});
     while (!todo.empty()) {
         const Todo t = todo.back();
         todo.pop_back();
-        const BvhNode& b = bvh.nodes[t.binary];
-        Bvh4Node w;
-        w.axis[0] = b.axis;
-        w.pad = 0;
-        for (int k = 0; k < 2; ++k) {
-            const std::uint32_t c = b.child[k];
-            if (bvh_is_leaf(c)) {
-                w.child_box[2 * k] = b.child_box[k], w.child[2 * k] = c;
-                w.child_box[2 * k + 1] = empty, w.child[2 * k + 1] = kBvh4Empty;
-                w.axis[1 + k] = 0;
-                continue;
-            }
-            const BvhNode& g = bvh.nodes[c];
-            w.axis[1 + k] = g.axis;
-            for (int j = 0; j < 2; ++j) {
-                w.child_box[2 * k + j] = g.child_box[j];
-                if (bvh_is_leaf(g.child[j])) {
-                    w.child[2 * k + j] = g.child[j];
-                } else {
-                    w.child[2 * k + j] = std::uint32_t(out.nodes.size());
-                    out.nodes.push_back({});
-                    todo.push_back({g.child[j], w.child[2 * k + j]});
-                }
+        // The treelet's slots, left to right.
+        std::uint32_t ref[4];
+        Box3f box[4];
+        int slots = 0;
+        treelet_slots(bvh, split, t.binary, split[t.binary][1], ref, box, slots);
+        Bvh4Node w{};
+        for (unsigned o = 0; o < 8; ++o) {
+            order.clear();
+            visit_order(bvh, t.binary, ref, slots, o, order);
+            for (int s = slots; s < 4; ++s) order.push_back(std::uint32_t(s));
+            std::uint32_t byte = 0;
+            for (unsigned k = 0; k < 4; ++k) byte |= order[k] << (2 * k);
+            w.visit[o / 4] |= byte << (8 * (o % 4));
+        }
+        for (int s = 0; s < 4; ++s) {
+            w.child_box[s] = s < slots ? box[s] : empty;
+            if (s >= slots) {
+                w.child[s] = kBvh4Empty;
+            } else if (bvh_is_leaf(ref[s])) {
+                w.child[s] = ref[s];
+            } else {
+                w.child[s] = std::uint32_t(out.nodes.size());
+                out.nodes.push_back({});
             }
         }
+        // Children in reverse, so that slot 0's subtree is written next (depth first).
+        for (int s = slots - 1; s >= 0; --s)
+            if (!bvh_is_leaf(ref[s])) todo.push_back({ref[s], w.child[s]});
         out.nodes[t.wide] = w;
     }
     return out;

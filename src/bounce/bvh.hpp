@@ -7,7 +7,7 @@
 // (kLeafBit | count << kLeafCountShift | first) naming `count` consecutive primitive slots of the
 // leaf order. The root is a reference too, so that a scene of a few primitives is one leaf.
 // The kernel reads the binary tree collapsed into a 4-wide one (Bvh4 below): the same boxes and
-// leaves, half the levels.
+// leaves, fewer levels.
 #pragma once
 
 #include <cstddef>
@@ -72,24 +72,35 @@ struct Bvh {
     BvhStats stats;
 };
 
-// The kernel's layout: the binary tree collapsed into a 4-wide one (each node takes its binary
-// node's children, or their children where those are interior), which halves the depth and so the
-// dependent node fetches and stack operations of a traversal. Children come in pairs: slots 0, 1
-// from the binary left child (or the left child itself in slot 0 when it is a leaf) and 2, 3 from
-// the right one; axis[0] is the binary node's split axis, axis[1], axis[2] the pairs' (so that a
-// packet visits the children in the binary tree's direction order). An unused slot has the
-// reference kBvh4Empty and an empty box (lo = FLT_MAX, hi = -FLT_MAX) that every slab test refuses.
-// The boxes are the binary tree's, unchanged: the same boxes, so the same hits.
+// The kernel's layout: the binary tree collapsed into a 4-wide one. The binary tree is cut into
+// treelets of at most 4 slots (leaves or binary nodes that start a wide node of their own); each
+// treelet is a wide node whose children are its slots, in the binary tree's left-to-right order.
+// The cut minimises the sum of the wide nodes' surface areas (collapse_bvh4), the expected number
+// of wide nodes a ray enters: a traversal tests all four boxes of each node it enters, so a node
+// of 2 children costs as much as one of 4, and the fixed two-level collapse (each binary node with
+// its children's children) left half the nodes of the bench meshes with 2 children (every binary
+// node over two leaves); this cut has a fourth as many such nodes, and 20-27% fewer nodes. The
+// opened binary nodes of a treelet keep their split axes, which give, for each of the 8 octants of
+// a packet's direction (bit a: it travels towards -a), the order in which to visit the slots: the
+// binary tree's near-child-first order. visit[o / 4] holds octant o's order in its byte o % 4: two
+// bits a slot, the first visited lowest. An unused slot has the reference kBvh4Empty and an empty
+// box (lo = FLT_MAX, hi = -FLT_MAX) that every slab test refuses; unused slots come last. The boxes
+// are the binary tree's, unchanged: the same boxes, so the same hits.
 struct Bvh4Node {
     Box3f child_box[4];
     std::uint32_t child[4];
-    std::uint32_t axis[3];
-    std::uint32_t pad;
+    std::uint32_t visit[2];
+    std::uint32_t pad[2];
 };
 static_assert(sizeof(Bvh4Node) == 128, "the kernel reads a 4-wide node as 32 floats");
 inline constexpr std::uint32_t kBvh4Empty = kLeafBit;  // a leaf of 0 primitives
-// A 4-wide traversal pushes at most 3 children a level over at most ceil(kBvhMaxDepth / 2) levels.
-inline constexpr std::size_t kBvh4MaxStack = 3 * ((kBvhMaxDepth + 1) / 2) + 1;
+// Slot visited k-th (k = 0..3) by a packet of direction octant `octant` (0..7).
+inline std::uint32_t bvh4_visit_slot(const Bvh4Node& n, unsigned octant, unsigned k) {
+    return (n.visit[octant / 4] >> (8 * (octant % 4) + 2 * k)) & 3u;
+}
+// A 4-wide traversal pushes at most 3 children a level; every wide level descends at least one
+// binary level (a slot left unopened is one level down), so at most kBvhMaxDepth levels.
+inline constexpr std::size_t kBvh4MaxStack = 3 * kBvhMaxDepth + 1;
 
 struct Bvh4 {
     std::vector<Bvh4Node> nodes;

@@ -295,7 +295,7 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
     try {
         m.program = m.runtime->program("intersect", m.defines);
         // kernels/intersect.cl sizes its traversal stack (BOUNCE_STACK) by the same bound.
-        static_assert(kBvh4MaxStack == 97, "keep BOUNCE_STACK in kernels/intersect.cl equal");
+        static_assert(kBvh4MaxStack == 193, "keep BOUNCE_STACK in kernels/intersect.cl equal");
         std::vector<float> node_floats(m.wide.nodes.size() * 32);
         if (!m.wide.nodes.empty())
             std::memcpy(node_floats.data(), m.wide.nodes.data(),
