@@ -195,11 +195,9 @@ constexpr Stage kStages[] = {
     {"camera_intersect", "isect-cam", &RenderStats::camera_intersect},
     {"mirror_intersect", "isect-mir", &RenderStats::mirror_intersect},
     {"shadow_intersect", "isect-shd", &RenderStats::shadow_intersect},
-    {"surface", "surface", &RenderStats::surface},
     {"shade", "shade", &RenderStats::shade},
-    {"shadow_add", "shd-add", &RenderStats::shadow_add},
-    {"compact", "compact", &RenderStats::compact},
-    {"spawn", "spawn", &RenderStats::spawn},
+    {"scan", "scan", &RenderStats::scan},
+    {"finish", "finish", &RenderStats::finish},
     {"resolve", "resolve", &RenderStats::resolve},
 };
 

@@ -80,4 +80,22 @@ BOUNCE_INLINE vec3f reflect_f32(vec3f d, vec3f n) {
     return scale3(big ? 0x1p2f : 1.0f, r);
 }
 
+// reflect_f32 on 16 lanes (float16 components, as kernels/intersect.cl's packets hold them): each
+// lane performs reflect_f32's operations in its order, so the bits are reflect_f32's. Integer
+// max and select, no builtin max or fabs (library calls in PoCL).
+BOUNCE_INLINE void reflect_f32_x16(float16 dx, float16 dy, float16 dz, float16 nx, float16 ny,
+                                   float16 nz, float16* rx, float16* ry, float16* rz) {
+    const uint16 m = (uint16)0x7fffffffu;
+    const uint16 ax = as_uint16(dx) & m, ay = as_uint16(dy) & m, az = as_uint16(dz) & m;
+    const uint16 axy = select(ax, ay, ax < ay);
+    const int16 big = select(axy, az, axy < az) >= (uint16)as_uint(BOUNCE_REFLECT_GUARD);
+    const float16 down = select((float16)1.0f, (float16)0x1p-2f, big);
+    dx = down * dx, dy = down * dy, dz = down * dz;
+    const float16 s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx));
+    const float16 up = select((float16)1.0f, (float16)0x1p2f, big);
+    *rx = up * fma(-s, nx, dx);
+    *ry = up * fma(-s, ny, dy);
+    *rz = up * fma(-s, nz, dz);
+}
+
 #endif

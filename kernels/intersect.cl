@@ -113,9 +113,9 @@ BOUNCE_INLINE float abs_f(float x) { return as_float(as_uint(x) & 0x7fffffffu); 
 #define BOUNCE_OCT(A, B, X, Y) \
     const vf A = BOUNCE_SHUF(X, Y, BOUNCE_EVEN8), B = BOUNCE_SHUF(X, Y, BOUNCE_ODD8)
 #define BOUNCE_LANES(X) BOUNCE_SHUF(X, X, 0, 8, 1, 9, 2, 10, 3, 11, 4, 12, 5, 13, 6, 14, 7, 15)
-BOUNCE_INLINE void load_rays16(__global const float* p, vf* out) {
-    const vf i0 = vload16(0, p), i1 = vload16(1, p), i2 = vload16(2, p), i3 = vload16(3, p);
-    const vf i4 = vload16(4, p), i5 = vload16(5, p), i6 = vload16(6, p), i7 = vload16(7, p);
+// 16 records of 8 floats held two a vector (i0 = records 0 and 1, ...) to their 8 components in
+// lane order.
+BOUNCE_INLINE void transpose8x16(vf i0, vf i1, vf i2, vf i3, vf i4, vf i5, vf i6, vf i7, vf* out) {
     BOUNCE_PAIR(a0, a1, i0, i1);
     BOUNCE_PAIR(a2, a3, i2, i3);
     BOUNCE_PAIR(a4, a5, i4, i5);
@@ -131,6 +131,10 @@ BOUNCE_INLINE void load_rays16(__global const float* p, vf* out) {
     out[0] = BOUNCE_LANES(c0), out[1] = BOUNCE_LANES(c1), out[2] = BOUNCE_LANES(c2);
     out[3] = BOUNCE_LANES(c3), out[4] = BOUNCE_LANES(c4), out[5] = BOUNCE_LANES(c5);
     out[6] = BOUNCE_LANES(c6), out[7] = BOUNCE_LANES(c7);
+}
+BOUNCE_INLINE void load_rays16(__global const float* p, vf* out) {
+    transpose8x16(vload16(0, p), vload16(1, p), vload16(2, p), vload16(3, p), vload16(4, p),
+                  vload16(5, p), vload16(6, p), vload16(7, p), out);
 }
 
 // The inverse for hits: four component vectors (t, prim, u, v) to 16 records of 4 floats.
@@ -762,120 +766,281 @@ BOUNCE_INTERSECT_KERNEL(intersect_any, 1)
 
 // ---- surface points ----------------------------------------------------------------------------
 // The hit point, the geometric unit normal facing against the ray, and pbrt-v4's per-axis bound on
-// the point's rounding error (docs/ACCURACY.md, "Surface points and secondary rays").
+// the point's rounding error (docs/ACCURACY.md, "Surface points and secondary rays"), for 16 hits
+// in float16 lanes as the traversal holds its rays: every lane performs the scalar formulas'
+// operations in their order (src/bounce/reference.hpp), so the vector code gives their bits. The
+// surface and spawn_reflected kernels below and the renderer's shading kernel (kernels/render.cl
+// includes this file) all compute their surface points with surface16.
 typedef struct {
-    vec3f p, n, err;
-    vec3f side;  // the normal of the side the ray arrived from: where a secondary ray starts
-    float u, v;
-    int prim;
-} Surface;
+    vf px, py, pz;  // the point
+    vf nx, ny, nz;  // the unit normal, facing the side the ray arrived from
+    vf ex, ey, ez;  // the bound on the point's error
+    vi hit;         // -1 where the ray hit a primitive; elsewhere the rest is 0
+} Surface16;
 
-BOUNCE_INLINE vec3f abs3(vec3f a) { return make_vec3f(abs_f(a.x), abs_f(a.y), abs_f(a.z)); }
-BOUNCE_INLINE vec3f sub3(vec3f a, vec3f b) { return make_vec3f(a.x - b.x, a.y - b.y, a.z - b.z); }
-BOUNCE_INLINE vec3f add3(vec3f a, vec3f b) { return make_vec3f(a.x + b.x, a.y + b.y, a.z + b.z); }
-BOUNCE_INLINE vec3f cross3(vec3f a, vec3f b) {
-    return make_vec3f(a.y * b.z - a.z * b.y, a.z * b.x - a.x * b.z, a.x * b.y - a.y * b.x);
+// Lane k: base[idx.sk] (16 scalar loads; every index must be in bounds).
+#define BOUNCE_GATHER(B, I)                                                                      \
+    ((vf)((B)[(I).s0], (B)[(I).s1], (B)[(I).s2], (B)[(I).s3], (B)[(I).s4], (B)[(I).s5],           \
+          (B)[(I).s6], (B)[(I).s7], (B)[(I).s8], (B)[(I).s9], (B)[(I).sa], (B)[(I).sb],           \
+          (B)[(I).sc], (B)[(I).sd], (B)[(I).se], (B)[(I).sf]))
+BOUNCE_INLINE vf gather_vf(__global const float* base, vi idx) { return BOUNCE_GATHER(base, idx); }
+BOUNCE_INLINE vi gather_vi(__global const int* base, vi idx) {
+    return (vi)(base[idx.s0], base[idx.s1], base[idx.s2], base[idx.s3], base[idx.s4], base[idx.s5],
+                base[idx.s6], base[idx.s7], base[idx.s8], base[idx.s9], base[idx.sa], base[idx.sb],
+                base[idx.sc], base[idx.sd], base[idx.se], base[idx.sf]);
 }
-BOUNCE_INLINE vec3f face_against(vec3f n, vec3f d) {
-    return dot3(n, d) > 0.0f ? make_vec3f(-n.x, -n.y, -n.z) : n;
+BOUNCE_INLINE vi gather_bits(__global const float* base, vi idx) {
+    return as_int16(gather_vf(base, idx));
 }
-BOUNCE_INLINE vec3f load3(__global const float* a) { return make_vec3f(a[0], a[1], a[2]); }
+// The same where `uni` says every lane that matters has index i0: one load and a broadcast (16
+// hits of a packet mostly share their primitive: the floor, a sphere).
+BOUNCE_INLINE vf gather_u(__global const float* base, vi idx, int uni, int i0) {
+    return uni ? (vf)base[i0] : gather_vf(base, idx);
+}
 
-BOUNCE_INLINE Surface surface_of(__global const float* ray, __global const float* hit,
-                                 __global const float* records, __global const float* planes,
-                                 __global const uint* slots) {
-    Surface s;
-    s.prim = as_int(hit[1]);
-    s.u = hit[2];
-    s.v = hit[3];
-    s.p = s.n = s.err = s.side = make_vec3f(0.0f, 0.0f, 0.0f);
-    if (s.prim < 0) return s;
-    const vec3f o = load3(ray), d = load3(ray + 4);
-    const float t = hit[0];
-    const uint slot = slots[s.prim];
-    const vec3f pt = make_vec3f(o.x + t * d.x, o.y + t * d.y, o.z + t * d.z);
-    if (slot & BOUNCE_PLANE_BIT) {
+// 8 consecutive floats at base + idx.sk for each lane k, as 8 component vectors in lane order:
+// transpose8x16 on 16 separate 8-float loads (every base + idx.sk + 7 must be in bounds).
+BOUNCE_INLINE void gather8x16(__global const float* base, vi idx, vf* out) {
+#define BOUNCE_G8(A, B) (vf)(vload8(0, base + idx.A), vload8(0, base + idx.B))
+    transpose8x16(BOUNCE_G8(s0, s1), BOUNCE_G8(s2, s3), BOUNCE_G8(s4, s5), BOUNCE_G8(s6, s7),
+                  BOUNCE_G8(s8, s9), BOUNCE_G8(sa, sb), BOUNCE_G8(sc, sd), BOUNCE_G8(se, sf), out);
+#undef BOUNCE_G8
+}
+
+// 16 records of 4 floats (hits, render paths) to their four components in lane order: the
+// inverse of store_hits16.
+BOUNCE_INLINE void load_quads16(__global const float* p, vf* h) {
+    const vf b0 = BOUNCE_SHUF(vload16(0, p), vload16(0, p), BOUNCE_AOS4);
+    const vf b1 = BOUNCE_SHUF(vload16(1, p), vload16(1, p), BOUNCE_AOS4);
+    const vf b2 = BOUNCE_SHUF(vload16(2, p), vload16(2, p), BOUNCE_AOS4);
+    const vf b3 = BOUNCE_SHUF(vload16(3, p), vload16(3, p), BOUNCE_AOS4);
+#define BOUNCE_LO4 0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23
+#define BOUNCE_HI4 8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30, 31
+#define BOUNCE_LO8 0, 1, 2, 3, 4, 5, 6, 7, 16, 17, 18, 19, 20, 21, 22, 23
+#define BOUNCE_HI8 8, 9, 10, 11, 12, 13, 14, 15, 24, 25, 26, 27, 28, 29, 30, 31
+    const vf p01 = BOUNCE_SHUF(b0, b1, BOUNCE_LO4), q01 = BOUNCE_SHUF(b2, b3, BOUNCE_LO4);
+    const vf p23 = BOUNCE_SHUF(b0, b1, BOUNCE_HI4), q23 = BOUNCE_SHUF(b2, b3, BOUNCE_HI4);
+    h[0] = BOUNCE_SHUF(p01, q01, BOUNCE_LO8), h[1] = BOUNCE_SHUF(p01, q01, BOUNCE_HI8);
+    h[2] = BOUNCE_SHUF(p23, q23, BOUNCE_LO8), h[3] = BOUNCE_SHUF(p23, q23, BOUNCE_HI8);
+}
+
+// The inverse of load_rays16: eight component vectors to 16 rays of 8 floats (the same three
+// rounds of shuffles, each its own inverse, after the inverse of the lane permutation), at a
+// 64-byte aligned p.
+#define BOUNCE_UNLANES(X) BOUNCE_SHUF(X, X, 0, 2, 4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15)
+BOUNCE_INLINE void store_rays16(__global float* p, vf ox, vf oy, vf oz, vf tmin, vf dx, vf dy,
+                                vf dz, vf tmax) {
+    const vf c0 = BOUNCE_UNLANES(ox), c1 = BOUNCE_UNLANES(oy), c2 = BOUNCE_UNLANES(oz);
+    const vf c3 = BOUNCE_UNLANES(tmin), c4 = BOUNCE_UNLANES(dx), c5 = BOUNCE_UNLANES(dy);
+    const vf c6 = BOUNCE_UNLANES(dz), c7 = BOUNCE_UNLANES(tmax);
+    BOUNCE_OCT(b0, b4, c0, c4);
+    BOUNCE_OCT(b1, b5, c1, c5);
+    BOUNCE_OCT(b2, b6, c2, c6);
+    BOUNCE_OCT(b3, b7, c3, c7);
+    BOUNCE_QUAD(a0, a2, b0, b2);
+    BOUNCE_QUAD(a1, a3, b1, b3);
+    BOUNCE_QUAD(a4, a6, b4, b6);
+    BOUNCE_QUAD(a5, a7, b5, b7);
+    BOUNCE_PAIR(i0, i1, a0, a1);
+    BOUNCE_PAIR(i2, i3, a2, a3);
+    BOUNCE_PAIR(i4, i5, a4, a5);
+    BOUNCE_PAIR(i6, i7, a6, a7);
+    // Streaming stores (p is 64-byte aligned: 16 rays from a multiple of 16): the rays are read
+    // back by the next kernel only after hundreds of MB of other traffic.
+    __global vf* q = (__global vf*)p;
+    __builtin_nontemporal_store(i0, q), __builtin_nontemporal_store(i1, q + 1);
+    __builtin_nontemporal_store(i2, q + 2), __builtin_nontemporal_store(i3, q + 3);
+    __builtin_nontemporal_store(i4, q + 4), __builtin_nontemporal_store(i5, q + 5);
+    __builtin_nontemporal_store(i6, q + 6), __builtin_nontemporal_store(i7, q + 7);
+}
+
+// 16 rays and hits from `first`, `count` of them there (lanes at or past count: a miss).
+BOUNCE_INLINE void load_rays_hits16(__global const float* rays, __global const float* hits,
+                                    uint first, uint count, vf* c, vf* h) {
+    if (count >= 16) {
+        load_rays16(rays + 8 * first, c);
+        load_quads16(hits + 4 * first, h);
+        return;
+    }
+    float a[12][16];
+    for (int k = 0; k < 16; ++k) {
+        const uint i = first + min((uint)k, count - 1u);
+        for (int j = 0; j < 8; ++j) a[j][k] = rays[8 * i + j];
+        for (int j = 0; j < 4; ++j) a[8 + j][k] = hits[4 * i + j];
+        if ((uint)k >= count) a[9][k] = as_float(-1);
+    }
+    for (int j = 0; j < 8; ++j) c[j] = vload16(0, a[j]);
+    for (int j = 0; j < 4; ++j) h[j] = vload16(0, a[8 + j]);
+}
+
+BOUNCE_INLINE vf select3_flip(vf x, vi flip) { return select(x, -x, flip); }
+
+// The surface points of 16 hits: ray origins o, directions d, hit t, prim (< 0: a miss), (u, v).
+BOUNCE_INLINE void surface16(vf ox, vf oy, vf oz, vf dx, vf dy, vf dz, vf t, vi prim, vf u, vf v,
+                             __global const float* records, __global const float* planes,
+                             __global const uint* slots, Surface16* s) {
+    const vi hit = prim >= 0;
+    s->hit = hit;
+    s->px = s->py = s->pz = s->nx = s->ny = s->nz = s->ex = s->ey = s->ez = (vf)0.0f;
+    // A slot with the plane bit set reads as a negative int. Where every hit has the first hit's
+    // primitive (uni), the loads below are broadcasts.
+    int pa[16];
+    vstore16(prim, 0, pa);
+    int first_hit = 0;
+    while (first_hit < 15 && pa[first_hit] < 0) ++first_hit;
+    const int prim0 = max(pa[first_hit], 0);
+    const int uni = all_v((prim == prim0) | ~hit);
+    const vi slot = uni ? (vi)(int)slots[prim0]
+                        : gather_vi((__global const int*)slots, select((vi)0, prim, hit));
+    const vf ptx = ox + t * dx, pty = oy + t * dy, ptz = oz + t * dz;
+    vi todo = hit;
+    (void)records, (void)planes, (void)u, (void)v, (void)ptx, (void)pty, (void)ptz;
+#ifdef BOUNCE_HAS_PLANES
+    const vi isp = hit & (slot < 0);
+    if (any_v(isp)) {
         // Plane: p = o + t d re-projected onto the plane, p -= ((p - q).n) n. Error: the rounding
         // of (p - q).n (gamma(4) of sum |w_i n_i|, with w's own rounding: gamma(5)) and of the
         // final subtraction and product (gamma(2) |p_i|).
-        __global const float* pl = planes + 16 * (slot & ~BOUNCE_PLANE_BIT);
-        const vec3f q = load3(pl), n = load3(pl + 3);
-        const vec3f w = sub3(pt, q);
-        const float dist = dot3(w, n);
-        s.p = make_vec3f(pt.x - dist * n.x, pt.y - dist * n.y, pt.z - dist * n.z);
-        const float e =
-            BOUNCE_GAMMA(5) * ((abs_f(w.x * n.x) + abs_f(w.y * n.y)) + abs_f(w.z * n.z));
-        const vec3f ap = abs3(s.p);
-        s.err = make_vec3f(e + BOUNCE_GAMMA(2) * ap.x, e + BOUNCE_GAMMA(2) * ap.y,
-                           e + BOUNCE_GAMMA(2) * ap.z);
-        s.n = s.side = face_against(n, d);
-        return s;
+        const vi b = select((vi)0, (slot & 0x7fffffff) * 16, isp);
+        const int b0 = uni ? (slot.s0 & 0x7fffffff) * 16 : 0;  // with uni: every lane's
+        const vf qx = gather_u(planes, b, uni, b0), qy = gather_u(planes + 1, b, uni, b0),
+                 qz = gather_u(planes + 2, b, uni, b0);
+        const vf nx = gather_u(planes + 3, b, uni, b0), ny = gather_u(planes + 4, b, uni, b0),
+                 nz = gather_u(planes + 5, b, uni, b0);
+        const vf wx = ptx - qx, wy = pty - qy, wz = ptz - qz;
+        const vf dist = dot3_vf(wx, wy, wz, nx, ny, nz);
+        const vf px = ptx - dist * nx, py = pty - dist * ny, pz = ptz - dist * nz;
+        const vf e =
+            BOUNCE_GAMMA(5) * ((abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz));
+        const vi flip = dot3_vf(nx, ny, nz, dx, dy, dz) > 0.0f;
+        s->px = select(s->px, px, isp), s->py = select(s->py, py, isp);
+        s->pz = select(s->pz, pz, isp);
+        s->ex = select(s->ex, e + BOUNCE_GAMMA(2) * abs_vf(px), isp);
+        s->ey = select(s->ey, e + BOUNCE_GAMMA(2) * abs_vf(py), isp);
+        s->ez = select(s->ez, e + BOUNCE_GAMMA(2) * abs_vf(pz), isp);
+        s->nx = select(s->nx, select3_flip(nx, flip), isp);
+        s->ny = select(s->ny, select3_flip(ny, flip), isp);
+        s->nz = select(s->nz, select3_flip(nz, flip), isp);
     }
-    __global const float* r = records + BOUNCE_RECORD * slot;
-    if (BOUNCE_IS_SPHERE(r)) {
+    todo = todo & ~isp;
+#endif
+    const vi rb = select((vi)0, slot * BOUNCE_RECORD, todo);
+    const int rb0 = uni && slot.s0 >= 0 ? slot.s0 * BOUNCE_RECORD : 0;  // with uni: every lane's
+    (void)rb, (void)rb0;
+#ifdef BOUNCE_HAS_SPHERES
+    const vi iss = todo & (as_int16(gather_u(records + 10, rb, uni, rb0)) == BOUNCE_TYPE_SPHERE);
+    if (any_v(iss)) {
         // Sphere: w = p - c re-projected to radius r, p = c + w. Error: gamma(5) |w_i| (pbrt-v4's
         // bound for the re-projected point) plus the rounding of adding c back, gamma(1) |p_i|.
-        const vec3f c = load3(r);
-        const float rad = r[3];
-        vec3f w = sub3(pt, c);
-        w = scale3(rad / sqrt(dot3(w, w)), w);
-        s.p = add3(c, w);
-        const vec3f aw = abs3(w), ap = abs3(s.p);
-        s.err = make_vec3f(BOUNCE_GAMMA(5) * aw.x + BOUNCE_GAMMA(1) * ap.x,
-                           BOUNCE_GAMMA(5) * aw.y + BOUNCE_GAMMA(1) * ap.y,
-                           BOUNCE_GAMMA(5) * aw.z + BOUNCE_GAMMA(1) * ap.z);
+        const vf cx = gather_u(records, rb, uni, rb0), cy = gather_u(records + 1, rb, uni, rb0),
+                 cz = gather_u(records + 2, rb, uni, rb0),
+                 rad = gather_u(records + 3, rb, uni, rb0);
+        vf wx = ptx - cx, wy = pty - cy, wz = ptz - cz;
+        const vf ws = rad / sqrt(dot3_vf(wx, wy, wz, wx, wy, wz));
+        wx = ws * wx, wy = ws * wy, wz = ws * wz;
+        const vf px = cx + wx, py = cy + wy, pz = cz + wz;
         // The normal faces the side the ray comes from: outward when the origin is outside and
         // the hit is the near root (a ray whose tmin skips the near root meets the far one from
         // inside). Not the sign of n.d, which a grazing ray leaves to rounding (n.d ~ 0 at a
         // tangent, where n.d may come out slightly positive): a normal flipped inward there would
         // offset the secondary ray into the sphere and put a shadow ray's light inside it. The
         // roots are recomputed with sphere_test's operations, so t equals one of them bit for bit.
-        const vec3f f = sub3(o, c);
-        const float a = dot3(d, d), inv_a = 1.0f / a, bh = dot3(f, d), sc = bh * inv_a;
-        const vec3f v = make_vec3f(f.x - sc * d.x, f.y - sc * d.y, f.z - sc * d.z);
-        const float delta = rad * rad - dot3(v, v);
+        const vf fx = ox - cx, fy = oy - cy, fz = oz - cz;
+        const vf a = dot3_vf(dx, dy, dz, dx, dy, dz), inv_a = 1.0f / a;
+        const vf bh = dot3_vf(fx, fy, fz, dx, dy, dz), sc = bh * inv_a;
+        const vf vx = fx - sc * dx, vy = fy - sc * dy, vz = fz - sc * dz;
+        const vf delta = rad * rad - dot3_vf(vx, vy, vz, vx, vy, vz);
 #ifdef cl_khr_fp64
-        const double gx = (double)o.x - (double)c.x, gy = (double)o.y - (double)c.y,
-                     gz = (double)o.z - (double)c.z;
-        const double cd = fma(gz, gz, fma(gy, gy, gx * gx)) - (double)rad * (double)rad;
-        const int outside = cd >= 0.0;
-        const float cf = (float)cd;
+        typedef double16 vd;
+        const vd gx = __builtin_convertvector(ox, vd) - __builtin_convertvector(cx, vd);
+        const vd gy = __builtin_convertvector(oy, vd) - __builtin_convertvector(cy, vd);
+        const vd gz = __builtin_convertvector(oz, vd) - __builtin_convertvector(cz, vd);
+        const vd rd = __builtin_convertvector(rad, vd);
+        const vd cd = fma(gz, gz, fma(gy, gy, gx * gx)) - rd * rd;
+        const vi outside = __builtin_convertvector(cd >= 0.0, vi);
+        const vf cf = __builtin_convertvector(cd, vf);
 #else
-        const float cf = dot3(f, f) - rad * rad;
-        const int outside = dot3(f, f) >= rad * rad;
+        const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
+        const vf cf = ff - rad * rad;
+        const vi outside = ff >= rad * rad;
 #endif
-        const float q = -(bh + copysign(sqrt(a) * sqrt(delta), bh));
-        const float t0 = cf / q, t1 = q * inv_a, tn = t1 < t0 ? t1 : t0;
-        const vec3f n = scale3(1.0f / rad, w);
-        s.n = s.side = (outside && t == tn) ? n : make_vec3f(-n.x, -n.y, -n.z);
-        return s;
+        const vf q = -(bh + copysign_vf(sqrt(a) * sqrt(delta), bh));
+        const vf t0 = cf / q, t1 = q * inv_a, tn = select(t0, t1, t1 < t0);
+        const vf inv_r = 1.0f / rad;
+        const vi flip = ~(outside & (t == tn));
+        s->px = select(s->px, px, iss), s->py = select(s->py, py, iss);
+        s->pz = select(s->pz, pz, iss);
+        s->ex = select(s->ex, BOUNCE_GAMMA(5) * abs_vf(wx) + BOUNCE_GAMMA(1) * abs_vf(px), iss);
+        s->ey = select(s->ey, BOUNCE_GAMMA(5) * abs_vf(wy) + BOUNCE_GAMMA(1) * abs_vf(py), iss);
+        s->ez = select(s->ez, BOUNCE_GAMMA(5) * abs_vf(wz) + BOUNCE_GAMMA(1) * abs_vf(pz), iss);
+        s->nx = select(s->nx, select3_flip(inv_r * wx, flip), iss);
+        s->ny = select(s->ny, select3_flip(inv_r * wy, flip), iss);
+        s->nz = select(s->nz, select3_flip(inv_r * wz, flip), iss);
     }
-    // Triangle: p = b0 p0 + b1 p1 + b2 p2 with b1 = u, b2 = v, b0 = (1 - u) - v; error
-    // gamma(7) sum |b_i p_i| (pbrt-v4 Triangle::InteractionFromIntersection).
-    const vec3f p0 = load3(r), p1 = load3(r + 3), p2 = load3(r + 6);
-    const float b1 = s.u, b2 = s.v, b0 = (1.0f - b1) - b2;
-    s.p = make_vec3f((b0 * p0.x + b1 * p1.x) + b2 * p2.x, (b0 * p0.y + b1 * p1.y) + b2 * p2.y,
-                     (b0 * p0.z + b1 * p1.z) + b2 * p2.z);
-    s.err =
-        make_vec3f(BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.x) + abs_f(b1 * p1.x)) + abs_f(b2 * p2.x)),
-                   BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.y) + abs_f(b1 * p1.y)) + abs_f(b2 * p2.y)),
-                   BOUNCE_GAMMA(7) * ((abs_f(b0 * p0.z) + abs_f(b1 * p1.z)) + abs_f(b2 * p2.z)));
-    const vec3f ng = cross3(sub3(p1, p0), sub3(p2, p0));
-    s.n = s.side = face_against(scale3(1.0f / sqrt(dot3(ng, ng)), ng), d);
-    return s;
+    todo = todo & ~iss;
+#endif
+#ifdef BOUNCE_HAS_TRIANGLES
+    if (any_v(todo)) {
+        // Triangle: p = b0 p0 + b1 p1 + b2 p2 with b1 = u, b2 = v, b0 = (1 - u) - v; error
+        // gamma(7) sum |b_i p_i| (pbrt-v4 Triangle::InteractionFromIntersection).
+        // The vertices: floats 0-7 of each record in one shuffled load (records hold 10 or 12).
+        vf r8[8];
+        if (uni) {
+            for (int k = 0; k < 8; ++k) r8[k] = (vf)records[rb0 + k];
+        } else {
+            gather8x16(records, rb, r8);
+        }
+        const vf p0x = r8[0], p0y = r8[1], p0z = r8[2], p1x = r8[3], p1y = r8[4], p1z = r8[5];
+        const vf p2x = r8[6], p2y = r8[7], p2z = gather_u(records + 8, rb, uni, rb0);
+        const vf b1 = u, b2 = v, b0 = (1.0f - b1) - b2;
+        const vf px = (b0 * p0x + b1 * p1x) + b2 * p2x, py = (b0 * p0y + b1 * p1y) + b2 * p2y,
+                 pz = (b0 * p0z + b1 * p1z) + b2 * p2z;
+        const vf g = BOUNCE_GAMMA(7);
+        s->px = select(s->px, px, todo), s->py = select(s->py, py, todo);
+        s->pz = select(s->pz, pz, todo);
+        s->ex = select(s->ex, g * ((abs_vf(b0 * p0x) + abs_vf(b1 * p1x)) + abs_vf(b2 * p2x)), todo);
+        s->ey = select(s->ey, g * ((abs_vf(b0 * p0y) + abs_vf(b1 * p1y)) + abs_vf(b2 * p2y)), todo);
+        s->ez = select(s->ez, g * ((abs_vf(b0 * p0z) + abs_vf(b1 * p1z)) + abs_vf(b2 * p2z)), todo);
+        const vf e1x = p1x - p0x, e1y = p1y - p0y, e1z = p1z - p0z;
+        const vf e2x = p2x - p0x, e2y = p2y - p0y, e2z = p2z - p0z;
+        const vf gx = e1y * e2z - e1z * e2y, gy = e1z * e2x - e1x * e2z, gz = e1x * e2y - e1y * e2x;
+        const vf inv = 1.0f / sqrt(dot3_vf(gx, gy, gz, gx, gy, gz));
+        const vf nx = inv * gx, ny = inv * gy, nz = inv * gz;
+        const vi flip = dot3_vf(nx, ny, nz, dx, dy, dz) > 0.0f;
+        s->nx = select(s->nx, select3_flip(nx, flip), todo);
+        s->ny = select(s->ny, select3_flip(ny, flip), todo);
+        s->nz = select(s->nz, select3_flip(nz, flip), todo);
+    }
+#endif
 }
 
+// 16 records of `width` floats from component vectors, lanes below `count` only (private
+// staging, then scalar stores: the kernels below are not the renderer's hot path).
+#define BOUNCE_STORE_LANES(OUT, WIDTH, FIRST, COUNT, ...)                    \
+    do {                                                                     \
+        const vf cols_[WIDTH] = {__VA_ARGS__};                               \
+        float a_[WIDTH][16];                                                 \
+        for (int j_ = 0; j_ < (WIDTH); ++j_) vstore16(cols_[j_], 0, a_[j_]); \
+        for (uint k_ = 0; k_ < min((COUNT), 16u); ++k_)                      \
+            for (int j_ = 0; j_ < (WIDTH); ++j_)                             \
+                (OUT)[(WIDTH) * ((FIRST) + k_) + j_] = a_[j_][k_];           \
+    } while (0)
+
+// One work-item per 16 consecutive hits; `count` in all (the last 16 may be partial).
 __kernel void surface(__global const float* restrict rays, __global const float* restrict hits,
                       uint count, __global const float* restrict records,
                       __global const float* restrict planes, __global const uint* restrict slots,
                       __global float* restrict out) {
-    const uint i = (uint)get_global_id(0);
-    if (i >= count) return;
-    const Surface s = surface_of(rays + 8 * i, hits + 4 * i, records, planes, slots);
-    __global float* o = out + 12 * i;
-    o[0] = s.p.x, o[1] = s.p.y, o[2] = s.p.z, o[3] = s.u;
-    o[4] = s.n.x, o[5] = s.n.y, o[6] = s.n.z, o[7] = s.v;
-    o[8] = s.err.x, o[9] = s.err.y, o[10] = s.err.z, o[11] = as_float(s.prim < 0 ? -1 : s.prim);
+    const uint first = 16u * (uint)get_global_id(0);
+    if (first >= count) return;
+    vf c[8], h[4];
+    load_rays_hits16(rays, hits, first, count - first, c, h);
+    Surface16 s;
+    const vi prim = select((vi)-1, as_int16(h[1]), as_int16(h[1]) >= 0);
+    surface16(c[0], c[1], c[2], c[4], c[5], c[6], h[0], prim, h[2], h[3], records, planes,
+              slots, &s);
+    BOUNCE_STORE_LANES(out, 12, first, count - first, s.px, s.py, s.pz, h[2], s.nx, s.ny, s.nz,
+                       h[3], s.ex, s.ey, s.ez, as_float16(prim));
 }
 
 // ---- secondary rays ----------------------------------------------------------------------------
@@ -883,26 +1048,27 @@ __kernel void surface(__global const float* restrict rays, __global const float*
 // component one more float away from p. pbrt turns the offset to the side w leaves by; a mirror
 // always leaves by n's side (n faces against the incoming ray), and at grazing incidence the
 // rounding of R can put R.n slightly below 0, where pbrt's rule would push the origin into the
-// surface: so the offset here always follows n.
-BOUNCE_INLINE float next_up(float x) {
-    if (x == INFINITY) return x;
-    if (x == 0.0f) x = 0.0f;  // -0 -> +0
-    return as_float(as_int(x) + (x >= 0.0f ? 1 : -1));
+// surface: so the offset here always follows n. NextFloatUp/Down by the bits (nextafter is a
+// library call in PoCL).
+BOUNCE_INLINE vf next_up_vf(vf x) {
+    x = select(x, (vf)0.0f, x == 0.0f);  // -0 -> +0
+    const vf r = as_float16(as_int16(x) + select((vi)-1, (vi)1, x >= 0.0f));
+    return select(r, x, x == INFINITY);
 }
-BOUNCE_INLINE float next_down(float x) {
-    if (x == -INFINITY) return x;
-    if (x == 0.0f) x = -0.0f;  // +0 -> -0
-    return as_float(as_int(x) + (x > 0.0f ? -1 : 1));
+BOUNCE_INLINE vf next_down_vf(vf x) {
+    x = select(x, (vf)-0.0f, x == 0.0f);  // +0 -> -0
+    const vf r = as_float16(as_int16(x) + select((vi)1, (vi)-1, x > 0.0f));
+    return select(r, x, x == -INFINITY);
 }
-BOUNCE_INLINE float offset_component(float p, float off) {
-    const float po = p + off;
-    return off > 0.0f ? next_up(po) : off < 0.0f ? next_down(po) : po;
+BOUNCE_INLINE vf offset_component_vf(vf p, vf off) {
+    const vf po = p + off;
+    return select(select(po, next_down_vf(po), off < 0.0f), next_up_vf(po), off > 0.0f);
 }
-BOUNCE_INLINE vec3f offset_ray_origin(vec3f p, vec3f err, vec3f n) {
-    const float d = dot3(abs3(n), err);
-    const vec3f off = scale3(d, n);
-    return make_vec3f(offset_component(p.x, off.x), offset_component(p.y, off.y),
-                      offset_component(p.z, off.z));
+BOUNCE_INLINE void offset_ray_origin16(const Surface16* s, vf* ox, vf* oy, vf* oz) {
+    const vf d = dot3_vf(abs_vf(s->nx), abs_vf(s->ny), abs_vf(s->nz), s->ex, s->ey, s->ez);
+    *ox = offset_component_vf(s->px, d * s->nx);
+    *oy = offset_component_vf(s->py, d * s->ny);
+    *oz = offset_component_vf(s->pz, d * s->nz);
 }
 
 __kernel void spawn_reflected(__global const float* restrict rays,
@@ -910,19 +1076,20 @@ __kernel void spawn_reflected(__global const float* restrict rays,
                               __global const float* restrict records,
                               __global const float* restrict planes,
                               __global const uint* restrict slots, __global float* restrict out) {
-    const uint i = (uint)get_global_id(0);
-    if (i >= count) return;
-    const Surface s = surface_of(rays + 8 * i, hits + 4 * i, records, planes, slots);
-    __global float* o = out + 8 * i;
-    if (s.prim < 0) {
-        o[0] = o[1] = o[2] = o[4] = o[5] = o[6] = 0.0f;
-        o[3] = 0.0f, o[7] = -1.0f;
-        return;
-    }
-    const vec3f d = load3(rays + 8 * i + 4);
-    // reflect_f32(d, n) and reflect_f32(d, -n) are the same bits (both products change sign).
-    const vec3f r = reflect_f32(d, s.n);
-    const vec3f po = offset_ray_origin(s.p, s.err, s.side);
-    o[0] = po.x, o[1] = po.y, o[2] = po.z, o[3] = 0.0f;
-    o[4] = r.x, o[5] = r.y, o[6] = r.z, o[7] = INFINITY;
+    const uint first = 16u * (uint)get_global_id(0);
+    if (first >= count) return;
+    vf c[8], h[4];
+    load_rays_hits16(rays, hits, first, count - first, c, h);
+    Surface16 s;
+    const vi prim = as_int16(h[1]);
+    surface16(c[0], c[1], c[2], c[4], c[5], c[6], h[0], prim, h[2], h[3], records, planes,
+              slots, &s);
+    vf rx, ry, rz, px, py, pz;
+    reflect_f32_x16(c[4], c[5], c[6], s.nx, s.ny, s.nz, &rx, &ry, &rz);
+    offset_ray_origin16(&s, &px, &py, &pz);
+    // Rays that missed get an empty ray: 0 origin and direction, [0, -1].
+    const vf z = (vf)0.0f;
+    BOUNCE_STORE_LANES(out, 8, first, count - first, select(z, px, s.hit), select(z, py, s.hit),
+                       select(z, pz, s.hit), z, select(z, rx, s.hit), select(z, ry, s.hit),
+                       select(z, rz, s.hit), select((vf)-1.0f, (vf)INFINITY, s.hit));
 }

@@ -1,39 +1,39 @@
-// The renderer's own kernels: camera rays, shading, shadow-ray accumulation and path compaction.
-// Host wrapper: src/bounce/render.cpp, which runs them as a wavefront around the batch intersect
-// kernels (kernels/intersect.cl through bounce::Intersector): camera -> intersect -> surface ->
-// shade -> any-hit shadow rays -> shadow_add -> compact -> spawn_reflected -> intersect ...
+// The renderer's own kernels: camera rays, shading and the shadow rays' light with the path
+// compaction. Host wrapper: src/bounce/render.cpp, which runs them as a wavefront around the batch
+// intersect kernels (kernels/intersect.cl through bounce::Intersector):
+//   render_camera -> intersect (closest) -> render_shade -> intersect (any, the shadow rays)
+//   -> render_finish -> intersect (closest, the mirror rays) -> render_shade ...
 // The shading model and its formulas: docs/SCENES.md ("Rendering"); the scalar double-precision
 // reference that the tests compare with, formula for formula: tests/render_reference.hpp.
-#include "common.cl"
-
-// The structs of src/bounce/render.hpp and src/bounce/intersect.hpp, field for field (the host
-// static_asserts their sizes and offsets).
-typedef struct {
-    float org[3];
-    float tmin;
-    float dir[3];
-    float tmax;
-} rn_ray;
-
-typedef struct {
-    float t;
-    int prim;
-    float u, v;
-} rn_hit;
-
-typedef struct {
-    float p[3];
-    float u;
-    float n[3];
-    float v;
-    float err[3];
-    int prim;
-} rn_surface;
-
-typedef struct {
-    float thr[3];  // throughput: the product of the mirror reflectances along the path so far
-    int pixel;
-} rn_path;
+//
+// Every kernel takes 16 paths a work-item in float16 lanes, as the traversal takes 16 rays: PoCL
+// does not vectorize these kernels across work-items (the adjacent loads and stores of one path
+// are packed into small vectors first, which keeps its work-item loop scalar), so the SIMD width
+// comes from explicit vector types, with select and bit operations for the branches. Each lane
+// performs the scalar formulas' operations in their order. This file includes intersect.cl for
+// its surface points (surface16, the very code of the surface and spawn_reflected kernels) and its
+// packet helpers; the program is built with the Intersector's options (BOUNCE_HAS_*).
+//
+// Buffers of a wavefront of n paths (n16 = n rounded up to 16; lanes past n are dead):
+//   rays, hits         n16 Rays and Hits (8 and 4 floats), path k's current ray and its hit
+//   paths              n16 records: throughput rgb, pixel (as int bits); at depth 0 implicit
+//                      (throughput 1, pixel first_pixel + k) and written only where a path goes on
+//   shadow_rays        nl * n16 Rays, light-major: light l's ray of path k at l * n16 + k (16
+//                      consecutive shadow rays go to one light: coherent packets); empty where
+//                      the light is below the horizon
+//   shadow_contrib     3 * nl * n16 floats, light-major planes: (3 l + c) * n16 + k, 0 where empty
+//                      (light 0's slot of a path that missed: its background); the 16 slots
+//                      of a work-item and light are stored only where its slot mask is not 0
+//   slot_masks         nl * n16 / 16 uints, light-major: light l's lanes of work-item w at
+//                      l * n16 / 16 + w whose slot may add light: the lit ones in bits 0-15, for
+//                      light 0 the misses (their background) in bits 16-31; 0: render_finish
+//                      skips the slots (all their contributions are 0); no lit lane: it adds
+//                      the contributions without reading the shadow hits (all empty slots)
+//   mirror_rays        n16 Rays: the reflected rays of the paths that go on
+//   counts             4 uints a work-item: paths that go on, non-empty shadow rays, the lane
+//                      mask of the paths that go on, and (set by the host) the exclusive prefix
+//                      of the first: where the work-item's paths go in the compaction
+#include "intersect.cl"
 
 typedef struct {
     float albedo[3];
@@ -89,6 +89,8 @@ typedef struct {
 // A shadow ray to a point light stops this fraction short of it (pbrt-v4's ShadowEpsilon).
 #define RN_SHADOW_EPSILON 1e-4f
 
+#define RN_LANES (vi)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15)
+
 // ---- random numbers: a seeded hash of (pixel, sample, dimension), so that the same seed gives the
 // same image whatever the launch order. PCG's output permutation as a hash (Jarzynski and Olano,
 // "Hash Functions for GPU Rendering", JCGT 2020).
@@ -97,57 +99,101 @@ BOUNCE_INLINE uint rn_pcg(uint v) {
     const uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
     return (word >> 22u) ^ word;
 }
-
-// A float in [0, 1) with 24 random bits: exact in float and in double.
-BOUNCE_INLINE float rn_uniform(uint key, uint pixel, uint sample, uint dim) {
-    const uint h = rn_pcg(key ^ rn_pcg(pixel ^ rn_pcg(sample * 2u + dim)));
-    return (float)(h >> 8) * 0x1p-24f;
+BOUNCE_INLINE vu rn_pcg16(vu v) {
+    const vu state = v * 747796405u + 2891336453u;
+    const vu word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
 }
 
-BOUNCE_INLINE vec3f rn_v3(const float* a) { return make_vec3f(a[0], a[1], a[2]); }
-BOUNCE_INLINE vec3f rn_g3(__global const float* a) { return make_vec3f(a[0], a[1], a[2]); }
-
-BOUNCE_INLINE vec3f rn_mul(vec3f a, vec3f b) { return make_vec3f(a.x * b.x, a.y * b.y, a.z * b.z); }
-BOUNCE_INLINE vec3f rn_add(vec3f a, vec3f b) { return make_vec3f(a.x + b.x, a.y + b.y, a.z + b.z); }
-BOUNCE_INLINE vec3f rn_sub(vec3f a, vec3f b) { return make_vec3f(a.x - b.x, a.y - b.y, a.z - b.z); }
-BOUNCE_INLINE vec3f rn_neg(vec3f a) { return make_vec3f(-a.x, -a.y, -a.z); }
-
-// a + s (b - a) for each component.
-BOUNCE_INLINE vec3f rn_lerp(vec3f a, vec3f b, float s) {
-    return make_vec3f(fma(s, b.x - a.x, a.x), fma(s, b.y - a.y, a.y), fma(s, b.z - a.z, a.z));
+// Floats in [0, 1) with 24 random bits (exact in float and in double): rn_pcg(key ^ rn_pcg(pixel ^
+// rn_pcg(sample * 2 + dim))), where `sample_hash` is the innermost rn_pcg.
+BOUNCE_INLINE vf rn_uniform16(uint key, vu pixel, uint sample_hash) {
+    const vu h = rn_pcg16(key ^ rn_pcg16(pixel ^ sample_hash));
+    return __builtin_convertvector(as_int16(h >> 8), vf) * 0x1p-24f;  // exact: below 2^24
 }
 
-// ---- camera rays: one work-item per pixel of the chunk that starts at pixel `first`, sample
-// `params.sample`.
-__kernel void render_camera(__global const rn_params* restrict params,
-                            __global rn_ray* restrict rays, __global rn_path* restrict paths,
-                            uint first) {
-    const uint k = (uint)get_global_id(0), i = first + k;
-    const rn_params P = *params;
-    const uint x = i % (uint)P.width, y = i / (uint)P.width;
-    const uint s = (uint)P.sample, m = (uint)P.strata;
-    const float u0 = rn_uniform(P.seed_key, i, s, 0u), u1 = rn_uniform(P.seed_key, i, s, 1u);
+// a + s (b - a), with b - a the same for every lane.
+BOUNCE_INLINE vf rn_lerp16(float a, float b, vf s) { return fma(s, b - a, a); }
+BOUNCE_INLINE vf rn_lerp16v(vf a, vf b, vf s) { return fma(s, b - a, a); }
+
+// clamp(x, lo, hi) as min(max(x, lo), hi) with max(NaN, lo) = lo, by select (PoCL's clamp, fmin
+// and fmax are library calls).
+BOUNCE_INLINE vf rn_clamp16(vf x, float lo, float hi) {
+    x = select((vf)lo, x, x >= lo);
+    return select(x, (vf)hi, x > hi);
+}
+BOUNCE_INLINE vi rn_min16(vi a, int b) { return select(a, (vi)b, a > b); }
+
+// Lane k set where m's lane k is: a 16-bit mask.
+BOUNCE_INLINE uint rn_bits(vi m) {
+#if __has_builtin(__builtin_reduce_or)
+    return (uint)__builtin_reduce_or(m & (vi)(1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4, 1 << 5,
+                                              1 << 6, 1 << 7, 1 << 8, 1 << 9, 1 << 10, 1 << 11,
+                                              1 << 12, 1 << 13, 1 << 14, 1 << 15));
+#else
+    uint b = 0;
+    int a[16];
+    vstore16(m, 0, a);
+    for (int k = 0; k < 16; ++k) b |= (a[k] != 0) << k;
+    return b;
+#endif
+}
+
+// Three component vectors of 16 consecutive pixels to their 48 floats r g b r g b ... (AoS).
+#define RN_A3_0A 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5
+#define RN_A3_0B 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15
+#define RN_A3_1A 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26
+#define RN_A3_1B 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15
+#define RN_A3_2A 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0
+#define RN_A3_2B 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31
+BOUNCE_INLINE void rn_aos3(vf r, vf g, vf b, vf* o) {
+    o[0] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_0A), b, RN_A3_0B);
+    o[1] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_1A), b, RN_A3_1B);
+    o[2] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_2A), b, RN_A3_2B);
+}
+
+// ---- camera rays: the unit directions of 16 consecutive pixels from image pixel i0, sample
+// P->sample. render_shade recomputes them at depth 0 (the same operations: the same bits) instead
+// of reading the camera rays back: 32 bytes a path less to move.
+BOUNCE_INLINE void rn_camera16(__global const rn_params* P, uint i0, vf* dx, vf* dy, vf* dz) {
+    const uint W = (uint)P->width;
+    const vu pixel = (vu)i0 + as_uint16(RN_LANES);
+    // x = i mod W, y = i div W: lane 0's, then each lane past the row's end wraps (16 pixels
+    // cross at most 16 row ends).
+    vu x = (vu)(i0 % W) + as_uint16(RN_LANES), y = (vu)(i0 / W);
+    for (vi wrap = x >= W; any_v(wrap); wrap = x >= W) {
+        x = select(x, x - W, wrap);
+        y = y + (as_uint16(wrap) & 1u);
+    }
+    const uint s = (uint)P->sample, m = (uint)P->strata;
+    const vf u0 = rn_uniform16(P->seed_key, pixel, rn_pcg(s * 2u));
+    const vf u1 = rn_uniform16(P->seed_key, pixel, rn_pcg(s * 2u + 1u));
     // Stratified: sample s < m^2 lies in cell (s mod m, s div m) of an m x m grid over the pixel;
     // the samples beyond m^2 are uniform over the pixel.
-    const int strat = s < m * m;
     const float fm = (float)m;
-    const float jx = strat ? ((float)(s % m) + u0) / fm : u0;
-    const float jy = strat ? ((float)(s / m) + u1) / fm : u1;
-    const float px = (float)x + jx, py = (float)y + jy;
-    const vec3f c = rn_v3(P.cam_corner), du = rn_v3(P.cam_du), dv = rn_v3(P.cam_dv);
-    vec3f d = make_vec3f(fma(py, dv.x, fma(px, du.x, c.x)), fma(py, dv.y, fma(px, du.y, c.y)),
-                         fma(py, dv.z, fma(px, du.z, c.z)));
-    d = scale3(1.0f / sqrt(dot3(d, d)), d);
-    rn_ray r;
-    r.org[0] = P.cam_org[0], r.org[1] = P.cam_org[1], r.org[2] = P.cam_org[2];
-    r.dir[0] = d.x, r.dir[1] = d.y, r.dir[2] = d.z;
-    r.tmin = 0.0f;
-    r.tmax = INFINITY;
-    rays[k] = r;
-    rn_path p;
-    p.thr[0] = p.thr[1] = p.thr[2] = 1.0f;
-    p.pixel = (int)i;
-    paths[k] = p;
+    vf jx = u0, jy = u1;
+    if (s < m * m) {
+        jx = ((float)(s % m) + u0) / fm;
+        jy = ((float)(s / m) + u1) / fm;
+    }
+    const vf px = __builtin_convertvector(as_int16(x), vf) + jx;
+    const vf py = __builtin_convertvector(as_int16(y), vf) + jy;
+    const vf ex = fma(py, P->cam_dv[0], fma(px, P->cam_du[0], P->cam_corner[0]));
+    const vf ey = fma(py, P->cam_dv[1], fma(px, P->cam_du[1], P->cam_corner[1]));
+    const vf ez = fma(py, P->cam_dv[2], fma(px, P->cam_du[2], P->cam_corner[2]));
+    const vf inv = 1.0f / sqrt(dot3_vf(ex, ey, ez, ex, ey, ez));
+    *dx = inv * ex, *dy = inv * ey, *dz = inv * ez;
+}
+
+// 16 pixels a work-item, from pixel `first` of the image (the chunk's first); ray k of the chunk
+// is pixel first + k: origin the camera's, [0, +inf].
+__kernel void render_camera(__global const rn_params* restrict P, __global float* restrict rays,
+                            uint first) {
+    const uint k0 = 16u * (uint)get_global_id(0);
+    vf dx, dy, dz;
+    rn_camera16(P, first + k0, &dx, &dy, &dz);
+    store_rays16(rays + 8 * k0, (vf)P->cam_org[0], (vf)P->cam_org[1], (vf)P->cam_org[2], (vf)0.0f,
+                 dx, dy, dz, (vf)INFINITY);
 }
 
 // ---- background
@@ -155,245 +201,383 @@ __kernel void render_camera(__global const rn_params* restrict params,
 // Bilinear lookup in the latitude-longitude map, OpenEXR's convention (ImfEnvmap.h, LatLong):
 // longitude atan2(x, z) and latitude asin(y) of the unit direction, texel (0.5 - lon / 2pi)(W - 1),
 // (0.5 - lat / pi)(H - 1), so both the left and the right column hold longitude -+pi and no wrap
-// is needed.
-BOUNCE_INLINE vec3f rn_envmap(__global const rn_params* P, __global const float* env, vec3f d) {
+// is needed. Lanes outside `on` read texel 0.
+BOUNCE_INLINE void rn_envmap16(__global const rn_params* P, __global const float* env, vf dx, vf dy,
+                               vf dz, vi on, vf* r, vf* g, vf* b) {
     const int w = P->env_width, h = P->env_height;
-    const float lon = atan2(d.x, d.z);
-    const float lat = atan2(d.y, sqrt(fma(d.z, d.z, d.x * d.x)));
-    const float fx = clamp((0.5f - lon * (0.5f / RN_PI)) * (float)(w - 1), 0.0f, (float)(w - 1));
-    const float fy = clamp((0.5f - lat * (1.0f / RN_PI)) * (float)(h - 1), 0.0f, (float)(h - 1));
-    const int x0 = min((int)fx, w - 2), y0 = min((int)fy, h - 2);
-    const float ax = fx - (float)x0, ay = fy - (float)y0;
-    __global const float* t00 = env + 3 * (y0 * w + x0);
-    __global const float* t10 = t00 + 3;
-    __global const float* t01 = t00 + 3 * w;
-    __global const float* t11 = t01 + 3;
-    const vec3f top = rn_lerp(rn_g3(t00), rn_g3(t10), ax);
-    const vec3f bottom = rn_lerp(rn_g3(t01), rn_g3(t11), ax);
-    return scale3(P->env_scale, rn_lerp(top, bottom, ay));
+    const vf lon = atan2(dx, dz);
+    const vf lat = atan2(dy, sqrt(fma(dz, dz, dx * dx)));
+    const vf fx = rn_clamp16((0.5f - lon * (0.5f / RN_PI)) * (float)(w - 1), 0.0f, (float)(w - 1));
+    const vf fy = rn_clamp16((0.5f - lat * (1.0f / RN_PI)) * (float)(h - 1), 0.0f, (float)(h - 1));
+    const vi x0 = select((vi)0, rn_min16(__builtin_convertvector(fx, vi), w - 2), on);
+    const vi y0 = select((vi)0, rn_min16(__builtin_convertvector(fy, vi), h - 2), on);
+    const vf ax = fx - __builtin_convertvector(x0, vf), ay = fy - __builtin_convertvector(y0, vf);
+    // Texels (x0, y0) and (x0 + 1, y0) are 6 consecutive floats, as are the two below: one
+    // shuffled 8-float load a row (the host pads the map by 2 floats).
+    const vi t00 = 3 * (y0 * w + x0), t01 = t00 + 3 * w;
+    vf r0[8], r1[8];
+    gather8x16(env, t00, r0);
+    gather8x16(env, t01, r1);
+    vf c[3];
+    for (int k = 0; k < 3; ++k) {
+        const vf top = rn_lerp16v(r0[k], r0[3 + k], ax);
+        const vf bottom = rn_lerp16v(r1[k], r1[3 + k], ax);
+        c[k] = P->env_scale * rn_lerp16v(top, bottom, ay);
+    }
+    *r = c[0], *g = c[1], *b = c[2];
 }
 
-// What a ray leaving the scene in the unit direction d sees.
-BOUNCE_INLINE vec3f rn_background(__global const rn_params* P, __global const float* env, vec3f d) {
-    if (P->bg_type == 0) return rn_g3(P->bg_color);
-    if (P->bg_type == 1) {
+// What rays leaving the scene in the unit directions d see (lanes outside `on`: unspecified).
+BOUNCE_INLINE void rn_background16(__global const rn_params* P, __global const float* env, vf dx,
+                                   vf dy, vf dz, vi on, vf* r, vf* g, vf* b) {
+    if (P->bg_type == 0) {
+        *r = (vf)P->bg_color[0], *g = (vf)P->bg_color[1], *b = (vf)P->bg_color[2];
+    } else if (P->bg_type == 1) {
         // Linear in d.y from the horizon up to the zenith and down to the ground.
-        const vec3f h = rn_g3(P->bg_horizon);
-        return d.y >= 0.0f ? rn_lerp(h, rn_g3(P->bg_zenith), d.y)
-                           : rn_lerp(h, rn_g3(P->bg_ground), -d.y);
+        const vi up = dy >= 0.0f;
+        const vf s = select(-dy, dy, up);
+        *r = select(rn_lerp16(P->bg_horizon[0], P->bg_ground[0], s),
+                    rn_lerp16(P->bg_horizon[0], P->bg_zenith[0], s), up);
+        *g = select(rn_lerp16(P->bg_horizon[1], P->bg_ground[1], s),
+                    rn_lerp16(P->bg_horizon[1], P->bg_zenith[1], s), up);
+        *b = select(rn_lerp16(P->bg_horizon[2], P->bg_ground[2], s),
+                    rn_lerp16(P->bg_horizon[2], P->bg_zenith[2], s), up);
+    } else {
+        rn_envmap16(P, env, dx, dy, dz, on, r, g, b);
     }
-    return rn_envmap(P, env, d);
 }
 
-// ---- shading
+// ---- materials: the fields of each lane's material (rn_material as 16 floats), one load and a
+// broadcast where the live lanes share one material (large parts of a frame), else gathers.
+typedef struct {
+    vf ar, ag, ab;  // albedo
+    vf cr, cg, cb;  // checker albedo
+    vf size, hs, he;
+    vf mr, mg, mb;  // mirror reflectance
+    vi checker, fresnel, mirror;
+} rn_mat16;
 
-// pbrt-v4's NextFloatUp / NextFloatDown by the bits (nextafter is a library call in PoCL).
-BOUNCE_INLINE float rn_next_up(float x) {
-    if (isinf(x) && x > 0.0f) return x;
-    if (x == -0.0f) x = 0.0f;
-    const uint b = as_uint(x);
-    return as_float(x >= 0.0f ? b + 1u : b - 1u);
-}
-BOUNCE_INLINE float rn_next_down(float x) {
-    if (isinf(x) && x < 0.0f) return x;
-    if (x == 0.0f) x = -0.0f;
-    const uint b = as_uint(x);
-    return as_float(x > 0.0f ? b - 1u : b + 1u);
-}
-
-// |x| by the sign bit (PoCL's fabs is a library call).
-BOUNCE_INLINE float rn_abs(float x) { return as_float(as_uint(x) & 0x7fffffffu); }
-
-// pbrt-v4's OffsetRayOrigin: move p off the surface along n by the bound on its rounding error, to
-// the side w leaves on, and round away from the surface. The same rule as spawn_reflected's.
-BOUNCE_INLINE vec3f rn_offset_origin(vec3f p, vec3f err, vec3f n, vec3f w) {
-    const float d = fma(rn_abs(n.z), err.z, fma(rn_abs(n.y), err.y, rn_abs(n.x) * err.x));
-    vec3f off = scale3(d, n);
-    if (dot3(w, n) < 0.0f) off = rn_neg(off);
-    vec3f po = rn_add(p, off);
-    po.x = off.x > 0.0f ? rn_next_up(po.x) : off.x < 0.0f ? rn_next_down(po.x) : po.x;
-    po.y = off.y > 0.0f ? rn_next_up(po.y) : off.y < 0.0f ? rn_next_down(po.y) : po.y;
-    po.z = off.z > 0.0f ? rn_next_up(po.z) : off.z < 0.0f ? rn_next_down(po.z) : po.z;
-    return po;
-}
-
-BOUNCE_INLINE void rn_accumulate(__global float* radiance, int pixel, vec3f c) {
-    __global float* p = radiance + 3 * pixel;
-    p[0] += c.x;
-    p[1] += c.y;
-    p[2] += c.z;
+BOUNCE_INLINE void rn_material16(__global const rn_material* materials,
+                                 __global const int* prim_material, vi prim, vi hit, rn_mat16* m) {
+    __global const float* mf = (__global const float*)materials;
+    const vi mi = gather_vi(prim_material, select((vi)0, prim, hit));
+    int ma[16];
+    vstore16(mi, 0, ma);
+    const uint hits = rn_bits(hit);
+    const int m0 = ma[hits ? __builtin_ctz(hits) : 0];  // the first hit's
+    vf f[16];
+    if (all_v((mi == m0) | ~hit)) {
+        for (int k = 0; k < 16; ++k) f[k] = (vf)mf[16 * m0 + k];
+    } else {
+        const vi b = mi * 16;
+        for (int k = 0; k < 16; ++k) f[k] = gather_vf(mf + k, b);
+    }
+    m->ar = f[0], m->ag = f[1], m->ab = f[2], m->checker = as_int16(f[3]) != 0;
+    m->cr = f[4], m->cg = f[5], m->cb = f[6], m->size = f[7];
+    m->hs = f[8], m->he = f[9], m->fresnel = as_int16(f[10]) != 0;
+    m->mirror = as_int16(f[11]) != 0;
+    m->mr = f[12], m->mg = f[13], m->mb = f[14];
 }
 
-// One work-item per live path: a miss adds the background; a hit prepares one shadow ray per light
-// with the light's contribution should it be unoccluded (diffuse + the Phong highlight from the
-// reflected light direction), and a mirror multiplies the throughput by its reflectance and marks
-// the path live for the next wavefront.
+// radiance[pixel] += c for the lanes in `on` (pixels are distinct within a wavefront).
+BOUNCE_INLINE void rn_scatter_add(__global float* radiance, vi pixel, vf r, vf g, vf b, vi on) {
+    int pa[16], oa[16];
+    float ra[16], ga[16], ba[16];
+    vstore16(pixel, 0, pa), vstore16(on, 0, oa);
+    vstore16(r, 0, ra), vstore16(g, 0, ga), vstore16(b, 0, ba);
+    for (int k = 0; k < 16; ++k) {
+        if (!oa[k]) continue;
+        __global float* p = radiance + 3 * pa[k];
+        p[0] += ra[k];
+        p[1] += ga[k];
+        p[2] += ba[k];
+    }
+}
+
+// ---- shading: 16 paths a work-item. The surface point of each hit (surface16), then for a miss
+// the background times the throughput into the pixel; for a hit, one shadow ray per light with the
+// light's contribution should it be unoccluded (diffuse + the Phong highlight from the reflected
+// light direction); and for a mirror at depth < max_depth the throughput times its reflectance and
+// the mirror ray (reflect_f32 about the normal, from the origin offset as spawn_reflected's), the
+// path marked live for the compaction.
 __kernel void render_shade(
-    __global const rn_params* restrict P, __global const rn_ray* restrict rays,
-    __global const rn_surface* restrict surf, __global rn_path* restrict paths,
-    __global const rn_material* restrict materials, __global const int* restrict prim_material,
-    __global const rn_light* restrict lights, __global const float* restrict env,
-    __global float* restrict radiance, __global rn_ray* restrict shadow_rays,
-    __global float* restrict shadow_contrib, __global uchar* restrict live,
-    __global float* restrict aov_z, __global float* restrict aov_n,
-    __global float* restrict aov_bounces) {
-    const size_t i = get_global_id(0);
-    const int nl = P->nlights;
-    rn_path path = paths[i];
-    const rn_ray ray = rays[i];
-    const rn_surface sp = surf[i];
-    const vec3f d = rn_v3(ray.dir);
-    const vec3f thr = rn_v3(path.thr);
-    const int aov = P->aov && P->sample == 0;
-    if (aov) aov_bounces[path.pixel] = (float)P->depth;
-    if (sp.prim < 0) {
-        rn_accumulate(radiance, path.pixel, rn_mul(thr, rn_background(P, env, d)));
-        for (int l = 0; l < nl; ++l) {
-            __global rn_ray* sr = shadow_rays + (size_t)nl * i + l;
-            sr->tmin = 0.0f;
-            sr->tmax = -1.0f;
-            sr->org[0] = sr->org[1] = sr->org[2] = 0.0f;
-            sr->dir[0] = sr->dir[1] = sr->dir[2] = 0.0f;
-        }
-        live[i] = 0;
-        if (aov && P->depth == 0) {
-            aov_z[path.pixel] = INFINITY;
-            aov_n[3 * path.pixel] = aov_n[3 * path.pixel + 1] = aov_n[3 * path.pixel + 2] = 0.0f;
-        }
-        return;
+    __global const rn_params* restrict P, uint n, uint first_pixel,
+    __global const float* restrict rays, __global const float* restrict hits,
+    __global float* restrict paths, __global const rn_material* restrict materials,
+    __global const int* restrict prim_material, __global const rn_light* restrict lights,
+    __global const float* restrict env, __global const float* restrict records,
+    __global const float* restrict planes, __global const uint* restrict slots,
+    __global float* restrict radiance, __global float* restrict shadow_rays,
+    __global float* restrict shadow_contrib, __global float* restrict mirror_rays,
+    __global uint* restrict counts, __global float* restrict aov_z, __global float* restrict aov_n,
+    __global float* restrict aov_bounces, __global uint* restrict slot_masks) {
+    const uint w = (uint)get_global_id(0), first = 16u * w, n16 = (n + 15u) & ~15u;
+    const int nl = P->nlights, depth = P->depth;
+    const vi valid = RN_LANES < (int)(n - first);
+    __global uint* const sm = slot_masks + w;  // light l's mask at sm[l * n16 / 16]
+    vf c[8], h[4];
+    if (depth == 0) {
+        c[0] = (vf)P->cam_org[0], c[1] = (vf)P->cam_org[1], c[2] = (vf)P->cam_org[2];
+        rn_camera16(P, first_pixel + first, &c[4], &c[5], &c[6]);
+    } else {
+        load_rays16(rays + 8 * first, c);
     }
-    const rn_material m = materials[prim_material[sp.prim]];
-    const vec3f p = rn_v3(sp.p), n = rn_v3(sp.n), err = rn_v3(sp.err);
-    if (aov && P->depth == 0) {
-        aov_z[path.pixel] = dot3(rn_sub(p, rn_g3(P->cam_org)), rn_g3(P->cam_fwd));
-        aov_n[3 * path.pixel] = n.x, aov_n[3 * path.pixel + 1] = n.y,
-                  aov_n[3 * path.pixel + 2] = n.z;
+    load_quads16(hits + 4 * first, h);
+    const vf dx = c[4], dy = c[5], dz = c[6];
+    const vi prim = select((vi)-1, as_int16(h[1]), valid);
+    vf tr = (vf)1.0f, tg = (vf)1.0f, tb = (vf)1.0f;
+    vi pixel = (int)(first_pixel + first) + RN_LANES;
+    if (depth > 0) {
+        vf pa[4];
+        load_quads16(paths + 4 * first, pa);
+        tr = pa[0], tg = pa[1], tb = pa[2], pixel = as_int16(pa[3]);
     }
+    Surface16 s;
+    surface16(c[0], c[1], c[2], dx, dy, dz, h[0], prim, h[2], h[3], records, planes, slots, &s);
+    const vi hit = s.hit, miss = valid & ~hit;
+    // Depth 0 of sample 0 is the first write of these pixels: a store, no clearing beforehand.
+    const int fresh = depth == 0 && P->sample == 0;
+    const int full = n - first >= 16u;
+
+    // The misses: the background times the throughput. With lights it goes to the pixel with
+    // them, in render_finish, as the contribution of light 0's shadow slot (empty for a miss, so
+    // "unoccluded"): the same additions in the same order as adding it here, one pass over the
+    // pixels fewer.
+    vf br = (vf)0.0f, bg = (vf)0.0f, bb = (vf)0.0f;
+    if (any_v(miss)) {
+        vf er, eg, eb;
+        rn_background16(P, env, dx, dy, dz, miss, &er, &eg, &eb);
+        br = select(br, tr * er, miss), bg = select(bg, tg * eg, miss);
+        bb = select(bb, tb * eb, miss);
+    }
+    if (nl > 0) {
+        // render_finish adds it.
+    } else if (fresh && full) {
+        vf o[3];
+        rn_aos3(br, bg, bb, o);
+        __global float* rp = radiance + 3 * (first_pixel + first);
+        vstore16(o[0], 0, rp), vstore16(o[1], 1, rp), vstore16(o[2], 2, rp);
+    } else if (fresh) {
+        float ra[16], ga[16], ba[16];
+        vstore16(br, 0, ra), vstore16(bg, 0, ga), vstore16(bb, 0, ba);
+        for (uint k = 0; k < n - first; ++k) {
+            __global float* rp = radiance + 3 * (first_pixel + first + k);
+            rp[0] = ra[k], rp[1] = ga[k], rp[2] = ba[k];
+        }
+    } else if (any_v(miss)) {
+        rn_scatter_add(radiance, pixel, br, bg, bb, miss);
+    }
+
+    rn_mat16 m;
+    rn_material16(materials, prim_material, prim, hit, &m);
     // The albedo: a checker on the surface's (u, v) in cells of checker_size.
-    vec3f albedo = rn_v3(m.albedo);
-    if (m.checker) {
-        const float cu = floor(sp.u / m.checker_size), cv = floor(sp.v / m.checker_size);
-        const int odd = ((int)cu + (int)cv) & 1;
-        if (odd) albedo = rn_v3(m.checker_albedo);
+    vf ar = m.ar, ag = m.ag, ab = m.ab;
+    const vi chk = hit & m.checker;
+    if (any_v(chk)) {
+        const vf cu = floor(h[2] / m.size), cv = floor(h[3] / m.size);
+        const vi odd =
+            chk & ((__builtin_convertvector(cu, vi) + __builtin_convertvector(cv, vi)) & 1) != 0;
+        ar = select(ar, m.cr, odd), ag = select(ag, m.cg, odd), ab = select(ab, m.cb, odd);
     }
-    const vec3f view = rn_neg(d);
+    const vf vx = -dx, vy = -dy, vz = -dz;  // towards the eye
+    // The shadow rays start off the surface, on the light's side (pbrt-v4's OffsetRayOrigin; the
+    // side test w.n < 0 of rn_offset_origin never holds for a ray that is stored: w.n = cos_l > 0).
+    vf sox, soy, soz;
+    offset_ray_origin16(&s, &sox, &soy, &soz);
     uint shadows = 0;
+    const int any_hit = any_v(hit);
     for (int l = 0; l < nl; ++l) {
+        if (!any_hit) {
+            // 16 misses (the sky): empty shadow rays, the background in light 0's slot, the
+            // other lights' slots all 0: not stored (their mask is 0).
+            const vf zero = (vf)0.0f;
+            const uint slots = l == 0 ? rn_bits(miss) << 16 : 0u;
+            sm[(uint)l * (n16 / 16u)] = slots;
+            if (slots) {
+                __global float* sc = shadow_contrib + first;
+                __builtin_nontemporal_store(br, (__global vf*)sc);
+                __builtin_nontemporal_store(bg, (__global vf*)(sc + n16));
+                __builtin_nontemporal_store(bb, (__global vf*)(sc + 2 * n16));
+            }
+            store_rays16(shadow_rays + 8 * ((uint)l * n16 + first), zero, zero, zero, zero, zero,
+                         zero, zero, (vf)-1.0f);
+            continue;
+        }
         const rn_light L = lights[l];
-        vec3f wl, e;
-        float tmax;
+        vf wx, wy, wz, er, eg, eb, tmax;
         if (L.type == 0) {
-            const vec3f to = rn_sub(rn_v3(L.v), p);
-            const float dist2 = dot3(to, to), dist = sqrt(dist2);
-            wl = scale3(1.0f / dist, to);
-            e = scale3(1.0f / dist2, rn_v3(L.intensity));
+            const vf tx = L.v[0] - s.px, ty = L.v[1] - s.py, tz = L.v[2] - s.pz;
+            const vf dist2 = dot3_vf(tx, ty, tz, tx, ty, tz), dist = sqrt(dist2);
+            const vf inv = 1.0f / dist, inv2 = 1.0f / dist2;
+            wx = inv * tx, wy = inv * ty, wz = inv * tz;
+            er = inv2 * L.intensity[0], eg = inv2 * L.intensity[1], eb = inv2 * L.intensity[2];
             tmax = dist * (1.0f - RN_SHADOW_EPSILON);
         } else {
-            wl = rn_neg(rn_v3(L.v));
-            e = rn_v3(L.intensity);
-            tmax = INFINITY;
+            wx = (vf)-L.v[0], wy = (vf)-L.v[1], wz = (vf)-L.v[2];
+            er = (vf)L.intensity[0], eg = (vf)L.intensity[1], eb = (vf)L.intensity[2];
+            tmax = (vf)INFINITY;
         }
-        const float cos_l = dot3(n, wl);
-        __global rn_ray* sr = shadow_rays + (size_t)nl * i + l;
-        __global float* sc = shadow_contrib + 3 * ((size_t)nl * i + l);
-        if (cos_l > 0.0f) {
-            // Lambert, plus Phong's highlight: the light direction mirrored about n (the reflect
-            // kernel's formula), raised to the exponent against the direction to the eye.
-            const vec3f r = reflect_f32(rn_neg(wl), n);
-            const float cos_r = dot3(r, view);
-            // cos_r^e as exp2(e log2 cos_r): builtin pow is a slow library call in PoCL (0.45 s of
-            // a 1080p frame); the error this adds is bounded in docs/ACCURACY.md section 16.
-            const float spec = m.highlight_strength > 0.0f && cos_r > 0.0f
-                                   ? m.highlight_strength * exp2(m.highlight_exponent * log2(cos_r))
-                                   : 0.0f;
-            const float kd = cos_l * (1.0f / RN_PI);
-            const vec3f f = make_vec3f(fma(kd, albedo.x, spec), fma(kd, albedo.y, spec),
-                                       fma(kd, albedo.z, spec));
-            const vec3f c = rn_mul(thr, rn_mul(e, f));
-            const vec3f o = rn_offset_origin(p, err, n, wl);
-            sr->org[0] = o.x, sr->org[1] = o.y, sr->org[2] = o.z;
-            sr->dir[0] = wl.x, sr->dir[1] = wl.y, sr->dir[2] = wl.z;
-            sr->tmin = RN_SHADOW_TMIN;
-            sr->tmax = tmax;
-            sc[0] = c.x, sc[1] = c.y, sc[2] = c.z;
-            ++shadows;
-        } else {
-            sr->org[0] = sr->org[1] = sr->org[2] = 0.0f;
-            sr->dir[0] = sr->dir[1] = sr->dir[2] = 0.0f;
-            sr->tmin = 0.0f;
-            sr->tmax = -1.0f;
-            sc[0] = sc[1] = sc[2] = 0.0f;
+        const vf cos_l = dot3_vf(s.nx, s.ny, s.nz, wx, wy, wz);
+        const vi lit = hit & (cos_l > 0.0f);
+        // Lambert, plus Phong's highlight: the light direction mirrored about n (the reflect
+        // kernel's formula), raised to the exponent against the direction to the eye.
+        vf rx, ry, rz;
+        reflect_f32_x16(-wx, -wy, -wz, s.nx, s.ny, s.nz, &rx, &ry, &rz);
+        const vf cos_r = dot3_vf(rx, ry, rz, vx, vy, vz);
+        // cos_r^e as exp2(e log2 cos_r): builtin pow is a slow library call in PoCL; the error
+        // this adds is bounded in docs/ACCURACY.md section 16.
+        const vi glint = lit & (m.hs > 0.0f) & (cos_r > 0.0f);
+        vf spec = (vf)0.0f;
+        if (any_v(glint)) spec = select(spec, m.hs * exp2(m.he * log2(cos_r)), glint);
+        const vf kd = cos_l * (1.0f / RN_PI);
+        const vf fr = fma(kd, ar, spec), fg = fma(kd, ag, spec), fb = fma(kd, ab, spec);
+        const vf zero = (vf)0.0f;
+        // Light 0's slot of a miss holds the background (br, bg, bb are 0 at the hits).
+        const vf zr = l == 0 ? br : zero, zg = l == 0 ? bg : zero, zb = l == 0 ? bb : zero;
+        // The lanes whose slot may add light: where every one is 0, render_finish skips the
+        // light's slots of this work-item, and they are not stored.
+        const uint lit_bits = rn_bits(lit);
+        const uint slots = lit_bits | (l == 0 ? rn_bits(miss) << 16 : 0u);
+        sm[(uint)l * (n16 / 16u)] = slots;
+        if (slots) {
+            __global float* sc = shadow_contrib + 3 * (uint)l * n16 + first;
+            __builtin_nontemporal_store(select(zr, tr * (er * fr), lit), (__global vf*)sc);
+            __builtin_nontemporal_store(select(zg, tg * (eg * fg), lit), (__global vf*)(sc + n16));
+            __builtin_nontemporal_store(select(zb, tb * (eb * fb), lit),
+                                        (__global vf*)(sc + 2 * n16));
         }
+        store_rays16(shadow_rays + 8 * ((uint)l * n16 + first), select(zero, sox, lit),
+                     select(zero, soy, lit), select(zero, soz, lit),
+                     select(zero, (vf)RN_SHADOW_TMIN, lit), select(zero, wx, lit),
+                     select(zero, wy, lit), select(zero, wz, lit), select((vf)-1.0f, tmax, lit));
+        shadows += __builtin_popcount(lit_bits);
     }
+
     // The mirror: F = R0, or Schlick's R0 + (1 - R0)(1 - cos)^5 with cos = -d.n.
-    const int go_on = m.is_mirror && P->depth < P->max_depth;
-    if (go_on) {
-        const float c = 1.0f - clamp(-dot3(d, n), 0.0f, 1.0f);
-        const float c2 = c * c, c5 = c2 * c2 * c;
-        const vec3f r0 = rn_v3(m.mirror);
-        const vec3f f = m.fresnel
-                            ? make_vec3f(fma(1.0f - r0.x, c5, r0.x), fma(1.0f - r0.y, c5, r0.y),
-                                         fma(1.0f - r0.z, c5, r0.z))
-                            : r0;
-        const vec3f t = rn_mul(thr, f);
-        path.thr[0] = t.x, path.thr[1] = t.y, path.thr[2] = t.z;
-        paths[i] = path;
+    const vi go_on = depth < P->max_depth ? hit & m.mirror : (vi)0;
+    const uint mask = rn_bits(go_on);
+    if (mask) {
+        const vf cn = 1.0f - rn_clamp16(-dot3_vf(dx, dy, dz, s.nx, s.ny, s.nz), 0.0f, 1.0f);
+        const vf c2 = cn * cn, c5 = c2 * c2 * cn;
+        const vf fr = select(m.mr, fma(1.0f - m.mr, c5, m.mr), m.fresnel);
+        const vf fg = select(m.mg, fma(1.0f - m.mg, c5, m.mg), m.fresnel);
+        const vf fb = select(m.mb, fma(1.0f - m.mb, c5, m.mb), m.fresnel);
+        store_hits16(paths + 4 * first, select(tr, tr * fr, go_on), select(tg, tg * fg, go_on),
+                     select(tb, tb * fb, go_on), as_float16(pixel));
+        vf rx, ry, rz;
+        reflect_f32_x16(dx, dy, dz, s.nx, s.ny, s.nz, &rx, &ry, &rz);
+        // spawn_reflected's origin: offset along n, whatever side R leaves by.
+        store_rays16(mirror_rays + 8 * first, sox, soy, soz, (vf)0.0f, rx, ry, rz, (vf)INFINITY);
     }
-    live[i] = (uchar)(go_on | (shadows << 1));
-}
+    counts[4 * w] = __builtin_popcount(mask);
+    counts[4 * w + 1] = shadows;
+    counts[4 * w + 2] = mask;
 
-// One work-item per path: the contributions of its unoccluded shadow rays, in light order.
-__kernel void render_shadow_add(__global const rn_params* restrict P,
-                                __global const rn_path* restrict paths,
-                                __global const rn_hit* restrict shadow_hits,
-                                __global const rn_ray* restrict shadow_rays,
-                                __global const float* restrict shadow_contrib,
-                                __global float* restrict radiance) {
-    const size_t i = get_global_id(0);
-    const int nl = P->nlights;
-    const int pixel = paths[i].pixel;
-    vec3f sum = make_vec3f(0.0f, 0.0f, 0.0f);
-    for (int l = 0; l < nl; ++l) {
-        const size_t k = (size_t)nl * i + l;
-        const int lit = shadow_rays[k].tmax >= 0.0f && shadow_hits[k].prim < 0;
-        if (lit) sum = rn_add(sum, rn_g3(shadow_contrib + 3 * k));
-    }
-    rn_accumulate(radiance, pixel, sum);
-}
-
-// ---- path compaction: the live paths, in order, at the front (stable, so the image does not
-// depend on it). One work-item per block of RN_BLOCK paths: count, then (after an exclusive scan
-// of the counts on the host) scatter the path, its ray and its hit.
-#define RN_BLOCK 256
-
-// live[i]: bit 0 the path goes on, bits 1-7 its number of non-empty shadow rays.
-__kernel void render_count(__global const uchar* restrict live, __global uint* restrict counts,
-                           __global uint* restrict shadow_counts, uint n) {
-    const uint b = (uint)get_global_id(0);
-    const uint end = min(n, (b + 1u) * RN_BLOCK);
-    uint c = 0, sc = 0;
-    for (uint i = b * RN_BLOCK; i < end; ++i) {
-        c += live[i] & 1u;
-        sc += live[i] >> 1;
-    }
-    counts[b] = c;
-    shadow_counts[b] = sc;
-}
-
-__kernel void render_compact(
-    __global const uchar* restrict live, __global const uint* restrict offsets, uint n,
-    __global const rn_path* restrict paths, __global const rn_ray* restrict rays,
-    __global const rn_hit* restrict hits, __global rn_path* restrict out_paths,
-    __global rn_ray* restrict out_rays, __global rn_hit* restrict out_hits) {
-    const uint b = (uint)get_global_id(0);
-    const uint end = min(n, (b + 1u) * RN_BLOCK);
-    uint o = offsets[b];
-    for (uint i = b * RN_BLOCK; i < end; ++i) {
-        if (live[i] & 1u) {
-            out_paths[o] = paths[i];
-            out_rays[o] = rays[i];
-            out_hits[o] = hits[i];
-            ++o;
+    if (P->aov && P->sample == 0) {
+        int pa[16], ha[16];
+        float za[16], na[3][16];
+        vstore16(pixel, 0, pa), vstore16(hit, 0, ha);
+        const vf z = dot3_vf(s.px - P->cam_org[0], s.py - P->cam_org[1], s.pz - P->cam_org[2],
+                             (vf)P->cam_fwd[0], (vf)P->cam_fwd[1], (vf)P->cam_fwd[2]);
+        vstore16(select((vf)INFINITY, z, hit), 0, za);
+        vstore16(s.nx, 0, na[0]), vstore16(s.ny, 0, na[1]), vstore16(s.nz, 0, na[2]);
+        for (uint k = 0; k < min(n - first, 16u); ++k) {
+            aov_bounces[pa[k]] = (float)depth;
+            if (depth == 0) {
+                aov_z[pa[k]] = za[k];
+                for (int j = 0; j < 3; ++j) aov_n[3 * pa[k] + j] = na[j][k];
+            }
         }
+    }
+}
+
+// ---- the shadow rays' light and the compaction: 16 paths a work-item. Each path's unoccluded
+// shadow rays add their contributions, in light order, to its pixel; then (with `compact`) the
+// paths that go on move with their mirror rays to the front of out_paths and rays, in order
+// (stable, so that the image does not depend on it), at the work-item's offset counts[4 w + 3].
+__kernel void render_finish(__global const rn_params* restrict P, uint n, uint first_pixel,
+                            int compact, __global const float* restrict shadow_hits,
+                            __global const float* restrict shadow_contrib,
+                            __global const uint* restrict counts,
+                            __global const float* restrict paths,
+                            __global const float* restrict mirror_rays,
+                            __global float* restrict radiance, __global float* restrict out_paths,
+                            __global float* restrict out_rays,
+                            __global const uint* restrict slot_masks) {
+    const uint w = (uint)get_global_id(0), first = 16u * w, n16 = (n + 15u) & ~15u;
+    const int nl = P->nlights, depth = P->depth;
+    const uint live = min(n - first, 16u);
+    if (nl > 0) {
+        vf sr = (vf)0.0f, sg = (vf)0.0f, sb = (vf)0.0f;
+        for (int l = 0; l < nl; ++l) {
+            // No lane lit and no background in the slots: every contribution is 0 (not stored),
+            // and adding +0 to the sums (>= +0) changes no bit.
+            const uint slots = slot_masks[(uint)l * (n16 / 16u) + w];
+            if (!slots) continue;
+            __global const float* sc = shadow_contrib + 3 * (uint)l * n16 + first;
+            if (!(slots & 0xffffu)) {
+                // Only misses' backgrounds (0 elsewhere), behind empty shadow rays: unoccluded.
+                sr = sr + vload16(0, sc);
+                sg = sg + vload16(0, sc + n16);
+                sb = sb + vload16(0, sc + 2 * n16);
+                continue;
+            }
+            // The prim of 16 hits (every fourth float); an empty slot is a miss with 0 light.
+            __global const float* hp = shadow_hits + 4 * ((uint)l * n16 + first);
+#define RN_PRIMS 1, 5, 9, 13, 17, 21, 25, 29, 1, 5, 9, 13, 17, 21, 25, 29
+            const vf a = BOUNCE_SHUF(vload16(0, hp), vload16(1, hp), RN_PRIMS);
+            const vf b = BOUNCE_SHUF(vload16(2, hp), vload16(3, hp), RN_PRIMS);
+            const vi lit = as_int16(BOUNCE_SHUF(a, b, BOUNCE_LO8)) < 0;
+            sr = sr + select((vf)0.0f, vload16(0, sc), lit);
+            sg = sg + select((vf)0.0f, vload16(0, sc + n16), lit);
+            sb = sb + select((vf)0.0f, vload16(0, sc + 2 * n16), lit);
+        }
+        // Depth 0 of sample 0 is the first write of these pixels: a store (0 + x is x for the
+        // non-negative x here), no clearing beforehand.
+        const int fresh = depth == 0 && P->sample == 0;
+        if (depth == 0 && live == 16u) {
+            vf o[3];
+            rn_aos3(sr, sg, sb, o);
+            __global float* rp = radiance + 3 * (first_pixel + first);
+            if (fresh) {
+                vstore16(o[0], 0, rp), vstore16(o[1], 1, rp), vstore16(o[2], 2, rp);
+            } else {
+                vstore16(vload16(0, rp) + o[0], 0, rp);
+                vstore16(vload16(1, rp) + o[1], 1, rp);
+                vstore16(vload16(2, rp) + o[2], 2, rp);
+            }
+        } else if (fresh) {
+            float ra[16], ga[16], ba[16];
+            vstore16(sr, 0, ra), vstore16(sg, 0, ga), vstore16(sb, 0, ba);
+            for (uint k = 0; k < live; ++k) {
+                __global float* rp = radiance + 3 * (first_pixel + first + k);
+                rp[0] = ra[k], rp[1] = ga[k], rp[2] = ba[k];
+            }
+        } else {
+            vi pixel = (int)(first_pixel + first) + RN_LANES;
+            if (depth > 0) {
+                vf pa[4];
+                load_quads16(paths + 4 * first, pa);
+                pixel = as_int16(pa[3]);
+            }
+            rn_scatter_add(radiance, pixel, sr, sg, sb, RN_LANES < (int)live);
+        }
+    }
+    if (!compact) return;
+    const uint mask = counts[4 * w + 2];
+    uint o = counts[4 * w + 3];
+    if (mask == 0xffffu) {
+        // All 16 go on (the hall of mirrors): one block copy (unaligned at the destination).
+        for (int j = 0; j < 4; ++j) vstore16(vload16(j, paths + 4 * first), j, out_paths + 4 * o);
+        for (int j = 0; j < 8; ++j)
+            vstore16(vload16(j, mirror_rays + 8 * first), j, out_rays + 8 * o);
+        return;
+    }
+    for (uint k = 0; k < live; ++k) {
+        if (!((mask >> k) & 1u)) continue;
+        const uint i = first + k;
+        vstore4(vload4(i, paths), o, out_paths);
+        vstore8(vload8(i, mirror_rays), o, out_rays);
+        ++o;
     }
 }

@@ -877,8 +877,9 @@ TEST_CASE("bench render on tiny images: the figures add up, the table, the JSON 
                   "frame_s", "frame_min_s", "rays", "camera_rays", "shadow_rays", "mirror_rays",
                   "mrays_per_s", "stages_s", "intersect_alone", "ratio"})
                 CHECK(js.contains(key));
-            for (const char* key : {"camera", "camera_intersect", "mirror_intersect",
-                                    "shadow_intersect", "shade", "compact", "spawn", "other"})
+            for (const char* key :
+                 {"setup", "camera", "camera_intersect", "mirror_intersect", "shadow_intersect",
+                  "shade", "scan", "finish", "resolve", "intersect_kernel", "other"})
                 CHECK(js["stages_s"].contains(key));
             CHECK(js["intersect_alone"].contains("seconds"));
         }

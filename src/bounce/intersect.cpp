@@ -100,9 +100,10 @@ struct Intersector::Impl {
         k.setArg(4, planes_buf);
         k.setArg(5, slots_buf);
         k.setArg(6, out);
-        const std::size_t local = 64;
+        // 16 hits a work-item (kernels/intersect.cl surface16).
+        const std::size_t local = 8, items = (count + kRaysPerItem - 1) / kRaysPerItem;
         cl::Event e;
-        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((count + local - 1) / local * local),
+        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((items + local - 1) / local * local),
                                cl::NDRange(local), nullptr, &e);
         return e;
     }
@@ -375,6 +376,12 @@ void Intersector::spawn_reflected(std::span<const Ray> rays, std::span<const Hit
              rays.size(), [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
                  return m.launch_per_ray(q, "spawn_reflected", b[0], b[1], n, b[2]);
              });
+}
+
+void Intersector::set_surface_args(cl::Kernel& kernel, unsigned first) const {
+    kernel.setArg(first, impl_->records_buf);
+    kernel.setArg(first + 1, impl_->planes_buf);
+    kernel.setArg(first + 2, impl_->slots_buf);
 }
 
 double Intersector::build_seconds() const { return impl_->bvh.stats.build_seconds; }

@@ -83,6 +83,12 @@ class Intersector {
     // tmax = +inf. Rays that missed get an empty ray (tmin = 0, tmax = -1).
     void spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits, std::span<Ray> out);
 
+    // For a kernel that computes surface points with kernels/intersect.cl's surface16 (its program
+    // built from a source including intersect.cl, with program_options()): binds the scene
+    // buffers surface16 reads (records, planes, slots) to arguments first, first + 1, first + 2.
+    // The renderer's shading kernel (kernels/render.cl) uses it.
+    void set_surface_args(cl::Kernel& kernel, unsigned first) const;
+
     // The same over buffers already on the device (for the bench: no transfers timed). `rays`
     // holds `count` Rays, `hits` room for `count` Hits. Returns the kernel seconds.
     double intersect_resident(const cl::Buffer& rays, const cl::Buffer& hits, std::size_t count,

@@ -34,6 +34,13 @@ struct Path {
 };
 static_assert(sizeof(Path) == 16);
 
+// render_shade's counts of a work-item (16 paths): paths that go on, non-empty shadow rays, the
+// lane mask of the first, and the offset of its paths in the compaction (set by the host).
+struct ItemCounts {
+    std::uint32_t live, shadows, mask, offset;
+};
+static_assert(sizeof(ItemCounts) == 16);
+
 struct GpuMaterial {
     float albedo[3];
     std::int32_t checker;
@@ -83,8 +90,9 @@ struct Params {
 static_assert(sizeof(Params) == 160 && offsetof(Params, seed_key) == 140 &&
               offsetof(Params, aov) == 156);
 
-constexpr std::size_t kBlock = 256;  // RN_BLOCK in render.cl
-constexpr std::size_t kLocal = 64;   // work-group size of the per-path kernels
+constexpr std::size_t kLanes = 16;  // paths a work-item of render.cl's kernels
+constexpr std::size_t kLocal = 64;  // work-items a work-group
+std::size_t round16(std::size_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
 
 std::uint32_t pcg(std::uint32_t v) {
     const std::uint32_t state = v * 747796405u + 2891336453u;
@@ -123,14 +131,14 @@ struct Shared {
     T& operator[](std::size_t i) { return host[i]; }
 };
 
-// The wavefront's buffers, one chunk of paths deep.
+// The wavefront's buffers, one chunk of paths deep, rounded up to 16 paths (kernels/render.cl's
+// header comment has the layouts).
 struct Buffers {
-    Shared<Ray> rays[2], srays;
-    Shared<Hit> hits[2], shits;
-    Shared<SurfacePoint> surf;
+    Shared<Ray> rays, mrays, srays;
+    Shared<Hit> hits, shits;
     Shared<Path> paths[2];
-    Shared<std::uint8_t> live;
-    Shared<std::uint32_t> counts, scounts;
+    Shared<ItemCounts> counts;
+    Shared<std::uint32_t> slot_masks;  // nl a work-item, light-major
     Shared<float> scontrib, radiance, aov_z, aov_n, aov_b;
     Shared<Params> params;
 };
@@ -144,7 +152,7 @@ struct Renderer::Impl {
     RenderBackground background;  // without its texels, which live in `env`
     Intersector intersector;
     cl::Program program;
-    cl::Kernel camera_k, shade, shadow_add, count, compact;
+    cl::Kernel camera_k, shade, finish;
     cl::Buffer materials, prim_material, lights, env;
     Buffers buf;
 
@@ -153,7 +161,8 @@ struct Renderer::Impl {
           camera(s.camera),
           nlights(s.lights.size()),
           intersector(rt, s.shapes),
-          program(rt->program("render")) {
+          // render.cl includes intersect.cl (surface16): built with the scene's options.
+          program(rt->program("render", intersector.program_options())) {
         background.type = s.background.type;
         background.color = s.background.color;
         background.zenith = s.background.zenith;
@@ -165,9 +174,7 @@ struct Renderer::Impl {
         try {
             camera_k = cl::Kernel(program, "render_camera");
             shade = cl::Kernel(program, "render_shade");
-            shadow_add = cl::Kernel(program, "render_shadow_add");
-            count = cl::Kernel(program, "render_count");
-            compact = cl::Kernel(program, "render_compact");
+            finish = cl::Kernel(program, "render_finish");
             const auto& ctx = runtime->context();
             constexpr cl_mem_flags ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
             std::vector<GpuMaterial> mats;
@@ -200,6 +207,8 @@ struct Renderer::Impl {
             lights = cl::Buffer(ctx, ro, ls.size() * sizeof(GpuLight), ls.data());
             std::vector<float> texels = s.background.env_rgb;
             if (texels.empty()) texels.assign(3, 0.0f);
+            // render.cl reads two texels as 8 floats: 2 past the last pair.
+            texels.resize(texels.size() + 2, 0.0f);
             env = cl::Buffer(ctx, ro, texels.size() * sizeof(float), texels.data());
         } catch (const cl::Error& e) {
             throw_cl_error(e, "setting up the renderer");
@@ -207,9 +216,9 @@ struct Renderer::Impl {
     }
 
     // An exact launch of n work-items, so that the kernels need no bounds test: whole work-groups
-    // of kLocal, then the rest as work-groups of 32, 16, ..., 1 at increasing offsets (OpenCL 1.2
-    // has no non-uniform work-groups). PoCL compiles a work-group function per local size, so the
-    // local sizes are these seven whatever n is; a work-group of exactly the rest would cost a
+    // of kLocal, then the rest as work-groups of kLocal / 2, ..., 1 at increasing offsets (OpenCL
+    // 1.2 has no non-uniform work-groups). PoCL compiles a work-group function per local size, so
+    // the local sizes are these five whatever n is; a work-group of exactly the rest would cost a
     // compilation for every new count of live paths.
     void launch(cl::Kernel& k, std::size_t n) {
         auto& q = runtime->queue(0);
@@ -306,49 +315,64 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     img.width = W;
     img.height = H;
     Buffers& B = I.buf;
-    auto& rays = B.rays;
-    auto& hits = B.hits;
-    auto& paths = B.paths;
-    auto& srays = B.srays;
-    auto& shits = B.shits;
-    auto& surf = B.surf;
-    auto& live = B.live;
-    auto& counts = B.counts;
-    auto& scounts = B.scounts;
-    auto& scontrib = B.scontrib;
-    auto& radiance = B.radiance;
-    auto& aov_z = B.aov_z;
-    auto& aov_n = B.aov_n;
-    auto& aov_b = B.aov_b;
-    auto& params = B.params;
+    const std::size_t chunk16 = round16(chunk);
     try {
-        for (int k = 0; k < 2; ++k) {
-            rays[k].reserve(ctx, chunk);
-            hits[k].reserve(ctx, chunk);
-            paths[k].reserve(ctx, chunk);
-        }
-        surf.reserve(ctx, chunk);
-        live.reserve(ctx, chunk);
-        counts.reserve(ctx, (chunk + kBlock - 1) / kBlock);
-        scounts.reserve(ctx, (chunk + kBlock - 1) / kBlock);
-        srays.reserve(ctx, chunk * nl);
-        shits.reserve(ctx, chunk * nl);
-        scontrib.reserve(ctx, 3 * chunk * nl);
-        params.reserve(ctx, 1);
-        // The kernels index the full image by pixel: radiance and AOVs cover all of it.
-        radiance.reserve(ctx, 3 * npix);
-        aov_z.reserve(ctx, options.aov ? npix : 1);
-        aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
-        aov_b.reserve(ctx, options.aov ? npix : 1);
+        B.rays.reserve(ctx, chunk16);
+        B.mrays.reserve(ctx, chunk16);
+        B.hits.reserve(ctx, chunk16);
+        for (auto& p : B.paths) p.reserve(ctx, chunk16);
+        B.counts.reserve(ctx, chunk16 / kLanes);
+        B.slot_masks.reserve(ctx, chunk16 / kLanes * nl);
+        B.srays.reserve(ctx, chunk16 * nl);
+        B.shits.reserve(ctx, chunk16 * nl);
+        B.scontrib.reserve(ctx, 3 * chunk16 * nl);
+        B.params.reserve(ctx, 1);
+        // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
+        // radiance needs no clearing: depth 0 of sample 0 stores every pixel's first value.
+        B.radiance.reserve(ctx, 3 * npix);
+        B.aov_z.reserve(ctx, options.aov ? npix : 1);
+        B.aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
+        B.aov_b.reserve(ctx, options.aov ? npix : 1);
     } catch (const cl::Error& e) {
         throw_cl_error(e, "allocating the render buffers");
     }
-    std::fill_n(radiance.data(), 3 * npix, 0.0f);
     st.setup = since(t_start);
+
+    // render_shade's arguments that stay for the whole render (the rest: set per wavefront).
+    try {
+        cl::Kernel& k = I.shade;
+        k.setArg(0, B.params.buffer);
+        k.setArg(3, B.rays.buffer);
+        k.setArg(4, B.hits.buffer);
+        int a = 6;
+        for (const cl::Buffer* b : {&I.materials, &I.prim_material, &I.lights, &I.env})
+            k.setArg(a++, *b);
+        I.intersector.set_surface_args(k, 10);
+        a = 13;
+        for (const cl::Buffer* b :
+             {&B.radiance.buffer, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
+              &B.counts.buffer, &B.aov_z.buffer, &B.aov_n.buffer, &B.aov_b.buffer})
+            k.setArg(a++, *b);
+        cl::Kernel& f = I.finish;
+        f.setArg(0, B.params.buffer);
+        a = 4;
+        for (const cl::Buffer* b : {&B.shits.buffer, &B.scontrib.buffer, &B.counts.buffer})
+            f.setArg(a++, *b);
+        f.setArg(8, B.mrays.buffer);
+        f.setArg(9, B.radiance.buffer);
+        f.setArg(11, B.rays.buffer);
+        f.setArg(12, B.slot_masks.buffer);
+        k.setArg(21, B.slot_masks.buffer);
+        I.camera_k.setArg(0, B.params.buffer);
+        I.camera_k.setArg(1, B.rays.buffer);
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "setting the render kernels' arguments");
+    }
 
     const std::size_t chunks = (npix + chunk - 1) / chunk;
     const double total_steps = double(options.spp) * double(chunks) * double(options.max_depth + 1);
     double steps = 0;
+    st.carried.resize(std::size_t(options.max_depth) + 1, 0.0);
     try {
         for (int s = 0; s < options.spp; ++s) {
             for (std::size_t c = 0; c < chunks; ++c) {
@@ -357,123 +381,88 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
                 P.sample = s;
                 P.depth = 0;
                 auto t0 = Clock::now();
-                params[0] = P;
-                I.camera_k.setArg(0, params.buffer);
-                I.camera_k.setArg(1, rays[0].buffer);
-                I.camera_k.setArg(2, paths[0].buffer);
-                I.camera_k.setArg(3, cl_uint(first));
-                I.launch(I.camera_k, count);
+                B.params[0] = P;
+                I.camera_k.setArg(2, cl_uint(first));
+                I.launch(I.camera_k, round16(count) / kLanes);
                 q.finish();
                 st.camera += since(t0);
                 st.camera_rays += count;
                 std::size_t n = count;
-                int cur = 0;
-                st.carried.resize(std::size_t(options.max_depth) + 1, 0.0);
+                int cur = 0;  // paths[cur]: the paths of the wavefront (from depth 1 on)
                 st.carried[0] += double(count);
                 for (int depth = 0; depth <= options.max_depth && n > 0; ++depth) {
-                    std::span<const Ray> rs(rays[cur].data(), n);
-                    std::span<Hit> hs(hits[cur].data(), n);
+                    const std::size_t n16 = round16(n), items = n16 / kLanes;
+                    const std::span<const Ray> rs(B.rays.data(), n);
                     if (options.on_trace) options.on_trace(rs, Query::closest);
                     t0 = Clock::now();
                     st.intersect_kernel +=
-                        I.intersector.intersect(rs, hs, Query::closest).kernel_seconds;
+                        I.intersector
+                            .intersect(rs, std::span<Hit>(B.hits.data(), n), Query::closest)
+                            .kernel_seconds;
                     (depth == 0 ? st.camera_intersect : st.mirror_intersect) += since(t0);
-                    t0 = Clock::now();
-                    I.intersector.surface(rs, hs, std::span<SurfacePoint>(surf.data(), n));
-                    st.surface += since(t0);
 
                     t0 = Clock::now();
                     P.depth = depth;
-                    params[0] = P;
-                    int a = 0;
-                    for (const cl::Buffer* b :
-                         {&params.buffer, &rays[cur].buffer, &surf.buffer, &paths[cur].buffer,
-                          &I.materials, &I.prim_material, &I.lights, &I.env, &radiance.buffer,
-                          &srays.buffer, &scontrib.buffer, &live.buffer, &aov_z.buffer,
-                          &aov_n.buffer, &aov_b.buffer})
-                        I.shade.setArg(a++, *b);
-                    I.launch(I.shade, n);
+                    B.params[0] = P;
+                    I.shade.setArg(1, cl_uint(n));
+                    I.shade.setArg(2, cl_uint(first));
+                    I.shade.setArg(5, B.paths[cur].buffer);
+                    I.launch(I.shade, items);
                     q.finish();
                     st.shade += since(t0);
 
-                    // Per block of paths: the live ones and the shadow rays that are not empty.
+                    // The live paths and shadow rays of each work-item; the compaction's offsets.
                     t0 = Clock::now();
-                    const std::size_t blocks = (n + kBlock - 1) / kBlock;
-                    I.count.setArg(0, live.buffer);
-                    I.count.setArg(1, counts.buffer);
-                    I.count.setArg(2, scounts.buffer);
-                    I.count.setArg(3, cl_uint(n));
-                    I.launch(I.count, blocks);
-                    q.finish();
+                    std::uint32_t total = 0;
                     std::size_t traced = 0;
-                    for (std::size_t b = 0; b < blocks; ++b) traced += scounts[b];
+                    for (std::size_t w = 0; w < items; ++w) {
+                        ItemCounts& ic = B.counts[w];
+                        ic.offset = total;
+                        total += ic.live;
+                        traced += ic.shadows;
+                    }
                     st.shadow_rays += traced;
-                    st.shadow_slots += n * nl;
-                    st.compact += since(t0);
+                    st.shadow_slots += n16 * nl;
+                    st.scan += since(t0);
 
                     if (nl > 0) {
-                        const std::span<const Ray> shadow(srays.data(), n * nl);
+                        const std::span<const Ray> shadow(B.srays.data(), n16 * nl);
                         if (options.on_trace) options.on_trace(shadow, Query::any);
                         t0 = Clock::now();
                         st.intersect_kernel +=
                             I.intersector
-                                .intersect(shadow, std::span<Hit>(shits.data(), n * nl), Query::any)
+                                .intersect(shadow, std::span<Hit>(B.shits.data(), n16 * nl),
+                                           Query::any)
                                 .kernel_seconds;
                         st.shadow_intersect += since(t0);
+                    }
+                    // The lights' contributions, and the live paths with their mirror rays moved
+                    // to the front of paths[nxt] and rays (stable: in order).
+                    const bool go_on = depth < options.max_depth && total > 0;
+                    const int nxt = cur ^ 1;
+                    if (nl > 0 || go_on) {
                         t0 = Clock::now();
-                        a = 0;
-                        for (const cl::Buffer* b :
-                             {&params.buffer, &paths[cur].buffer, &shits.buffer, &srays.buffer,
-                              &scontrib.buffer, &radiance.buffer})
-                            I.shadow_add.setArg(a++, *b);
-                        I.launch(I.shadow_add, n);
+                        I.finish.setArg(1, cl_uint(n));
+                        I.finish.setArg(2, cl_uint(first));
+                        I.finish.setArg(3, cl_int(go_on));
+                        I.finish.setArg(7, B.paths[cur].buffer);
+                        I.finish.setArg(10, B.paths[nxt].buffer);
+                        I.launch(I.finish, items);
                         q.finish();
-                        st.shadow_add += since(t0);
+                        st.finish += since(t0);
                     }
                     steps += 1;
-                    if (depth == options.max_depth) break;
-
-                    // Compaction: the live paths with their rays and hits, in order.
-                    t0 = Clock::now();
-                    std::uint32_t total = 0;
-                    for (std::size_t b = 0; b < blocks; ++b) {
-                        const std::uint32_t v = counts[b];
-                        counts[b] = total;
-                        total += v;
-                    }
-                    const int nxt = cur ^ 1;
-                    if (total > 0) {
-                        a = 0;
-                        I.compact.setArg(a++, live.buffer);
-                        I.compact.setArg(a++, counts.buffer);
-                        I.compact.setArg(a++, cl_uint(n));
-                        for (const cl::Buffer* b :
-                             {&paths[cur].buffer, &rays[cur].buffer, &hits[cur].buffer,
-                              &paths[nxt].buffer, &rays[nxt].buffer, &hits[nxt].buffer})
-                            I.compact.setArg(a++, *b);
-                        I.launch(I.compact, blocks);
-                        q.finish();
-                    }
-                    st.compact += since(t0);
+                    if (!go_on) break;
                     n = total;
-                    if (n == 0) break;
-                    // The mirror rays of the live paths, spawned from their (compacted) hits into
-                    // the buffer that was just read from.
-                    t0 = Clock::now();
-                    I.intersector.spawn_reflected(std::span<const Ray>(rays[nxt].data(), n),
-                                                  std::span<const Hit>(hits[nxt].data(), n),
-                                                  std::span<Ray>(rays[cur].data(), n));
-                    // The paths move with them: swap the compacted ones into `cur`.
-                    std::swap(paths[cur], paths[nxt]);
-                    st.spawn += since(t0);
+                    cur = nxt;
                     st.mirror_rays += n;
                     double carried = 0;
                     for (std::size_t k = 0; k < n; ++k) {
-                        const float* t = paths[cur][k].thr;
+                        const float* t = B.paths[cur][k].thr;
                         carried += (double(t[0]) + t[1] + t[2]) / 3;
                     }
                     st.carried[std::size_t(depth) + 1] += carried;
-                    // rays[cur] holds the mirror rays, paths[cur] their paths: go on with cur.
+                    // rays holds the mirror rays, paths[cur] their paths: go on.
                     if (options.progress)
                         options.progress(std::min(1.0, steps / total_steps), st.rays());
                 }
@@ -487,13 +476,16 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     }
 
     const auto t_resolve = Clock::now();
-    img.rgb.resize(3 * npix);
-    const float inv = 1.0f / float(options.spp);
-    for (std::size_t i = 0; i < 3 * npix; ++i) img.rgb[i] = radiance[i] * inv;
+    // One pass: copied, and scaled in place only with several samples (x * 1 is x).
+    img.rgb.assign(B.radiance.data(), B.radiance.data() + 3 * npix);
+    if (options.spp > 1) {
+        const float inv = 1.0f / float(options.spp);
+        for (float& v : img.rgb) v *= inv;
+    }
     if (options.aov) {
-        img.depth.assign(aov_z.data(), aov_z.data() + npix);
-        img.normal.assign(aov_n.data(), aov_n.data() + 3 * npix);
-        img.bounces.assign(aov_b.data(), aov_b.data() + npix);
+        img.depth.assign(B.aov_z.data(), B.aov_z.data() + npix);
+        img.normal.assign(B.aov_n.data(), B.aov_n.data() + 3 * npix);
+        img.bounces.assign(B.aov_b.data(), B.aov_b.data() + npix);
     }
     st.resolve = since(t_resolve);
     st.seconds = since(t_start);

@@ -1,9 +1,10 @@
 // Host wrapper of kernels/render.cl: a wavefront renderer built from the batch kernels. Each
-// sample pass traces every pixel's camera ray, then repeats up to max_depth times: closest hits
-// and surface points (bounce::Intersector), shading (render_shade: the background for misses, one
-// shadow ray per light, the mirror's throughput), any-hit shadow rays (Intersector), their
-// contributions (render_shadow_add), compaction of the live paths (render_count/render_compact)
-// and their mirror rays (Intersector::spawn_reflected). The shading model: docs/SCENES.md.
+// sample pass traces every pixel's camera ray (render_camera), then repeats up to max_depth times:
+// closest hits (bounce::Intersector), shading (render_shade: the surface points with
+// kernels/intersect.cl's surface16, the background for misses, one shadow ray per light, the
+// mirror's throughput and its reflected ray), any-hit shadow rays (Intersector), and
+// render_finish: the unoccluded lights' contributions added and the live paths with their mirror
+// rays compacted to the front. The shading model: docs/SCENES.md.
 #pragma once
 
 #include <cstddef>
@@ -29,7 +30,7 @@ struct RenderOptions {
     std::uint64_t seed = 0;
     bool aov = false;  // also fill RenderImage's depth, normal and bounces (sample 0 of each pixel)
     // Pixels traced together in one wavefront: the device buffers hold this many paths (about
-    // 300 bytes each with two lights). 2^21 holds a 1920 x 1080 frame.
+    // 230 bytes each with two lights). 2^21 holds a 1920 x 1080 frame.
     std::size_t chunk_pixels = std::size_t(1) << 21;
     // Called after each wavefront with the fraction of the estimated work done and the rays so far.
     std::function<void(double fraction, std::size_t rays)> progress;
@@ -61,14 +62,14 @@ struct RenderStats {
     double mirror_intersect = 0;  // closest hits of the mirror rays
     double shadow_intersect = 0;  // any hits of the shadow rays
     double intersect_kernel = 0;  // of the three, the intersect kernels' profiling time
-    double surface = 0, shade = 0, shadow_add = 0, compact = 0, spawn = 0;
+    // render_shade: surface points, background, shadow rays and their light, mirror rays.
+    double shade = 0;
+    double scan = 0;     // host: the live paths and shadow rays counted, the compaction's offsets
+    double finish = 0;   // render_finish: the unoccluded light added, the live paths compacted
     double resolve = 0;  // the mean radiance (and the AOVs) copied out into the RenderImage
     double intersect() const { return camera_intersect + mirror_intersect + shadow_intersect; }
     // The stages' sum: seconds less this is the loop's own bookkeeping (progress, carried energy).
-    double stages() const {
-        return setup + camera + intersect() + surface + shade + shadow_add + compact + spawn +
-               resolve;
-    }
+    double stages() const { return setup + camera + intersect() + shade + scan + finish + resolve; }
     std::size_t camera_rays = 0, shadow_rays = 0, mirror_rays = 0;  // rays traced (non-empty)
     std::size_t shadow_slots = 0;  // shadow rays handed to the any-hit query, empty ones included
     // The energy each bounce carries: the sum over the paths that trace a ray at depth k of their
