@@ -22,10 +22,13 @@
 #include "bounce/aligned.hpp"
 #include "bounce/error.hpp"
 #include "bounce/exr_io.hpp"
+#include "bounce/intersect.hpp"
 #include "bounce/limits.hpp"
 #include "bounce/npy.hpp"
 #include "bounce/reflect.hpp"
 #include "bounce/render.hpp"
+#include "bounce/scene.hpp"
+#include "bounce/scene_gen.hpp"
 #include "support.hpp"
 
 extern char** environ;
@@ -397,6 +400,73 @@ TEST_CASE("device out of memory mid-batch: reflect retries in halved chunks, bit
     CHECK(differ == 0);
     // Every buffer went back to the budget with its attempt.
     CHECK(tight->allocated_bytes() == 0);
+}
+
+TEST_CASE("device out of memory mid-batch: intersect retries in halved chunks, bit for bit",
+          "[robustness][device][intersect]") {
+    // Spheres, a plane and a closed mesh: every primitive type's code runs.
+    bounce::Scene scene;
+    std::mt19937_64 rng(bounce::test::seed());
+    INFO(bounce::test::seed_text());
+    std::uniform_real_distribution<float> u(-1, 1);
+    for (int k = 0; k < 20; ++k) {
+        const bounce::Float3 c{u(rng), u(rng), u(rng)};  // braces: evaluated in order
+        scene.add_sphere(c, 0.1f + 0.1f * (u(rng) + 1));
+    }
+    scene.add_plane({0, -1.5f, 0}, {0, 1, 0});
+    scene.add_mesh(bounce::gen::icosphere_mesh(3));
+    const std::size_t count = 100'003;  // not a multiple of any chunk
+    bounce::aligned_vector<bounce::Ray> rays(count);
+    for (auto& r : rays) {
+        r = {{3 * u(rng), 3 * u(rng), 3 * u(rng)},
+             0,
+             {u(rng), u(rng), u(rng)},
+             std::numeric_limits<float>::infinity()};
+    }
+    const bool copied = GENERATE(false, true);  // unaligned output: through device buffers
+    INFO((copied ? "copied" : "in place"));
+    bounce::IntersectOptions opt;
+    opt.chunk_rays = 65536;
+    auto trace = [&](std::shared_ptr<bounce::Runtime> rt, bounce::IntersectStats& st) {
+        bounce::Intersector isect(rt, scene, opt);
+        bounce::aligned_vector<bounce::Hit> hits(count + 1);
+        std::span<bounce::Hit> out(hits.data() + (copied ? 1 : 0), count);
+        st = isect.intersect(rays, out);
+        return std::vector<bounce::Hit>(out.begin(), out.end());
+    };
+    bounce::IntersectStats free_stats, tight_stats;
+    const auto want = trace(own_runtime(), free_stats);
+    CHECK(free_stats.retries == 0);
+    // 2 MB: one 65536-ray chunk's rays (2 MiB) alone are over it, so the driver halves until a
+    // chunk's rays and hits fit.
+    auto tight = own_runtime();
+    tight->set_alloc_budget(2'000'000);
+    const auto got = trace(tight, tight_stats);
+    CHECK(tight_stats.retries > 0);
+    CHECK(tight_stats.chunk_rays < opt.chunk_rays);
+    CHECK(tight_stats.chunk_rays % 16 == 0);
+    CHECK(tight_stats.hits == free_stats.hits);
+    REQUIRE(got.size() == want.size());
+    std::size_t differ = 0, first = 0;
+    for (std::size_t i = 0; i < got.size(); ++i)
+        if (std::memcmp(&got[i], &want[i], sizeof(bounce::Hit)) != 0 && differ++ == 0) first = i;
+    INFO("first differing hit: ray " << first);
+    CHECK(differ == 0);
+    CHECK(tight->allocated_bytes() == 0);
+
+    // Below the smallest chunk: a device fault that names the budget.
+    tight->set_alloc_budget(10'000);  // less than 1024 rays (32 kB)
+    bounce::IntersectStats st;
+    try {
+        trace(tight, st);
+        FAIL("no error");
+    } catch (const Error& e) {
+        INFO(e.what());
+        CHECK(e.code() == Exit::device_fault);
+        CHECK_THAT(e.what(),
+                   Catch::Contains("the device ran out of memory intersecting 100003 rays") &&
+                       Catch::Contains("BOUNCE_MAX_ALLOC_BYTES"));
+    }
 }
 
 TEST_CASE("device out of memory below the smallest chunk is a device fault naming the budget",

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -23,6 +24,8 @@ constexpr std::size_t kPlaneFloats = 16;
 constexpr std::uint32_t kPlaneBit = 0x8000'0000u;
 constexpr int kTypeSphere = 0, kTypeTriangle = 1;
 constexpr std::size_t kRaysPerItem = 16;
+// The smallest chunk a device out of memory halves down to (a multiple of kRaysPerItem).
+constexpr std::size_t kMinChunkRays = 1024;
 
 float int_bits(std::int32_t i) {
     float f;
@@ -110,7 +113,10 @@ struct Intersector::Impl {
 
     // Streams `count` rays through chunks: `in` holds the per-ray inputs (pointer, bytes a ray),
     // `out` the output; `run` enqueues the kernel of one chunk. Uses the caller's memory in place
-    // on a CPU device when every chunk starts aligned, else copies through device buffers.
+    // on a CPU device when every chunk starts aligned, else copies through device buffers. A
+    // device out of memory makes the rays not yet done run again in chunks half as large (whole
+    // packets of 16 rays, so every packet holds the same rays and the hits are the same bit for
+    // bit), down to kMinChunkRays; below it the failure is an Error(Exit::device_fault).
     template <class Run>
     IntersectStats stream(std::vector<std::pair<const void*, std::size_t>> in,
                           std::pair<void*, std::size_t> out, std::size_t count, Run run) {
@@ -118,64 +124,95 @@ struct Intersector::Impl {
         IntersectStats stats;
         stats.rays = count;
         if (count == 0) return stats;
+        std::size_t chunk = std::min(count, options.chunk_rays);
+        const std::size_t floor = std::min(chunk, kMinChunkRays);
+        std::size_t done = 0;  // rays [0, done) are traced
+        auto& q = runtime->queue(0);
+        for (;;) {
+            try {
+                stream_chunks(in, out, count, chunk, done, stats, run);
+                break;
+            } catch (const cl::Error& e) {
+                try {
+                    q.finish();  // no transfer may still write into the caller's memory
+                } catch (const cl::Error&) {
+                }
+                if (is_out_of_memory(e.err()) && chunk > floor) {
+                    chunk = std::max(floor, chunk / 2 / kRaysPerItem * kRaysPerItem);
+                    ++stats.retries;
+                    continue;
+                }
+                if (is_out_of_memory(e.err())) {
+                    std::ostringstream msg;
+                    msg << "the device ran out of memory intersecting " << count
+                        << " rays in chunks of " << chunk << " rays, the smallest tried after "
+                        << stats.retries << " halvings: " << e.what() << " returned "
+                        << cl_error_name(e.err()) << "; free device memory or use another device";
+                    if (runtime->alloc_budget())
+                        msg << " (an allocation budget of " << runtime->alloc_budget()
+                            << " bytes is set: BOUNCE_MAX_ALLOC_BYTES)";
+                    throw Error(Exit::device_fault, msg.str());
+                }
+                throw_cl_error(e, "running kernels/intersect.cl");
+            }
+        }
+        stats.chunk_rays = chunk;
+        stats.wall_seconds =
+            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        return stats;
+    }
+
+    // One attempt of stream(): the rays from `done` on in chunks of `chunk`, `done` advanced past
+    // each chunk whose hits are in the caller's memory.
+    template <class Run>
+    void stream_chunks(const std::vector<std::pair<const void*, std::size_t>>& in,
+                       std::pair<void*, std::size_t> out, std::size_t count, std::size_t chunk,
+                       std::size_t& done, IntersectStats& stats, Run& run) {
         const auto& info = runtime->info();
-        const std::size_t chunk = std::min(count, options.chunk_rays);
         const std::size_t align = info.base_align_bytes;
         auto aligned = [&](const void* p, std::size_t width) {
-            return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
-                   (count <= chunk || chunk * width % align == 0);
+            return (reinterpret_cast<std::uintptr_t>(p) + done * width) % align == 0 &&
+                   (count - done <= chunk || chunk * width % align == 0);
         };
         bool in_place = info.host_unified_memory && aligned(out.first, out.second);
         for (auto& [p, w] : in) in_place = in_place && aligned(p, w);
         auto& q = runtime->queue(0);
         std::vector<cl::Buffer> staged;
         if (!in_place) {
-            for (auto& [p, w] : in)
-                staged.emplace_back(runtime->context(), CL_MEM_READ_ONLY, chunk * w);
-            staged.emplace_back(runtime->context(), CL_MEM_WRITE_ONLY, chunk * out.second);
+            for (auto& [p, w] : in) staged.push_back(runtime->buffer(CL_MEM_READ_ONLY, chunk * w));
+            staged.push_back(runtime->buffer(CL_MEM_WRITE_ONLY, chunk * out.second));
         }
-        try {
-            for (std::size_t first = 0; first < count; first += chunk) {
-                const std::size_t n = std::min(chunk, count - first);
-                std::vector<cl::Buffer> bufs;
-                if (in_place) {
-                    for (auto& [p, w] : in)
-                        bufs.emplace_back(
-                            runtime->context(), CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR, n * w,
-                            const_cast<char*>(static_cast<const char*>(p) + first * w));
-                    bufs.emplace_back(runtime->context(), CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
-                                      n * out.second,
-                                      static_cast<char*>(out.first) + first * out.second);
-                } else {
-                    bufs = staged;
-                    for (std::size_t i = 0; i < in.size(); ++i)
-                        q.enqueueWriteBuffer(
-                            bufs[i], CL_FALSE, 0, n * in[i].second,
-                            static_cast<const char*>(in[i].first) + first * in[i].second);
-                }
-                cl::Event e = run(q, bufs, n);
-                if (in_place) {
-                    void* m =
-                        q.enqueueMapBuffer(bufs.back(), CL_TRUE, CL_MAP_READ, 0, n * out.second);
-                    q.enqueueUnmapMemObject(bufs.back(), m);
-                } else {
-                    q.enqueueReadBuffer(bufs.back(), CL_FALSE, 0, n * out.second,
-                                        static_cast<char*>(out.first) + first * out.second);
-                }
-                q.finish();
-                stats.kernel_seconds += event_seconds(e);
-                ++stats.chunks;
+        for (std::size_t first = done; first < count; first += chunk) {
+            const std::size_t n = std::min(chunk, count - first);
+            std::vector<cl::Buffer> bufs;
+            if (in_place) {
+                for (auto& [p, w] : in)
+                    bufs.push_back(runtime->buffer(
+                        CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR, n * w,
+                        const_cast<char*>(static_cast<const char*>(p) + first * w)));
+                bufs.push_back(runtime->buffer(CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
+                                               n * out.second,
+                                               static_cast<char*>(out.first) + first * out.second));
+            } else {
+                bufs = staged;
+                for (std::size_t i = 0; i < in.size(); ++i)
+                    q.enqueueWriteBuffer(
+                        bufs[i], CL_FALSE, 0, n * in[i].second,
+                        static_cast<const char*>(in[i].first) + first * in[i].second);
             }
-        } catch (const cl::Error& e) {
-            try {
-                q.finish();  // no transfer may still write into the caller's memory
-            } catch (const cl::Error&) {
+            cl::Event e = run(q, bufs, n);
+            if (in_place) {
+                void* m = q.enqueueMapBuffer(bufs.back(), CL_TRUE, CL_MAP_READ, 0, n * out.second);
+                q.enqueueUnmapMemObject(bufs.back(), m);
+            } else {
+                q.enqueueReadBuffer(bufs.back(), CL_FALSE, 0, n * out.second,
+                                    static_cast<char*>(out.first) + first * out.second);
             }
-            throw_cl_error(e, "running kernels/intersect.cl");
+            q.finish();
+            stats.kernel_seconds += event_seconds(e);
+            ++stats.chunks;
+            done = first + n;
         }
-        stats.wall_seconds =
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-        return stats;
     }
 };
 

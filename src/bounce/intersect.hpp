@@ -50,7 +50,9 @@ static_assert(sizeof(SurfacePoint) == 48);
 enum class Query { closest, any };
 
 struct IntersectOptions {
-    std::size_t chunk_rays = std::size_t(1) << 20;  // rays per device chunk (streaming)
+    // Rays per device chunk (streaming). A device out of memory halves it, down to 1024 rays,
+    // and runs the rays not yet done again (IntersectStats::retries).
+    std::size_t chunk_rays = std::size_t(1) << 20;
     std::size_t leaf_size = 4;                     // most primitives per BVH leaf
     std::size_t local_size = 8;                    // work-items (16 rays each) per work-group
 };
@@ -59,7 +61,9 @@ struct IntersectStats {
     std::size_t rays = 0;
     std::size_t hits = 0;  // rays that hit something
     std::size_t chunks = 0;
-    double kernel_seconds = 0;  // sum of the kernels' profiling times
+    std::size_t retries = 0;     // halvings of the chunk after the device ran out of memory
+    std::size_t chunk_rays = 0;  // the chunk the call finished with
+    double kernel_seconds = 0;   // sum of the kernels' profiling times
     double wall_seconds = 0;    // the whole call, transfers included
 };
 

@@ -400,17 +400,6 @@ bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t 
     return true;
 }
 
-namespace {
-
-// What a device answers when it has no room for a buffer: at clCreateBuffer, or (drivers may
-// allocate lazily) at the first command that uses it.
-bool out_of_memory(cl_int err) {
-    return err == CL_MEM_OBJECT_ALLOCATION_FAILURE || err == CL_OUT_OF_RESOURCES ||
-           err == CL_OUT_OF_HOST_MEMORY;
-}
-
-}  // namespace
-
 void Reflector::drain() noexcept {
     for (int i = 0; i < 2; ++i) {
         try {
@@ -441,7 +430,7 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays,
             // A full device: the rays not yet done again, in chunks half as large (their
             // buffers are gone with the attempt), down to the floor. Each ray's result depends
             // on that ray alone, so the output is the same bit for bit.
-            if (out_of_memory(e.err()) && chunk > floor) {
+            if (is_out_of_memory(e.err()) && chunk > floor) {
                 chunk = std::max(floor, chunk / 2);
                 ++stats.retries;
                 continue;
@@ -449,7 +438,7 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays,
             std::ostringstream what;
             what << "reflecting " << rays << " rays with " << variant_->kernel << "_"
                  << layout_name(layout) << " in chunks of " << chunk;
-            if (out_of_memory(e.err())) {
+            if (is_out_of_memory(e.err())) {
                 std::ostringstream msg;
                 msg << "the device ran out of memory " << what.str() << " rays ("
                     << s.in.size() + s.out.size() << " buffers of " << chunk * s.width

@@ -45,6 +45,13 @@ DeviceInfo select_device(std::string_view selector);
 // (appended last, so that it can override). The one place build options come from.
 std::string build_options(std::string_view extra = {});
 
+// What a device answers when it has no room for a buffer: at clCreateBuffer, or (drivers may
+// allocate lazily) at the first command that uses it. The batch drivers retry in smaller chunks.
+inline bool is_out_of_memory(cl_int err) {
+    return err == CL_MEM_OBJECT_ALLOCATION_FAILURE || err == CL_OUT_OF_RESOURCES ||
+           err == CL_OUT_OF_HOST_MEMORY;
+}
+
 class Runtime : public std::enable_shared_from_this<Runtime> {
   public:
     // The runtime of the selected device, shared per device within the process.
