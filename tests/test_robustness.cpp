@@ -17,6 +17,7 @@
 #include <limits>
 #include <random>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "bounce/aligned.hpp"
@@ -74,6 +75,15 @@ void random_rays(std::size_t rays, std::uint64_t seed, std::vector<float>& d,
 // budget set on it stays with it.
 std::shared_ptr<bounce::Runtime> own_runtime() {
     return std::make_shared<bounce::Runtime>(bounce::select_device(""));
+}
+
+// Whether every buffer made under `rt`'s budget went back to it. PoCL runs the destructor
+// callbacks that return them from its worker threads, possibly just after the call returned, so
+// wait for them (bounded: 5 s).
+bool budget_returned(const bounce::Runtime& rt) {
+    for (int i = 0; i < 500 && rt.allocated_bytes() != 0; ++i)
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    return rt.allocated_bytes() == 0;
 }
 
 // The result of a child `bounce` that was sent `sig` once its first progress line appeared on
@@ -399,7 +409,7 @@ TEST_CASE("device out of memory mid-batch: reflect retries in halved chunks, bit
     INFO("first differing float " << first);
     CHECK(differ == 0);
     // Every buffer went back to the budget with its attempt.
-    CHECK(tight->allocated_bytes() == 0);
+    CHECK(budget_returned(*tight));
 }
 
 TEST_CASE("device out of memory mid-batch: intersect retries in halved chunks, bit for bit",
@@ -452,7 +462,7 @@ TEST_CASE("device out of memory mid-batch: intersect retries in halved chunks, b
         if (std::memcmp(&got[i], &want[i], sizeof(bounce::Hit)) != 0 && differ++ == 0) first = i;
     INFO("first differing hit: ray " << first);
     CHECK(differ == 0);
-    CHECK(tight->allocated_bytes() == 0);
+    CHECK(budget_returned(*tight));
 
     // Below the smallest chunk: a device fault that names the budget.
     tight->set_alloc_budget(10'000);  // less than 1024 rays (32 kB)
@@ -489,7 +499,7 @@ TEST_CASE("device out of memory below the smallest chunk is a device fault namin
                                  Catch::Contains("CL_MEM_OBJECT_ALLOCATION_FAILURE") &&
                                  Catch::Contains("BOUNCE_MAX_ALLOC_BYTES"));
     }
-    CHECK(rt->allocated_bytes() == 0);
+    CHECK(budget_returned(*rt));
 }
 
 TEST_CASE(

@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <cctype>
 #include <charconv>
+#include <chrono>
 #include <cstdlib>
 #include <sstream>
+#include <thread>
 
 #include "bounce/error.hpp"
 #include "bounce/kernel_source.hpp"
@@ -264,9 +266,16 @@ cl::Buffer Runtime::buffer(cl_mem_flags flags, std::size_t bytes, void* host_ptr
     if (budget_ == 0) return cl::Buffer(context_, flags, bytes, host_ptr);
     // What a full device answers (clCreateBuffer may also defer the failure to the first command
     // that uses the buffer, as CL_MEM_OBJECT_ALLOCATION_FAILURE or CL_OUT_OF_RESOURCES).
-    if (bytes > budget_ || allocated_->fetch_add(bytes) + bytes > budget_) {
-        if (bytes <= budget_) allocated_->fetch_sub(bytes);
-        throw cl::Error(CL_MEM_OBJECT_ALLOCATION_FAILURE, "clCreateBuffer");
+    if (bytes > budget_) throw cl::Error(CL_MEM_OBJECT_ALLOCATION_FAILURE, "clCreateBuffer");
+    // Buffers released a moment ago may still be on their way back: PoCL runs the destructor
+    // callbacks from its worker threads once the commands that used a buffer are cleaned up,
+    // which can be just after clFinish returns. A real device's memory is free once they are, so
+    // wait for them briefly (at most about 0.2 s) before answering as a full device does.
+    for (int wait = 0;; ++wait) {
+        if (allocated_->fetch_add(bytes) + bytes <= budget_) break;
+        allocated_->fetch_sub(bytes);
+        if (wait == 200) throw cl::Error(CL_MEM_OBJECT_ALLOCATION_FAILURE, "clCreateBuffer");
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
     }
     try {
         cl::Buffer buf(context_, flags, bytes, host_ptr);
