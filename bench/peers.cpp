@@ -1,5 +1,6 @@
 #include "peers.hpp"
 
+#include <immintrin.h>
 #include <omp.h>
 
 #include <cmath>
@@ -42,7 +43,17 @@ void fill_unit(float* x, float* y, float* z, std::size_t stride, std::size_t n, 
 
 }  // namespace
 
-PeerResult stream_triad(std::size_t elements, const TimingOptions& opt) {
+bool have_streaming_triad() {
+#if defined(__AVX512F__) || defined(__AVX__)
+    return true;
+#else
+    return false;
+#endif
+}
+
+PeerResult stream_triad(std::size_t elements, const TimingOptions& opt, bool streaming) {
+    if (streaming && !have_streaming_triad())
+        throw std::logic_error("stream_triad: no streaming stores in this build");
     FloatArray a(elements), b(elements), c(elements);
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < elements; ++i) b.p[i] = 1.0f, c.p[i] = 2.0f;
@@ -53,13 +64,38 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt) {
     auto t = measure(
         [&] {
             return wall_seconds([&] {
+                if (!streaming) {
 #pragma omp parallel for simd schedule(static)
-                for (std::size_t i = 0; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
+                    for (std::size_t i = 0; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
+                    return;
+                }
+#if defined(__AVX512F__) || defined(__AVX__)
+#if defined(__AVX512F__)
+                constexpr std::size_t w = 16;  // the arrays are page-aligned: every block is too
+                const __m512 vs = _mm512_set1_ps(s);
+#else
+                constexpr std::size_t w = 8;
+                const __m256 vs = _mm256_set1_ps(s);
+#endif
+                const std::size_t blocks = elements / w;
+#pragma omp parallel for schedule(static)
+                for (std::size_t k = 0; k < blocks; ++k) {
+#if defined(__AVX512F__)
+                    _mm512_stream_ps(pa + w * k, _mm512_add_ps(_mm512_load_ps(pb + w * k),
+                                                               _mm512_mul_ps(vs, _mm512_load_ps(pc + w * k))));
+#else
+                    _mm256_stream_ps(pa + w * k, _mm256_add_ps(_mm256_load_ps(pb + w * k),
+                                                               _mm256_mul_ps(vs, _mm256_load_ps(pc + w * k))));
+#endif
+                }
+                for (std::size_t i = blocks * w; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
+                _mm_sfence();
+#endif
             });
         },
         opt);
-    return {"stream-triad",        elements, t.median_s, 3.0 * sizeof(float) * elements, t.repeats,
-            omp_get_max_threads(), ""};
+    return {streaming ? "stream-triad-nt" : "stream-triad", elements, t.median_s,
+            3.0 * sizeof(float) * elements, t.repeats, omp_get_max_threads(), ""};
 }
 
 namespace {

@@ -22,8 +22,13 @@ struct PeerResult {
     std::string note;  // how it was computed, where that needs saying (NumPy's form)
 };
 
-// a[i] = b[i] + s c[i] over float arrays of `elements`, all cores (OpenMP).
-PeerResult stream_triad(std::size_t elements, const TimingOptions& opt);
+// a[i] = b[i] + s c[i] over float arrays of `elements`, all cores (OpenMP). With streaming stores
+// ("stream-triad-nt", where the compiler targets AVX-512 or AVX) a is written past the caches, as
+// the f32 and compact reflect kernels write R: no read of each line before it is filled, so the
+// bytes counted are the bytes moved. The roofline is the faster of the two.
+PeerResult stream_triad(std::size_t elements, const TimingOptions& opt, bool streaming = false);
+// Whether this build has the streaming-store triad.
+bool have_streaming_triad();
 
 // R = D - 2(D.N)N with bounce::ref::reflect<float> over packed float3 (aos) or planes (soa), all
 // cores.

@@ -257,6 +257,12 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
             auto triad = stream_triad(3 * rays, opt.timing);
             triad.rays = rays;
             rep.peers.push_back(triad);
+            if (have_streaming_triad()) {
+                log << "peer stream-triad-nt, " << rays << " rays' worth of bytes\n";
+                auto nt = stream_triad(3 * rays, opt.timing, true);
+                nt.rays = rays;
+                rep.peers.push_back(nt);
+            }
             for (Layout layout : opt.layouts) {
                 log << "peer cpp-openmp-" << layout_name(layout) << ", " << rays << " rays\n";
                 rep.peers.push_back(cpp_reflect(rays, layout == Layout::soa, opt.timing));
@@ -369,15 +375,20 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
     // them; the faster of the two, since another load on a shared machine only ever slows it.
     if (opt.peers && !rep.sizes_run.empty()) {
         const std::size_t rays = rep.sizes_run.back();
-        log << "peer stream-triad-after, " << rays << " rays' worth of bytes\n";
-        auto after = stream_triad(3 * rays, opt.timing);
-        after.name = "stream-triad-after";
+        log << "peer " << (have_streaming_triad() ? "stream-triad-nt-after" : "stream-triad-after") << ", " << rays << " rays' worth of bytes\n";
+        // Both triads (plain and streaming stores, where built): the faster of each pair, and the
+        // faster kind is the roofline.
+        const bool nt = have_streaming_triad();
+        auto after = stream_triad(3 * rays, opt.timing, nt);
+        after.name = nt ? "stream-triad-nt-after" : "stream-triad-after";
         after.rays = rays;
         rep.peers.push_back(after);
-        const PeerResult* before = rep.peer("stream-triad", rays);
+        const PeerResult* before = rep.peer(nt ? "stream-triad-nt" : "stream-triad", rays);
+        const PeerResult* plain = rep.peer("stream-triad", rays);
         const double b = before ? before->bytes / before->seconds : 0;
         const double a = after.bytes / after.seconds;
-        rep.roofline_bytes_per_s = std::max(a, b);
+        const double p = plain ? plain->bytes / plain->seconds : 0;
+        rep.roofline_bytes_per_s = std::max({a, b, p});
         rep.roofline_rays = rays;
         rep.roofline_drift = b > 0 ? std::fabs(a - b) / std::max(a, b) : 0;
     }

@@ -1,10 +1,13 @@
-// Batch mirror reflection, R = D - 2(D.N)N, one work-item per ray. Host wrapper:
-// src/bounce/reflect.cpp. Derivations of every bound: docs/ACCURACY.md.
+// Batch mirror reflection, R = D - 2(D.N)N. Host wrapper: src/bounce/reflect.cpp. Derivations of
+// every bound: docs/ACCURACY.md.
 //
 // Variants (the table in src/bounce/reflect.cpp names them):
-//   f32            float32, the formula with fixed fma order and a range guard for huge D
-//   f32-normalize  as f32, after normalizing N (for normals that are not unit length)
-//   f64            double arithmetic on float storage: the on-device reference
+//   f32            float32, the formula with fixed fma order and a range guard for huge D; 16 rays
+//                  a work-item, streaming, with a _tail kernel for the last rays of a batch
+//   f32-normalize  as f32, after normalizing N (for normals that are not unit length); one ray a
+//                  work-item
+//   f64            double arithmetic on float storage: the on-device reference; one ray a work-item
+//   f16, oct32, oct32-precise: compact storage, 16 rays a work-item (below)
 // Layouts: *_aos takes packed float3 (12 bytes a vector); *_soa takes three float planes.
 // Non-finite policy: a ray with any Inf or NaN among its six inputs returns NaN in all three
 // components.
@@ -63,7 +66,6 @@ BOUNCE_INLINE vec3f nan_unless_finite(vec3f d, vec3f n, vec3f r) {
         rz[i] = rv.z;                                                                              \
     }
 
-BOUNCE_REFLECT_KERNELS(reflect_f32, reflect_f32)
 BOUNCE_REFLECT_KERNELS(reflect_f32_normalize, reflect_f32_normalize)
 #ifdef cl_khr_fp64
 BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
@@ -72,6 +74,104 @@ BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
 // ---- compact storage: 16 rays a work-item (kernels/storage.cl says why)
 // ------------------------------
 #include "storage.cl"
+
+// Streaming: each work-item prefetches its D and N lines BOUNCE_PREFETCH_AHEAD work-items ahead
+// and stores R past the caches. PoCL's threads take work-groups in turn, so no core sees one
+// address stream that the hardware prefetcher could follow, and a plain store first reads the line
+// it fills. Measured on this machine's 2 cores (docs/BENCHMARKS.md): oct32 2.0-2.2x f32 before,
+// f32 itself 1.4x faster in this form than as one ray a work-item.
+#define BOUNCE_PREFETCH_AHEAD 64
+#if __has_builtin(__builtin_prefetch)
+#define BOUNCE_STREAM_PREFETCH(p) __builtin_prefetch(p)
+#else
+#define BOUNCE_STREAM_PREFETCH(p)
+#endif
+#if __has_builtin(__builtin_nontemporal_store)
+#define BOUNCE_STREAM_STORE(v, p, i) __builtin_nontemporal_store((v), (p) + (i))
+#else
+#define BOUNCE_STREAM_STORE(v, p, i) ((p)[i] = (v))
+#endif
+
+// Packed float3, 16 vectors: 48 floats loaded as three float16 in memory order and
+// (de)interleaved, where a lane shuffle is one AVX-512 instruction; the same for f16's halves.
+#define BOUNCE_DEINTERLEAVE3(a, b, c, x, y, z)                                                     \
+    do {                                                                                           \
+        const fv ax_ = __builtin_shufflevector(a, b, 0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, \
+                                               0, 0, 0);                                           \
+        const fv ay_ = __builtin_shufflevector(a, b, 1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0,  \
+                                               0, 0, 0, 0);                                        \
+        const fv az_ = __builtin_shufflevector(a, b, 2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0,   \
+                                               0, 0, 0, 0);                                        \
+        *(x) = __builtin_shufflevector(ax_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26,  \
+                                       29);                                                        \
+        *(y) = __builtin_shufflevector(ay_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27,  \
+                                       30);                                                        \
+        *(z) = __builtin_shufflevector(az_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28,  \
+                                       31);                                                        \
+    } while (0)
+#define BOUNCE_INTERLEAVE3(x, y, z, o0, o1, o2)                                                    \
+    do {                                                                                           \
+        const fv a_ =                                                                              \
+            __builtin_shufflevector(x, y, 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5);    \
+        const fv b_ =                                                                              \
+            __builtin_shufflevector(x, y, 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26);  \
+        const fv c_ =                                                                              \
+            __builtin_shufflevector(x, y, 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0); \
+        *(o0) = __builtin_shufflevector(a_, z, 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13,   \
+                                        20, 15);                                                   \
+        *(o1) = __builtin_shufflevector(b_, z, 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25,   \
+                                        14, 15);                                                   \
+        *(o2) = __builtin_shufflevector(c_, z, 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13,  \
+                                        14, 31);                                                   \
+    } while (0)
+
+// f32, 16 rays a work-item: reflect_f32_x16 (reflect_f32's operations lane by lane, so its bits)
+// and nan_unless_finite's policy, with all_finite6's test in lanes.
+BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
+                                 fv* rz) {
+    const fv z = (0.0f * dx + 0.0f * dy) + (0.0f * dz + 0.0f * nx) + (0.0f * ny + 0.0f * nz);
+    const iv bad = z != z;
+    reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
+    *rx = select(*rx, (fv)(NAN), bad);
+    *ry = select(*ry, (fv)(NAN), bad);
+    *rz = select(*rz, (fv)(NAN), bad);
+}
+// f32's kernels: 16 rays a work-item, streaming (the one-ray form of BOUNCE_REFLECT_KERNELS left
+// the loads to the hardware prefetcher and paid a read of every output line: 1.4x slower).
+__kernel void reflect_f32_aos(__global const float* restrict d, __global const float* restrict n,
+                              __global float* restrict r) {
+    const size_t i = get_global_id(0);
+    __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i;
+    for (int k = 0; k < 3; ++k) {
+        BOUNCE_STREAM_PREFETCH(dv + 3 * BOUNCE_PREFETCH_AHEAD + k);
+        BOUNCE_STREAM_PREFETCH(nv + 3 * BOUNCE_PREFETCH_AHEAD + k);
+    }
+    fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;
+    BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);
+    BOUNCE_DEINTERLEAVE3(nv[0], nv[1], nv[2], &nx, &ny, &nz);
+    reflect_f32_v(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);
+    BOUNCE_INTERLEAVE3(rx, ry, rz, &o0, &o1, &o2);
+    __global fv* rv = (__global fv*)r + 3 * i;
+    BOUNCE_STREAM_STORE(o0, rv, 0);
+    BOUNCE_STREAM_STORE(o1, rv, 1);
+    BOUNCE_STREAM_STORE(o2, rv, 2);
+}
+__kernel void reflect_f32_soa(__global const float* restrict dx, __global const float* restrict dy,
+                              __global const float* restrict dz, __global const float* restrict nx,
+                              __global const float* restrict ny, __global const float* restrict nz,
+                              __global float* restrict rx, __global float* restrict ry,
+                              __global float* restrict rz) {
+    const size_t i = get_global_id(0);
+    __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,
+                                (__global const fv*)dz, (__global const fv*)nx,
+                                (__global const fv*)ny, (__global const fv*)nz};
+    for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i + BOUNCE_PREFETCH_AHEAD);
+    fv x, y, z;
+    reflect_f32_v(in[0][i], in[1][i], in[2][i], in[3][i], in[4][i], in[5][i], &x, &y, &z);
+    BOUNCE_STREAM_STORE(x, (__global fv*)rx, i);
+    BOUNCE_STREAM_STORE(y, (__global fv*)ry, i);
+    BOUNCE_STREAM_STORE(z, (__global fv*)rz, i);
+}
 
 // f16: half storage in and out, float arithmetic. Halves are floats exactly, and |D.N| stays far
 // below float's range, so this is reflect_f32 without the guard, rounded to half at the end; a ray
@@ -121,40 +221,36 @@ BOUNCE_INLINE uv reflect_oct32_precise_v(uv ed, uv en) {
 // vcvtph2ps / vcvtps2ph (IEEE, round to nearest even: the same bits as ref::half_to_float and
 // ref::float_to_half for every value but NaN, whose payload they keep: docs/ACCURACY.md §13).
 // Packed half3: 16 rays are 48 halves, loaded as three float16 in memory order and (de)interleaved
-// as floats, where a lane shuffle is one AVX-512 instruction.
+// as floats, where a lane shuffle is one AVX-512 instruction. The halves of a result go through a
+// private array to be stored past the caches (a non-temporal store takes a value, not a conversion).
 BOUNCE_INLINE void load_h3x16(__global const half* p, size_t i, fv* x, fv* y, fv* z) {
-    const fv a = vload_half16(3 * i, p), b = vload_half16(3 * i + 1, p),
-             c = vload_half16(3 * i + 2, p);
-    const fv ax =
-        __builtin_shufflevector(a, b, 0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, 0, 0, 0);
-    const fv ay =
-        __builtin_shufflevector(a, b, 1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0, 0, 0, 0, 0);
-    const fv az =
-        __builtin_shufflevector(a, b, 2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0, 0, 0, 0, 0);
-    *x = __builtin_shufflevector(ax, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26, 29);
-    *y = __builtin_shufflevector(ay, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27, 30);
-    *z = __builtin_shufflevector(az, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28, 31);
+    BOUNCE_DEINTERLEAVE3(vload_half16(3 * i, p), vload_half16(3 * i + 1, p),
+                         vload_half16(3 * i + 2, p), x, y, z);
+}
+BOUNCE_INLINE void stream_half16(fv x, __global half* p, size_t i) {
+    ushort o[16];
+    vstore_half16_rte(x, 0, (half*)o);
+    BOUNCE_STREAM_STORE(vload16(0, o), (__global ushort16*)p, i);
 }
 BOUNCE_INLINE void store_h3x16(__global half* p, size_t i, fv x, fv y, fv z) {
-    const fv a = __builtin_shufflevector(x, y, 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5);
-    const fv b =
-        __builtin_shufflevector(x, y, 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26);
-    const fv c =
-        __builtin_shufflevector(x, y, 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0);
-    vstore_half16_rte(
-        __builtin_shufflevector(a, z, 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15),
-        3 * i, p);
-    vstore_half16_rte(
-        __builtin_shufflevector(b, z, 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15),
-        3 * i + 1, p);
-    vstore_half16_rte(
-        __builtin_shufflevector(c, z, 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31),
-        3 * i + 2, p);
+    fv o0, o1, o2;
+    BOUNCE_INTERLEAVE3(x, y, z, &o0, &o1, &o2);
+    stream_half16(o0, p, 3 * i);
+    stream_half16(o1, p, 3 * i + 1);
+    stream_half16(o2, p, 3 * i + 2);
+}
+// The lines of 16 half3 (96 bytes, two lines) BOUNCE_PREFETCH_AHEAD work-items ahead.
+BOUNCE_INLINE void prefetch_h3x16(__global const half* p, size_t i) {
+    __global const uchar* b = (__global const uchar*)p + 96 * (i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_PREFETCH(b);
+    BOUNCE_STREAM_PREFETCH(b + 64);
 }
 
 __kernel void reflect_f16_aos(__global const half* restrict d, __global const half* restrict n,
                               __global half* restrict r) {
     const size_t i = get_global_id(0);
+    prefetch_h3x16(d, i);
+    prefetch_h3x16(n, i);
     fv dx, dy, dz, nx, ny, nz, rx, ry, rz;
     load_h3x16(d, i, &dx, &dy, &dz);
     load_h3x16(n, i, &nx, &ny, &nz);
@@ -168,19 +264,25 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
                               __global half* restrict rx, __global half* restrict ry,
                               __global half* restrict rz) {
     const size_t i = get_global_id(0);
+    __global const half* in[6] = {dx, dy, dz, nx, ny, nz};
+    for (int k = 0; k < 6; ++k)  // 32 bytes a plane: every other work-item starts a line
+        BOUNCE_STREAM_PREFETCH(in[k] + 16 * (i + BOUNCE_PREFETCH_AHEAD));
     fv x, y, z;
     reflect_f16_core_v(vload_half16(i, dx), vload_half16(i, dy), vload_half16(i, dz),
                        vload_half16(i, nx), vload_half16(i, ny), vload_half16(i, nz), &x, &y, &z);
-    vstore_half16_rte(x, i, rx);
-    vstore_half16_rte(y, i, ry);
-    vstore_half16_rte(z, i, rz);
+    stream_half16(x, rx, i);
+    stream_half16(y, ry, i);
+    stream_half16(z, rz, i);
 }
 
 #define BOUNCE_OCT_KERNELS(NAME, FN)                                                               \
     __kernel void NAME##_aos(__global const uint* restrict d, __global const uint* restrict n,     \
                              __global uint* restrict r) {                                          \
         const size_t i = get_global_id(0);                                                         \
-        ((__global uv*)r)[i] = FN(((__global const uv*)d)[i], ((__global const uv*)n)[i]);         \
+        __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;                \
+        BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);                                    \
+        BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);                                    \
+        BOUNCE_STREAM_STORE(FN(dv[i], nv[i]), (__global uv*)r, i);                                 \
     }                                                                                              \
     __kernel void NAME##_aos_tail(__global const uint* restrict d,                                 \
                                   __global const uint* restrict n, __global uint* restrict r,      \
@@ -240,6 +342,46 @@ __kernel void reflect_f16_soa_tail(
                     *bz = (__global ushort*)rz;
     for (uint k = 0; k < count; ++k)
         bx[first + k] = o[0][k], by[first + k] = o[1][k], bz[first + k] = o[2][k];
+}
+
+// f32's tails: the six input components of the 16 lanes as rows of t, R's three as rows of o.
+BOUNCE_INLINE void reflect_f32_rows(float t[6][16], float o[3][16]) {
+    fv x, y, z;
+    reflect_f32_v(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),
+                  vload16(0, t[4]), vload16(0, t[5]), &x, &y, &z);
+    vstore16(x, 0, o[0]);
+    vstore16(y, 0, o[1]);
+    vstore16(z, 0, o[2]);
+}
+__kernel void reflect_f32_aos_tail(__global const float* restrict d,
+                                   __global const float* restrict n, __global float* restrict r,
+                                   uint first, uint count) {
+    float t[6][16], o[3][16];
+    for (int k = 0; k < 16; ++k)
+        for (int c = 0; c < 3; ++c) {
+            t[c][k] = d[3 * BOUNCE_TAIL_LANE(k) + c];
+            t[3 + c][k] = n[3 * BOUNCE_TAIL_LANE(k) + c];
+        }
+    reflect_f32_rows(t, o);
+    for (uint k = 0; k < count; ++k)
+        for (int c = 0; c < 3; ++c) r[3 * (first + k) + c] = o[c][k];
+}
+
+__kernel void reflect_f32_soa_tail(
+    __global const float* restrict dx, __global const float* restrict dy,
+    __global const float* restrict dz, __global const float* restrict nx,
+    __global const float* restrict ny, __global const float* restrict nz,
+    __global float* restrict rx, __global float* restrict ry, __global float* restrict rz,
+    uint first, uint count) {
+    float t[6][16], o[3][16];
+    for (int k = 0; k < 16; ++k) {
+        const uint j = BOUNCE_TAIL_LANE(k);
+        t[0][k] = dx[j], t[1][k] = dy[j], t[2][k] = dz[j];
+        t[3][k] = nx[j], t[4][k] = ny[j], t[5][k] = nz[j];
+    }
+    reflect_f32_rows(t, o);
+    for (uint k = 0; k < count; ++k)
+        rx[first + k] = o[0][k], ry[first + k] = o[1][k], rz[first + k] = o[2][k];
 }
 
 BOUNCE_OCT_KERNELS(reflect_oct32, reflect_oct32_v)

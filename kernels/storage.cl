@@ -20,7 +20,6 @@ typedef uint16 uv;
 typedef int16 iv;
 
 BOUNCE_INLINE fv abs_v(fv x) { return as_float16(as_uint16(x) & 0x7fffffffu); }
-BOUNCE_INLINE fv max_v(fv a, fv b) { return select(a, b, a < b); }
 // Round to nearest even for |x| < 2^22, by adding and removing 1.5 * 2^23.
 BOUNCE_INLINE iv rint_v(fv x) {
     const fv magic = 0x1.8p23f;
@@ -28,26 +27,33 @@ BOUNCE_INLINE iv rint_v(fv x) {
 }
 
 // ---- oct32
-// --------------------------------------------------------------------------------------- In units
-// of 1/32767, as ref::oct_decode and ref::oct_project: the octahedron |x| + |y| + |z| = 32767.
+// ---------------------------------------------------------------------------------------
+// In units of 1/32767, as ref::oct_decode and ref::oct_project: the octahedron |x| + |y| + |z| =
+// 32767.
 #define BOUNCE_OCT_SCALE 32767.0f
-BOUNCE_INLINE fv snorm16_v(uv b) {
-    const iv s = as_int16(b << 16) >> 16;  // sign-extend the low half-word
-    return max_v(convert_float16(s), (fv)(-BOUNCE_OCT_SCALE));
-}
+typedef short short32 __attribute__((ext_vector_type(32)));
 BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
     return as_float16(as_uint16(mag) | (as_uint16(sign) & 0x80000000u));  // mag >= 0
 }
-// ref::oct_decode, reordered: every value is an integer below 2^17, so every float operation is
-// exact and any order gives the same bits. In the lower half (t > 0) the folded coordinate is
-// sign(u) (|u| - t) = sign(u) (S - |v|), with a non-negative magnitude: a sign-bit copy.
+// ref::oct_decode, on the lattice scaled by 2^16: u is read as its word shifted to the top of the
+// 32-bit lane (u 2^16, the sign in place) and v as the upper word masked in place (v 2^16), one
+// integer operation each instead of a sign extension, and snorm16's -32768 -> -32767 is one
+// 16-bit max over both words. Every value is an integer multiple of 2^16 below 2^33, so every float
+// operation is exact, any order gives the same bits, and the scale, a power of two, changes no bit
+// of what the reflection and the encoder compute from it (their roundings scale with it). In the
+// lower half (zl = min(z, 0) < 0) the folded coordinate is sign(u) (|u| + zl) = sign(u) (S - |v|),
+// a non-negative magnitude: a sign-bit copy.
+#define BOUNCE_OCT_SCALE_HI (BOUNCE_OCT_SCALE * 65536.0f)
 BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
-    const fv u = snorm16_v(e & 0xffffu), v = snorm16_v(e >> 16);
-    const fv au = abs_v(u), av = abs_v(v), s = au + av;
-    const fv t = max_v(s - BOUNCE_OCT_SCALE, (fv)(0.0f));
-    *x = copysign_v(au - t, u);
-    *y = copysign_v(av - t, v);
-    *z = BOUNCE_OCT_SCALE - s;
+    const uv c = __builtin_astype(
+        __builtin_elementwise_max(__builtin_astype(e, short32), (short32)(-32767)), uv);
+    const fv u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
+    const fv au = abs_v(u), av = abs_v(v);
+    const fv zz = (BOUNCE_OCT_SCALE_HI - au) - av;
+    const fv zl = select((fv)(0.0f), zz, zz < 0.0f);
+    *x = copysign_v(au + zl, u);
+    *y = copysign_v(av + zl, v);
+    *z = zz;
 }
 // The folded octahedral coordinates of (x, y, z) in lattice units, before quantization, as
 // ref::oct_project.
@@ -63,11 +69,18 @@ BOUNCE_INLINE void oct_project_v(fv x, fv y, fv z, fv* u, fv* v) {
 BOUNCE_INLINE uv oct_pack_v(iv qu, iv qv) {
     return (as_uint16(qu) & 0xffffu) | (as_uint16(qv) << 16);
 }
-// Round to nearest, coordinate by coordinate: ref::oct_encode.
+// Round to nearest, coordinate by coordinate: ref::oct_encode. The fold is taken before the
+// scaling, sign(x) (|x| + max(-z, 0)) S / |r|_1 (the same point as S - |v| of the projection, without
+// its cancellation), and one fma rounds that product to the integer: with 1.5 2^23 added, the
+// float's ulp is 1, and the low 16 bits of its encoding are the integer's (docs/ACCURACY.md §14).
 BOUNCE_INLINE uv oct_encode_v(fv x, fv y, fv z) {
-    fv u, v;
-    oct_project_v(x, y, z, &u, &v);
-    return oct_pack_v(rint_v(u), rint_v(v));
+    const fv ax = abs_v(x), ay = abs_v(y);
+    const fv scale = BOUNCE_OCT_SCALE / (ax + ay + abs_v(z));
+    const fv zl = select((fv)(0.0f), z, z < 0.0f);
+    const fv magic = 0x1.8p23f;
+    const uv qu = as_uint16(fma(copysign_v(ax - zl, x), scale, magic));
+    const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, magic));
+    return (qu & 0xffffu) | (qv << 16);
 }
 // floor(x) for |x| < 2^22: round to nearest, one less where that rounded up.
 BOUNCE_INLINE fv floor_v(fv x) {

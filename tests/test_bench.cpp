@@ -272,15 +272,23 @@ TEST_CASE("bench reflect at tiny sizes: every case, consistent figures", "[bench
                 REQUIRE(p != nullptr);
                 CHECK(p->seconds > 0);
             }
-        // Measured before and after the largest size's kernels; the roofline is the faster.
-        const PeerResult* before = rep.peer("stream-triad", 10'000);
-        const PeerResult* after = rep.peer("stream-triad-after", 10'000);
+        // The plain triad, and the streaming-store triad where built, at every size; the
+        // roofline's kind measured again after the largest size's kernels; the roofline is the
+        // fastest of the triads at that size.
+        const bool nt = have_streaming_triad();
+        const std::string kind = nt ? "stream-triad-nt" : "stream-triad";
+        for (std::size_t rays : rep.sizes_run) CHECK((rep.peer(kind, rays) != nullptr));
+        const PeerResult* plain = rep.peer("stream-triad", 10'000);
+        const PeerResult* before = rep.peer(kind, 10'000);
+        const PeerResult* after = rep.peer(kind + "-after", 10'000);
+        REQUIRE(plain != nullptr);
         REQUIRE(before != nullptr);
         REQUIRE(after != nullptr);
-        CHECK(rep.peer("stream-triad-after", 1'000) == nullptr);
+        CHECK(rep.peer(kind + "-after", 1'000) == nullptr);
         CHECK(rep.roofline_rays == 10'000);
         CHECK(rep.roofline_bytes_per_s ==
-              std::max(before->bytes / before->seconds, after->bytes / after->seconds));
+              std::max({plain->bytes / plain->seconds, before->bytes / before->seconds,
+                        after->bytes / after->seconds}));
         CHECK(rep.roofline_drift >= 0);
         CHECK(rep.roofline_drift < 1);
         CHECK(rep.other_cpu_fraction >= 0);  // /proc/stat is there on Linux

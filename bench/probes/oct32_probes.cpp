@@ -10,6 +10,8 @@
 //       reflect_oct32_precise_aos:16:16 exp_copy12:16:16 exp_noenc:16:16 exp_mul:16:16
 #include <bounce/runtime.hpp>
 #include <bounce/reflect.hpp>
+#include <bounce/reference.hpp>
+#include <cstdlib>
 #include <algorithm>
 #include <cstdio>
 #include <random>
@@ -24,9 +26,16 @@ int main(int argc, char** argv) {
     auto& q = rt->queue(0);
     std::vector<uint32_t> w(rays);
     std::mt19937 g(1);
-    for (auto& x : w) x = g();
+    // PROBE_VALID=1: the words of random unit vectors (as the bench stores them), else random words.
+    const bool valid = std::getenv("PROBE_VALID") != nullptr;
+    const auto fill = [&] {
+        std::normal_distribution<float> nd;
+        for (auto& x : w)
+            x = valid ? ref::oct_encode_precise({nd(g), nd(g), nd(g)}) : uint32_t(g());
+    };
+    fill();
     cl::Buffer od(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 4, w.data());
-    for (auto& x : w) x = g();
+    fill();
     cl::Buffer on(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 4, w.data());
     cl::Buffer orr(ctx, CL_MEM_READ_WRITE, rays * 4);
     std::vector<float> f(rays * 3);
@@ -34,19 +43,26 @@ int main(int argc, char** argv) {
     cl::Buffer fd(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 12, f.data());
     cl::Buffer fn(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 12, f.data());
     cl::Buffer fr(ctx, CL_MEM_READ_WRITE, rays * 12);
+    // f16 kernels (a name with "f16"): halves of the floats above
+    std::vector<uint16_t> h(rays * 3);
+    for (size_t k = 0; k < h.size(); ++k) h[k] = ref::float_to_half(f[k]);
+    cl::Buffer hd(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 6, h.data());
+    cl::Buffer hn(ctx, CL_MEM_READ_WRITE | CL_MEM_COPY_HOST_PTR, rays * 6, h.data());
+    cl::Buffer hr(ctx, CL_MEM_READ_WRITE, rays * 6);
     struct K { std::string name; size_t per, local; bool f32; };
     std::vector<K> ks;
     std::vector<std::string> names(argv + 1, argv + argc);
     for (auto& a : names) {
         // name:per:local
         auto c1 = a.find(':'), c2 = a.find(':', c1 + 1);
-        ks.push_back({a.substr(0, c1), std::stoul(a.substr(c1 + 1, c2 - c1 - 1)), std::stoul(a.substr(c2 + 1)), a.rfind("reflect_f32", 0) == 0});
+        ks.push_back({a.substr(0, c1), std::stoul(a.substr(c1 + 1, c2 - c1 - 1)), std::stoul(a.substr(c2 + 1)), (a.rfind("reflect_f32", 0) == 0 || a.rfind("exp_f32", 0) == 0 || a.find("f32x16") != std::string::npos)});
     }
     std::vector<std::vector<double>> t(ks.size());
     std::vector<cl::Kernel> kk;
     for (auto& k : ks) {
         cl::Kernel kern(p, k.name.c_str());
-        if (k.f32) { kern.setArg(0, fd); kern.setArg(1, fn); kern.setArg(2, fr); }
+        if (k.name.find("f16") != std::string::npos) { kern.setArg(0, hd); kern.setArg(1, hn); kern.setArg(2, hr); }
+        else if (k.f32) { kern.setArg(0, fd); kern.setArg(1, fn); kern.setArg(2, fr); }
         else { kern.setArg(0, od); kern.setArg(1, on); kern.setArg(2, orr); }
         kk.push_back(kern);
     }

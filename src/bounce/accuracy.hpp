@@ -148,11 +148,16 @@ inline constexpr double kF16GrazingUlp = kF16VectorUlp * (1 + 16 * detail::kD);
 inline constexpr double kOctS = 32767;
 // Farthest a point of a cell lies from its nearest corner: the triangles' circumradius sqrt(2/3).
 inline constexpr double kOctPreciseDist = 0.81649658092772603273;
-// |computed - exact| of the kernel's projected coordinates, in lattice units: relative 4u from
-// |x|+|y|+|z|, the divide and the product, times |u| <= S, plus 2^-10 for the fold's S - |v|.
+// |computed - exact| of ref::oct_project's coordinates (the precise and corner encoders), in lattice
+// units: relative 4u from |x|+|y|+|z|, the divide and the product, times |u| <= S, plus 2^-10 for the
+// fold's S - |v|.
 inline constexpr double kOctProjectionErr = 4 * kU * (1 + 4 * kU) * kOctS + 0x1p-10;
+// The oct32 kernel's round-to-nearest encoder folds before it scales, sign(x) (|x| + max(-z, 0))
+// S / |r|_1, and rounds the product once, inside an fma: relative 4u (the 1-norm's two additions,
+// the divide, the fold's addition) times |u| <= S, with no S - |v| to round.
+inline constexpr double kOctNearestProjErr = 4 * kU * (1 + 4 * kU) * kOctS;
 // Round to nearest moves the point by (a, b, -(+-a +- b)), |a|, |b| <= 1/2 + projection error.
-inline constexpr double kOctNearestDist = kSqrt6 * (0.5 + kOctProjectionErr);
+inline constexpr double kOctNearestDist = kSqrt6 * (0.5 + kOctNearestProjErr);
 // The precise encoder compares cosines in double (relative error below 8 u_d): it may prefer a
 // corner up to this many radians worse than the best.
 inline constexpr double kOctSelectRad = 1e-10;

@@ -145,11 +145,18 @@ inline void oct_project(Vec3<float> r, float& u, float& v) {
 inline std::uint32_t oct_pack(int qu, int qv) {
     return (std::uint32_t(qu) & 0xffffu) | (std::uint32_t(qv) << 16);
 }
-// Round-to-nearest quantization of each coordinate, as the kernels encode R.
+// Round-to-nearest quantization of each coordinate, as the oct32 kernel encodes R: the fold taken
+// before the scaling, sign(x) (|x| + max(-z, 0)) S / |r|_1, the same point as oct_project's
+// without its cancellation in S - |v|, and the product rounded once, to the integer, by an fma
+// into 1.5 2^23 (whose ulp is 1). Same operations as oct_encode_v, so the same bits.
 inline std::uint32_t oct_encode(Vec3<float> r) {
-    float u, v;
-    oct_project(r, u, v);
-    return oct_pack(int(std::nearbyint(u)), int(std::nearbyint(v)));
+    const float ax = std::fabs(r.x), ay = std::fabs(r.y);
+    const float scale = kOctScale / (ax + ay + std::fabs(r.z));
+    const float zl = r.z < 0.0f ? r.z : 0.0f;
+    constexpr float magic = 0x1.8p23f;
+    const float qu = std::fma(std::copysign(ax - zl, r.x), scale, magic) - magic;
+    const float qv = std::fma(std::copysign(ay - zl, r.y), scale, magic) - magic;
+    return oct_pack(int(qu), int(qv));
 }
 // The host's encoding policy (docs/ACCURACY.md §14, "policy"): a vector with an Inf or NaN
 // component, or zero, has no direction; it encodes as the word 0 (+z), and Reflector::reflect gives

@@ -20,7 +20,8 @@ namespace bounce {
 namespace {
 
 constexpr std::array<ReflectVariant, 6> kVariants{{
-    {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order"},
+    {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order",
+     Storage::f32, true, 16},
     {"f32-normalize", "reflect_f32_normalize", false, true,
      "float32, normalizes N first (for normals that are not unit length)"},
     {"f64", "reflect_f64", true, false,
