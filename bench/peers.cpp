@@ -81,11 +81,13 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt, bool str
 #pragma omp parallel for schedule(static)
                 for (std::size_t k = 0; k < blocks; ++k) {
 #if defined(__AVX512F__)
-                    _mm512_stream_ps(pa + w * k, _mm512_add_ps(_mm512_load_ps(pb + w * k),
-                                                               _mm512_mul_ps(vs, _mm512_load_ps(pc + w * k))));
+                    _mm512_stream_ps(pa + w * k,
+                                     _mm512_add_ps(_mm512_load_ps(pb + w * k),
+                                                   _mm512_mul_ps(vs, _mm512_load_ps(pc + w * k))));
 #else
-                    _mm256_stream_ps(pa + w * k, _mm256_add_ps(_mm256_load_ps(pb + w * k),
-                                                               _mm256_mul_ps(vs, _mm256_load_ps(pc + w * k))));
+                    _mm256_stream_ps(pa + w * k,
+                                     _mm256_add_ps(_mm256_load_ps(pb + w * k),
+                                                   _mm256_mul_ps(vs, _mm256_load_ps(pc + w * k))));
 #endif
                 }
                 for (std::size_t i = blocks * w; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
@@ -94,8 +96,13 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt, bool str
             });
         },
         opt);
-    return {streaming ? "stream-triad-nt" : "stream-triad", elements, t.median_s,
-            3.0 * sizeof(float) * elements, t.repeats, omp_get_max_threads(), ""};
+    return {streaming ? "stream-triad-nt" : "stream-triad",
+            elements,
+            t.median_s,
+            3.0 * sizeof(float) * elements,
+            t.repeats,
+            omp_get_max_threads(),
+            ""};
 }
 
 namespace {

@@ -375,7 +375,8 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
     // them; the faster of the two, since another load on a shared machine only ever slows it.
     if (opt.peers && !rep.sizes_run.empty()) {
         const std::size_t rays = rep.sizes_run.back();
-        log << "peer " << (have_streaming_triad() ? "stream-triad-nt-after" : "stream-triad-after") << ", " << rays << " rays' worth of bytes\n";
+        log << "peer " << (have_streaming_triad() ? "stream-triad-nt-after" : "stream-triad-after")
+            << ", " << rays << " rays' worth of bytes\n";
         // Both triads (plain and streaming stores, where built): the faster of each pair, and the
         // faster kind is the roofline.
         const bool nt = have_streaming_triad();

@@ -58,3 +58,37 @@ __kernel void exp_oct32_x2(__global const uint* restrict d, __global const uint*
     ((__global uv*)r)[i] = reflect_oct32_v(((__global const uv*)d)[i], ((__global const uv*)n)[i]);
     ((__global uv*)r)[i + 1] = reflect_oct32_v(((__global const uv*)d)[i + 1], ((__global const uv*)n)[i + 1]);
 }
+// Session 4 (streaming kernels): the current codec without the prefetch and with plain stores;
+// the 12-byte copy with them (the memory ceiling of a streaming oct32); the current encoder with
+// its division replaced by a multiply (wrong, timing only).
+__kernel void exp_nostream(__global const uint* restrict d, __global const uint* restrict n,
+                           __global uint* restrict r) {
+    const size_t i = get_global_id(0);
+    ((__global uv*)r)[i] = reflect_oct32_v(((__global const uv*)d)[i], ((__global const uv*)n)[i]);
+}
+__kernel void exp_copy12_stream(__global const uint* restrict d, __global const uint* restrict n,
+                                __global uint* restrict r) {
+    const size_t i = get_global_id(0);
+    __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
+    BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_STORE(dv[i] ^ nv[i], (__global uv*)r, i);
+}
+BOUNCE_INLINE uv exp_mul2_v(uv ed, uv en) {
+    fv x, y, z;
+    reflect_unnormalized_v(ed, en, &x, &y, &z);
+    const fv ax = abs_v(x), ay = abs_v(y);
+    const fv scale = BOUNCE_OCT_SCALE * (ax + ay + abs_v(z));
+    const fv zl = select((fv)(0.0f), z, z < 0.0f);
+    const uv qu = as_uint16(fma(copysign_v(ax - zl, x), scale, 0x1.8p23f));
+    const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, 0x1.8p23f));
+    return (qu & 0xffffu) | (qv << 16);
+}
+__kernel void exp_mul2(__global const uint* restrict d, __global const uint* restrict n,
+                       __global uint* restrict r) {
+    const size_t i = get_global_id(0);
+    __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
+    BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_STORE(exp_mul2_v(dv[i], nv[i]), (__global uv*)r, i);
+}

@@ -6,8 +6,11 @@
 //   cat kernels/reflect.cl bench/probes/oct32_probes.cl > /tmp/probes/exp.cl &&
 //   g++ -O2 -std=c++20 -Isrc -DCL_TARGET_OPENCL_VERSION=120 bench/probes/oct32_probes.cpp \
 //       build/libbounce.a -lOpenCL -fopenmp -ltinyobjloader -o /tmp/probes/run &&
-//   BOUNCE_KERNEL_DIR=/tmp/probes /tmp/probes/run reflect_f32_aos:1:256 reflect_oct32_aos:16:16 \
-//       reflect_oct32_precise_aos:16:16 exp_copy12:16:16 exp_noenc:16:16 exp_mul:16:16
+//   BOUNCE_KERNEL_DIR=/tmp/probes /tmp/probes/run reflect_f32_aos:16:16 reflect_oct32_aos:16:16 \
+//       reflect_oct32_precise_aos:16:16 exp_nostream:16:16 exp_copy12:16:16 \
+//       exp_copy12_stream:16:16 exp_mul2:16:16
+// (f32 is 16 rays a work-item since session 4; before, reflect_f32_aos:1:256. Names with "f16" get
+// half buffers, names starting reflect_f32 or exp_f32 float buffers, the rest octahedral words.)
 #include <bounce/runtime.hpp>
 #include <bounce/reflect.hpp>
 #include <bounce/reference.hpp>
@@ -55,7 +58,7 @@ int main(int argc, char** argv) {
     for (auto& a : names) {
         // name:per:local
         auto c1 = a.find(':'), c2 = a.find(':', c1 + 1);
-        ks.push_back({a.substr(0, c1), std::stoul(a.substr(c1 + 1, c2 - c1 - 1)), std::stoul(a.substr(c2 + 1)), (a.rfind("reflect_f32", 0) == 0 || a.rfind("exp_f32", 0) == 0 || a.find("f32x16") != std::string::npos)});
+        ks.push_back({a.substr(0, c1), std::stoul(a.substr(c1 + 1, c2 - c1 - 1)), std::stoul(a.substr(c2 + 1)), (a.rfind("reflect_f32", 0) == 0 || a.rfind("exp_f32", 0) == 0)});
     }
     std::vector<std::vector<double>> t(ks.size());
     std::vector<cl::Kernel> kk;
