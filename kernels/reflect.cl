@@ -75,14 +75,16 @@ BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
 // ------------------------------
 #include "storage.cl"
 
-// Streaming: each work-item prefetches its D and N lines BOUNCE_PREFETCH_AHEAD work-items ahead
-// and stores R past the caches. PoCL's threads take work-groups in turn, so no core sees one
-// address stream that the hardware prefetcher could follow, and a plain store first reads the line
-// it fills. Measured on this machine's 2 cores (docs/BENCHMARKS.md): oct32 2.0-2.2x f32 before,
-// f32 itself 1.4x faster in this form than as one ray a work-item.
-#define BOUNCE_PREFETCH_AHEAD 64
+// Streaming: each work-item prefetches the D and N lines BOUNCE_PREFETCH_BYTES past its own and
+// stores R past the caches. PoCL's threads take work-groups in turn, so no core sees one address
+// stream that the hardware prefetcher could follow, and a plain store first reads the line it
+// fills. Measured on this machine's 2 cores (docs/BENCHMARKS.md): oct32 2.0-2.2x f32 before, f32
+// itself 1.4x faster in this form than as one ray a work-item; 4 KiB ahead beat 12 KiB by 1-10% for
+// f32.
+#define BOUNCE_PREFETCH_BYTES 4096
 #if __has_builtin(__builtin_prefetch)
-#define BOUNCE_STREAM_PREFETCH(p) __builtin_prefetch(p)
+#define BOUNCE_STREAM_PREFETCH(p)                                                                  \
+    __builtin_prefetch((__global const uchar*)(p) + BOUNCE_PREFETCH_BYTES)
 #else
 #define BOUNCE_STREAM_PREFETCH(p)
 #endif
@@ -143,8 +145,8 @@ __kernel void reflect_f32_aos(__global const float* restrict d, __global const f
     const size_t i = get_global_id(0);
     __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i;
     for (int k = 0; k < 3; ++k) {
-        BOUNCE_STREAM_PREFETCH(dv + 3 * BOUNCE_PREFETCH_AHEAD + k);
-        BOUNCE_STREAM_PREFETCH(nv + 3 * BOUNCE_PREFETCH_AHEAD + k);
+        BOUNCE_STREAM_PREFETCH(dv + k);
+        BOUNCE_STREAM_PREFETCH(nv + k);
     }
     fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;
     BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);
@@ -165,7 +167,7 @@ __kernel void reflect_f32_soa(__global const float* restrict dx, __global const 
     __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,
                                 (__global const fv*)dz, (__global const fv*)nx,
                                 (__global const fv*)ny, (__global const fv*)nz};
-    for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i + BOUNCE_PREFETCH_AHEAD);
+    for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i);
     fv x, y, z;
     reflect_f32_v(in[0][i], in[1][i], in[2][i], in[3][i], in[4][i], in[5][i], &x, &y, &z);
     BOUNCE_STREAM_STORE(x, (__global fv*)rx, i);
@@ -239,9 +241,9 @@ BOUNCE_INLINE void store_h3x16(__global half* p, size_t i, fv x, fv y, fv z) {
     stream_half16(o1, p, 3 * i + 1);
     stream_half16(o2, p, 3 * i + 2);
 }
-// The lines of 16 half3 (96 bytes, two lines) BOUNCE_PREFETCH_AHEAD work-items ahead.
+// The lines of 16 half3 (96 bytes: two lines), BOUNCE_PREFETCH_BYTES ahead.
 BOUNCE_INLINE void prefetch_h3x16(__global const half* p, size_t i) {
-    __global const uchar* b = (__global const uchar*)p + 96 * (i + BOUNCE_PREFETCH_AHEAD);
+    __global const uchar* b = (__global const uchar*)p + 96 * i;
     BOUNCE_STREAM_PREFETCH(b);
     BOUNCE_STREAM_PREFETCH(b + 64);
 }
@@ -266,7 +268,7 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
     const size_t i = get_global_id(0);
     __global const half* in[6] = {dx, dy, dz, nx, ny, nz};
     for (int k = 0; k < 6; ++k)  // 32 bytes a plane: every other work-item starts a line
-        BOUNCE_STREAM_PREFETCH(in[k] + 16 * (i + BOUNCE_PREFETCH_AHEAD));
+        BOUNCE_STREAM_PREFETCH(in[k] + 16 * i);
     fv x, y, z;
     reflect_f16_core_v(vload_half16(i, dx), vload_half16(i, dy), vload_half16(i, dz),
                        vload_half16(i, nx), vload_half16(i, ny), vload_half16(i, nz), &x, &y, &z);
@@ -280,8 +282,8 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
                              __global uint* restrict r) {                                          \
         const size_t i = get_global_id(0);                                                         \
         __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;                \
-        BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);                                    \
-        BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);                                    \
+        BOUNCE_STREAM_PREFETCH(dv + i);                                                            \
+        BOUNCE_STREAM_PREFETCH(nv + i);                                                            \
         BOUNCE_STREAM_STORE(FN(dv[i], nv[i]), (__global uv*)r, i);                                 \
     }                                                                                              \
     __kernel void NAME##_aos_tail(__global const uint* restrict d,                                 \

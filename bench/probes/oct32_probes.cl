@@ -70,8 +70,8 @@ __kernel void exp_copy12_stream(__global const uint* restrict d, __global const 
                                 __global uint* restrict r) {
     const size_t i = get_global_id(0);
     __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
-    BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);
-    BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_PREFETCH(dv + i);
+    BOUNCE_STREAM_PREFETCH(nv + i);
     BOUNCE_STREAM_STORE(dv[i] ^ nv[i], (__global uv*)r, i);
 }
 BOUNCE_INLINE uv exp_mul2_v(uv ed, uv en) {
@@ -88,7 +88,7 @@ __kernel void exp_mul2(__global const uint* restrict d, __global const uint* res
                        __global uint* restrict r) {
     const size_t i = get_global_id(0);
     __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
-    BOUNCE_STREAM_PREFETCH(dv + i + BOUNCE_PREFETCH_AHEAD);
-    BOUNCE_STREAM_PREFETCH(nv + i + BOUNCE_PREFETCH_AHEAD);
+    BOUNCE_STREAM_PREFETCH(dv + i);
+    BOUNCE_STREAM_PREFETCH(nv + i);
     BOUNCE_STREAM_STORE(exp_mul2_v(dv[i], nv[i]), (__global uv*)r, i);
 }
