@@ -28,6 +28,13 @@
 //             12 floats with spheres; 10 in triangle-only programs (v0 xyz, v1 xyz, v2 xyz, prim:
 //             no type word), so that a 4-triangle leaf takes 160 bytes instead of 192: the
 //             leaf's first record load was the traversal's largest wait on the 2M-triangle mesh
+//   leaves    what the intersect kernels read in place of the records in triangle-only programs
+//             (BOUNCE_LEAF_VERTICES; src/bounce/intersect.cpp shared_vertex_leaves), one block
+//             per leaf, 4-float aligned, which the leaf references name (first = the block's
+//             offset in units of 4 floats): m, the number of distinct vertices (equal bits); per
+//             triangle a word with its vertices' offsets 3 i into the vertex list in bytes 0, 1, 2
+//             (v0, v1, v2); the m vertices xyz; the triangles' prim ids; in slot order. The
+//             surface kernels read the records (by slot) in every program.
 //   planes    16 floats a plane: point xyz, normal xyz, Duff basis b1 xyz, b2 xyz, prim, 0, 0, 0
 //   slots     per global prim id: its record slot, or BOUNCE_PLANE_BIT | plane index
 #include "common.cl"
@@ -169,6 +176,10 @@ typedef struct {
     // shared_origin and every live lane has lane 0's direction signs: the slab planes nearest and
     // farthest are the same for all lanes (offsets 0 = lo, 3 = hi into a child box).
     int fast_slab, near_x, near_y, near_z;
+    // With a shared origin: lane 0's origin repeated (x, y, z, x, ...) over a node's 24 box
+    // floats, so that one vector subtraction gives every plane's b - o (the scalar's rounding).
+    vf o16;
+    float8 o8;
 #ifdef BOUNCE_HAS_TRIANGLES
     // Watertight test (Woop et al. 2013): per lane the axis kz of the largest |d|, kx and ky after
     // it (swapped when d[kz] < 0 to keep the winding), as selection masks, and the shear.
@@ -229,10 +240,13 @@ BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint coun
     p->shared_origin =
         all_v(((p->ox == p->ox.s0) & (p->oy == p->oy.s0) & (p->oz == p->oz.s0)) | ~live0);
     const vi sgn =
-        (as_int16(p->ix) < 0) & 1 | ((as_int16(p->iy) < 0) & 2) | ((as_int16(p->iz) < 0) & 4);
+        ((as_int16(p->ix) < 0) & 1) | ((as_int16(p->iy) < 0) & 2) | ((as_int16(p->iz) < 0) & 4);
     const int sgn0 = sgn.s0;
     p->fast_slab = p->shared_origin && live0.s0 && all_v((sgn == (vi)sgn0) | ~live0);
     p->near_x = (sgn0 & 1) ? 3 : 0, p->near_y = (sgn0 & 2) ? 3 : 0, p->near_z = (sgn0 & 4) ? 3 : 0;
+    const float o0 = p->ox.s0, o1 = p->oy.s0, o2 = p->oz.s0;
+    p->o16 = (vf)(o0, o1, o2, o0, o1, o2, o0, o1, o2, o0, o1, o2, o0, o1, o2, o0);
+    p->o8 = (float8)(o1, o2, o0, o1, o2, o0, o1, o2);
     p->order =
         (hsum_vf(p->dx) < 0.0f) | (hsum_vf(p->dy) < 0.0f) << 1 | (hsum_vf(p->dz) < 0.0f) << 2;
 }
@@ -350,6 +364,25 @@ BOUNCE_INLINE vi slab(const Packet* p, __global const float* b, vf* entry) {
     return slab_interval(p, nx, fx, ny, fy, nz, fz, entry);
 }
 
+// The same for a packet with a shared origin, from the differences d = b - o of a box's planes
+// (lo xyz, hi xyz): the same roundings as slab()'s shared-origin paths.
+BOUNCE_INLINE vi slab_shared(const Packet* p, const float* d, vf* entry) {
+    if (p->fast_slab) {
+        const vf nx = d[p->near_x] * p->ix, fx = d[3 - p->near_x] * p->ix;
+        const vf ny = d[1 + p->near_y] * p->iy, fy = d[4 - p->near_y] * p->iy;
+        const vf nz = d[2 + p->near_z] * p->iz, fz = d[5 - p->near_z] * p->iz;
+        return slab_interval(p, nx, fx, ny, fy, nz, fz, entry);
+    }
+    const vf lx = d[0] * p->ix, hx = d[3] * p->ix;
+    const vf ly = d[1] * p->iy, hy = d[4] * p->iy;
+    const vf lz = d[2] * p->iz, hz = d[5] * p->iz;
+    const vi sx = as_int16(p->ix) < 0, sy = as_int16(p->iy) < 0, sz = as_int16(p->iz) < 0;
+    const vf nx = select(lx, hx, sx), fx = select(hx, lx, sx);
+    const vf ny = select(ly, hy, sy), fy = select(hy, ly, sy);
+    const vf nz = select(lz, hz, sz), fz = select(hz, lz, sz);
+    return slab_interval(p, nx, fx, ny, fy, nz, fz, entry);
+}
+
 #ifdef BOUNCE_HAS_SPHERES
 // ---- sphere (Haines, Guenther, Akenine-Moeller, Ray Tracing Gems ch. 7) --------------------
 // f = o - c; a = d.d; bh = f.d; v = f - (bh/a) d; delta = r^2 - v.v (the discriminant over 4a,
@@ -423,28 +456,10 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 }
 #endif
 
-BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit) {
-    vf v0x, v0y, v0z, v1x, v1y, v1z, v2x, v2y, v2z;
-    if (p->uniform) {
-        v0x = r[p->ikx], v0y = r[p->iky], v0z = r[p->ikz];
-        v1x = r[3 + p->ikx], v1y = r[3 + p->iky], v1z = r[3 + p->ikz];
-        v2x = r[6 + p->ikx], v2y = r[6 + p->iky], v2z = r[6 + p->ikz];
-    } else {
-        const vf a0 = r[0], a1 = r[1], a2 = r[2], b0 = r[3], b1 = r[4], b2 = r[5], c0 = r[6],
-                 c1 = r[7], c2 = r[8];
-        v0x = sel3(a0, a1, a2, p->kx1, p->kx2);
-        v0y = sel3(a0, a1, a2, p->ky1, p->ky2);
-        v0z = sel3(a0, a1, a2, p->kz1, p->kz2);
-        v1x = sel3(b0, b1, b2, p->kx1, p->kx2);
-        v1y = sel3(b0, b1, b2, p->ky1, p->ky2);
-        v1z = sel3(b0, b1, b2, p->kz1, p->kz2);
-        v2x = sel3(c0, c1, c2, p->kx1, p->kx2);
-        v2y = sel3(c0, c1, c2, p->ky1, p->ky2);
-        v2z = sel3(c0, c1, c2, p->kz1, p->kz2);
-    }
-    BOUNCE_SHEAR(p, v0x, v0y, v0z, ax, ay, az)
-    BOUNCE_SHEAR(p, v1x, v1y, v1z, bx, by, bz)
-    BOUNCE_SHEAR(p, v2x, v2y, v2z, cx, cy, cz)
+// The test on vertices already in the ray's sheared frame (BOUNCE_SHEAR: ax, ay and azk for v0,
+// and so on); `pw` points to the word holding the triangle's global prim id.
+BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf by, vf bzk, vf cx,
+                                    vf cy, vf czk, __global const float* pw, int any_hit) {
     vf U = cx * by - cy * bx;
     vf V = ax * cy - ay * cx;
     // Most tests miss: lanes whose first two edge functions have strictly opposite signs are out
@@ -470,7 +485,7 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     const vf T = (U * az + V * bz) + W * cz;
     const vf inv_det = 1.0f / det;
     const vf t = T * inv_det;
-    const int prim = as_int(r[9]);
+    const int prim = as_int(*pw);
     // Lanes whose t is no better than their best need no error bound: most hits found behind a
     // closer one end here.
     const vi better_t = ok & better(p, t, prim);
@@ -493,6 +508,73 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     const vi take = better_t & (t > p->tmin + delta_t);
     if (any_v(take)) accept(p, take, t, prim, V * inv_det, W * inv_det, any_hit);
 }
+
+// The vertices of a 40-byte record in the ray's frame: permuted (scalar loads where the packet
+// agrees on the permutation), translated to the origin, sheared.
+BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit) {
+    vf v0x, v0y, v0z, v1x, v1y, v1z, v2x, v2y, v2z;
+    if (p->uniform) {
+        v0x = r[p->ikx], v0y = r[p->iky], v0z = r[p->ikz];
+        v1x = r[3 + p->ikx], v1y = r[3 + p->iky], v1z = r[3 + p->ikz];
+        v2x = r[6 + p->ikx], v2y = r[6 + p->iky], v2z = r[6 + p->ikz];
+    } else {
+        const vf a0 = r[0], a1 = r[1], a2 = r[2], b0 = r[3], b1 = r[4], b2 = r[5], c0 = r[6],
+                 c1 = r[7], c2 = r[8];
+        v0x = sel3(a0, a1, a2, p->kx1, p->kx2);
+        v0y = sel3(a0, a1, a2, p->ky1, p->ky2);
+        v0z = sel3(a0, a1, a2, p->kz1, p->kz2);
+        v1x = sel3(b0, b1, b2, p->kx1, p->kx2);
+        v1y = sel3(b0, b1, b2, p->ky1, p->ky2);
+        v1z = sel3(b0, b1, b2, p->kz1, p->kz2);
+        v2x = sel3(c0, c1, c2, p->kx1, p->kx2);
+        v2y = sel3(c0, c1, c2, p->ky1, p->ky2);
+        v2z = sel3(c0, c1, c2, p->kz1, p->kz2);
+    }
+    BOUNCE_SHEAR(p, v0x, v0y, v0z, ax, ay, az)
+    BOUNCE_SHEAR(p, v1x, v1y, v1z, bx, by, bz)
+    BOUNCE_SHEAR(p, v2x, v2y, v2z, cx, cy, cz)
+    triangle_sheared(p, ax, ay, azk, bx, by, bzk, cx, cy, czk, r + 9, any_hit);
+}
+
+#if !defined(BOUNCE_HAS_SPHERES)
+// ---- triangle leaves with shared vertices (triangle-only programs) ---------------------------
+// A mesh's leaf triangles share their vertices (on the bench meshes a leaf of n triangles has
+// about 1.8 n distinct vertices, not 3 n): each distinct vertex is moved into the ray's frame
+// once, into private memory, and the triangles' tests read it from there.
+// A vertex's sheared coordinates depend only on it and the ray, so every triangle's test sees the
+// bits the record-by-record test computes, in the same order: the same hits.
+#define BOUNCE_LEAF_VERTICES
+#define BOUNCE_LEAF_MAX_VERTICES 45  // 3 a triangle, at most 15 triangles a leaf
+
+BOUNCE_INLINE void shear_vertex(const Packet* p, __global const float* v, vf* out) {
+    vf vx, vy, vz;
+    if (p->uniform) {
+        vx = v[p->ikx], vy = v[p->iky], vz = v[p->ikz];
+    } else {
+        const vf a0 = v[0], a1 = v[1], a2 = v[2];
+        vx = sel3(a0, a1, a2, p->kx1, p->kx2);
+        vy = sel3(a0, a1, a2, p->ky1, p->ky2);
+        vz = sel3(a0, a1, a2, p->kz1, p->kz2);
+    }
+    BOUNCE_SHEAR(p, vx, vy, vz, ax, ay, az)
+    out[0] = ax, out[1] = ay, out[2] = azk;
+}
+
+// The `n` triangles of the leaf block at `b` (the layout: the header comment, "leaves").
+BOUNCE_INLINE void leaf_triangles(Packet* p, __global const float* b, uint n, int any_hit) {
+    const uint m = min(as_uint(b[0]), (uint)BOUNCE_LEAF_MAX_VERTICES);
+    __global const float* vt = b + 1 + n;
+    vf sv[3 * BOUNCE_LEAF_MAX_VERTICES];
+    for (uint j = 0; j < m; ++j) shear_vertex(p, vt + 3 * j, sv + 3 * j);
+    __global const float* pw = vt + 3 * m;
+    for (uint k = 0; k < n; ++k) {
+        const uint w = as_uint(b[1 + k]);
+        const uint ia = w & 0xffu, ib = (w >> 8) & 0xffu, ic = (w >> 16) & 0xffu;
+        triangle_sheared(p, sv[ia], sv[ia + 1], sv[ia + 2], sv[ib], sv[ib + 1], sv[ib + 2],
+                         sv[ic], sv[ic + 1], sv[ic + 2], pw + k, any_hit);
+    }
+}
+#endif
 
 #endif  // BOUNCE_HAS_TRIANGLES
 
@@ -524,22 +606,26 @@ BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) 
 #define BOUNCE_PREFETCH(p) (void)(p)
 #endif
 
-// Starts fetching what a reference names, every cache line of it: a node's two (128 bytes), or a
-// leaf's records (BOUNCE_RECORD floats a primitive). On the 2M-triangle mesh most of the
-// traversal's time was the wait for these lines (perf annotate: the first load of a record and of
+// Starts fetching what a node's child reference names: its first two cache lines and its last
+// (a node's two; a leaf block whole up to 3 lines, its size guessed from a strip's n + 2 distinct
+// vertices; an empty slot fetches the first block's line, which costs nothing). Without loops or
+// branches: it runs for every child of every node entered. On the 2M-triangle mesh most of the
+// traversal's time was the wait for these lines (perf annotate: the first load of a leaf and of
 // a node).
-BOUNCE_INLINE void prefetch_ref(__global const float* nodes, __global const float* records,
-                                uint ref) {
-    if (ref & BOUNCE_LEAF_BIT) {
-        __global const float* r = records + BOUNCE_RECORD * (ref & BOUNCE_LEAF_FIRST_MASK);
-        const uint n = (ref >> BOUNCE_LEAF_SHIFT) & 15u;
-        // Lines at 64-byte steps from the first record's start, and the last record's last line.
-        for (uint k = 0; 16 * k < BOUNCE_RECORD * n; ++k) BOUNCE_PREFETCH(r + 16 * k);
-        if (n) BOUNCE_PREFETCH(r + BOUNCE_RECORD * n - 1);
-    } else {
-        BOUNCE_PREFETCH(nodes + 32 * ref);
-        BOUNCE_PREFETCH(nodes + 32 * ref + 16);
-    }
+BOUNCE_INLINE void prefetch_child(__global const float* nodes, __global const float* records,
+                                  uint ref) {
+    const int leaf = (ref & BOUNCE_LEAF_BIT) != 0;
+    const uint n = (ref >> BOUNCE_LEAF_SHIFT) & 15u;
+#ifdef BOUNCE_LEAF_VERTICES
+    const uint lf = 4 * (ref & BOUNCE_LEAF_FIRST_MASK), lw = 5 * n + 7;
+#else
+    const uint lf = BOUNCE_RECORD * (ref & BOUNCE_LEAF_FIRST_MASK), lw = BOUNCE_RECORD * n + 1;
+#endif
+    __global const float* b = leaf ? records + lf : nodes + 32 * (leaf ? 0u : ref);
+    const uint last = leaf ? lw - 1 : 31;
+    BOUNCE_PREFETCH(b);
+    BOUNCE_PREFETCH(b + 16);
+    BOUNCE_PREFETCH(b + last);
 }
 
 // ---- traversal ---------------------------------------------------------------------------------
@@ -571,6 +657,9 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
 #ifdef BOUNCE_COUNT
             p->n_prims += end - first;
 #endif
+#ifdef BOUNCE_LEAF_VERTICES
+            leaf_triangles(p, records + 4 * first, end - first, any_hit);
+#else
             for (uint k = first; k < end; ++k) {
                 __global const float* r = records + BOUNCE_RECORD * k;
 #if defined(BOUNCE_HAS_SPHERES) && defined(BOUNCE_HAS_TRIANGLES)
@@ -582,8 +671,11 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
                 sphere_test(p, r, inv_a, sqrt_a, any_hit);
 #elif defined(BOUNCE_HAS_TRIANGLES)
                 triangle_test(p, r, any_hit);
+#else
+                (void)r;
 #endif
             }
+#endif
             if (any_hit && !any_v(p->tmin <= p->tlim)) break;
         } else {
             // A 4-wide node (src/bounce/bvh.hpp Bvh4Node): child boxes at 6 c, references at
@@ -594,9 +686,24 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
 #ifdef BOUNCE_COUNT
             p->n_nodes++;
 #endif
+            // Every child is prefetched before the box tests, hit or not: the loads of the one
+            // visited next follow at once, and the tests hide part of their wait (measured: 3-6%
+            // on the triangle scenes over prefetching only the children pushed, after the tests).
+            for (int c = 0; c < 4; ++c) prefetch_child(nodes, records, as_uint(nd[24 + c]));
             vf e0, e1, e2, e3;
-            const int h0 = any_v(slab(p, nd, &e0)), h1 = any_v(slab(p, nd + 6, &e1));
-            const int h2 = any_v(slab(p, nd + 12, &e2)), h3 = any_v(slab(p, nd + 18, &e3));
+            int h0, h1, h2, h3;
+            if (p->shared_origin) {
+                // The planes' b - o for all four boxes in two vector subtractions; the slab
+                // tests then read them as broadcast operands (3-9% on camera rays).
+                float d[24];
+                vstore16(vload16(0, nd) - p->o16, 0, d);
+                vstore8(vload8(0, nd + 16) - p->o8, 0, d + 16);
+                h0 = any_v(slab_shared(p, d, &e0)), h1 = any_v(slab_shared(p, d + 6, &e1));
+                h2 = any_v(slab_shared(p, d + 12, &e2)), h3 = any_v(slab_shared(p, d + 18, &e3));
+            } else {
+                h0 = any_v(slab(p, nd, &e0)), h1 = any_v(slab(p, nd + 6, &e1));
+                h2 = any_v(slab(p, nd + 12, &e2)), h3 = any_v(slab(p, nd + 18, &e3));
+            }
             if (h0 | h1 | h2 | h3) {
                 // The slots in the order the binary tree visits them for this packet's direction
                 // octant (bvh.hpp Bvh4Node::visit: two bits a slot, the first visited lowest),
@@ -614,15 +721,11 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
             entry[sp++] = c == 0 ? e0 : c == 1 ? e1 : c == 2 ? e2 : e3;                  \
         }                                                                                \
     }
-                const int sp0 = sp;
                 BOUNCE_PUSH(3)
                 BOUNCE_PUSH(2)
                 BOUNCE_PUSH(1)
                 BOUNCE_PUSH(0)
 #undef BOUNCE_PUSH
-                // Prefetched: every pushed child but the one visited next, whose loads follow at
-                // once (its prefetch instructions only cost: 1-4% measured).
-                for (int k = sp0; k < sp - 1; ++k) prefetch_ref(nodes, records, stack[k]);
                 ref = stack[--sp];
                 continue;
             }

@@ -579,6 +579,72 @@ TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
     }
 }
 
+TEST_CASE("triangle leaves of every size give the reference's hits bit for bit",
+          "[intersect][kernel][triangle][leaves]") {
+    // Triangle-only scenes trace leaf blocks in which each distinct vertex (equal bits) is moved
+    // into the ray's frame once (src/bounce/intersect.cpp shared_vertex_leaves): a height field,
+    // whose leaves share vertices, and a soup of separate triangles that share no vertex index (3
+    // distinct vertices a triangle: 45 in a leaf of 15), a third of whose vertices repeat another
+    // one's coordinates, exact zeros of both signs among them; at leaf sizes 1 to 15. Rays: aimed
+    // from random origins, and packets of 16 rays from one origin (a camera's: the traversal's
+    // shared-origin paths), the origin at 0 in a quarter of them (where -0 - o and 0 - o differ).
+    Rng g(stream(40));
+    Scene field;
+    field.add_mesh(gen::heightfield_mesh(17, 17));
+    TriangleMesh soup;
+    std::size_t copied = 0;  // the source of the triangle's first vertex, if it is a copy
+    for (std::uint32_t k = 0; k < 3 * 400; ++k) {
+        float v[3];
+        // Copies come from earlier triangles' vertices, at most two a triangle and not the same
+        // one twice, so that no triangle has coincident vertices (zero-area triangles have their
+        // own test above).
+        const std::size_t have = k / 3 * 3;
+        std::size_t j = have;
+        if (k % 3 < 2 && have > 0 && g.uniform() < 0.5)
+            j = std::min(have - 1, std::size_t(g.uniform() * double(have)));
+        if (k % 3 == 0) copied = j;
+        if (k % 3 == 1 && j == copied) j = have;
+        if (j < have) {
+            for (int a = 0; a < 3; ++a) v[a] = soup.positions[3 * j + a];
+            if (g.uniform() < 0.3)
+                for (float& x : v)
+                    if (x == 0) x = -x;  // the same value, other bits: not the same vertex
+        } else {
+            for (float& x : v) {
+                const double u = g.uniform();
+                x = u < 0.1 ? 0.0f : u < 0.2 ? -0.0f : float(g.uniform(-1, 1));
+            }
+        }
+        soup.positions.insert(soup.positions.end(), v, v + 3);
+        soup.indices.push_back(k);
+    }
+    Scene scattered;
+    scattered.add_mesh(std::move(soup));
+    for (const Scene* scene : {&field, &scattered}) {
+        std::vector<Ray> rays = aimed_rays(*scene, 2048, g.next(), 1.5);
+        const std::vector<Ray> aims = aimed_rays(*scene, 64 * 16, g.next(), 1.5);
+        for (std::size_t p = 0; p < 64; ++p) {
+            const Vec3<float> o = p % 4 == 0 ? f3(0, 0, 0)
+                                             : f3(g.uniform(-1.5, 1.5), g.uniform(-1.5, 1.5),
+                                                  g.uniform(-1.5, 1.5));
+            for (std::size_t k = 16 * p; k < 16 * p + 16; ++k) {
+                const Ray& a = aims[k];  // its aim point: org + dir
+                rays.push_back(make_ray(o, f3(double(a.org[0]) + a.dir[0] - o.x,
+                                              double(a.org[1]) + a.dir[1] - o.y,
+                                              double(a.org[2]) + a.dir[2] - o.z)));
+            }
+        }
+        for (std::size_t leaf : {1, 2, 4, 9, 15}) {
+            IntersectOptions options;
+            options.leaf_size = leaf;
+            Intersector isect(test::runtime(), *scene, options);
+            const std::string what = std::string(scene == &field ? "height field" : "soup") +
+                                     ", leaves of up to " + std::to_string(leaf);
+            check_scene(*scene, rays, what, rays.size(), 64, &isect);
+        }
+    }
+}
+
 TEST_CASE("rays from inside closed meshes never miss", "[intersect][kernel][watertight]") {
     // Issue 4: no misses at all over 1M rays (Embree's verifier allows 0.002%). The first
     // kJudgedRays rays of the small meshes are also judged against the exact answer, and 256 of

@@ -1,6 +1,7 @@
 #include "bounce/intersect.hpp"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <cstdint>
@@ -44,6 +45,58 @@ void duff_basis(const Float3& nf, double b1[3], double b2[3]) {
     b2[0] = b, b2[1] = s + ny * ny * a, b2[2] = -ny;
 }
 
+// Triangle-only programs read their leaves as blocks of shared vertices (kernels/intersect.cl,
+// "leaves"), built here from the 10-float records: per leaf, the number m of its distinct vertices
+// (equal bits: a vertex's coordinates in the ray's frame depend on nothing else, so the tests see
+// the same bits), one word per triangle holding its vertices' offsets 3 i into the vertex list
+// (bytes 0, 1, 2), the m vertices (xyz), then the triangles' prim ids, in slot order; padded to
+// 4 floats. The wide nodes' leaf references are rewritten to name their block, in units of 4
+// floats, instead of the first slot. Returns the blocks; `node_floats` and `root` are rewritten.
+std::vector<float> shared_vertex_leaves(const std::vector<float>& records,
+                                        std::vector<float>& node_floats, std::uint32_t& root) {
+    constexpr std::size_t rf = kTriangleRecordFloats;
+    std::vector<std::uint32_t*> refs;  // every non-empty leaf reference
+    std::uint32_t* words = reinterpret_cast<std::uint32_t*>(node_floats.data());
+    for (std::size_t i = 0; i < node_floats.size(); i += 32)
+        for (int c = 0; c < 4; ++c)
+            if (bvh_is_leaf(words[i + 24 + c]) && bvh_leaf_count(words[i + 24 + c]))
+                refs.push_back(&words[i + 24 + c]);
+    if (bvh_is_leaf(root) && bvh_leaf_count(root)) refs.push_back(&root);
+    // In slot order, so that the blocks keep the records' locality.
+    std::sort(refs.begin(), refs.end(), [](const std::uint32_t* a, const std::uint32_t* b) {
+        return bvh_leaf_first(*a) < bvh_leaf_first(*b);
+    });
+    std::vector<float> out;
+    out.reserve(records.size());
+    for (std::uint32_t* ref : refs) {
+        const std::uint32_t first = bvh_leaf_first(*ref), n = bvh_leaf_count(*ref);
+        std::vector<std::array<std::uint32_t, 3>> verts;  // distinct vertices, as bits
+        std::vector<std::uint32_t> index_words(n);
+        for (std::uint32_t k = 0; k < n; ++k) {
+            const float* r = &records[(first + k) * rf];
+            for (int c = 0; c < 3; ++c) {
+                std::array<std::uint32_t, 3> v;
+                std::memcpy(v.data(), r + 3 * c, sizeof(v));
+                std::size_t j = std::find(verts.begin(), verts.end(), v) - verts.begin();
+                if (j == verts.size()) verts.push_back(v);
+                index_words[k] |= std::uint32_t(3 * j) << (8 * c);
+            }
+        }
+        const std::size_t start = out.size();
+        if (start / 4 > kLeafFirstMask)
+            bad_input("intersect: the scene's triangle leaves take more than " +
+                      std::to_string((std::size_t(kLeafFirstMask) + 1) * 16) + " bytes");
+        out.push_back(int_bits(std::int32_t(verts.size())));
+        for (std::uint32_t w : index_words) out.push_back(int_bits(std::int32_t(w)));
+        for (const auto& v : verts)
+            for (std::uint32_t b : v) out.push_back(int_bits(std::int32_t(b)));
+        for (std::uint32_t k = 0; k < n; ++k) out.push_back(records[(first + k) * rf + 9]);
+        out.resize((out.size() + 3) / 4 * 4, 0.0f);
+        *ref = bvh_leaf_ref(std::uint32_t(start / 4), n);
+    }
+    return out;
+}
+
 }  // namespace
 
 struct Intersector::Impl {
@@ -53,10 +106,14 @@ struct Intersector::Impl {
     Bvh4 wide;  // what the kernel traverses (bvh.hpp)
     std::vector<float> records, planes;
     std::vector<std::uint32_t> slots;
+    // Triangle-only programs traverse shared-vertex leaf blocks (shared_vertex_leaves) through
+    // nodes whose leaf references name them; the others the records and wide.root.
+    bool vertex_leaves = false;
+    std::uint32_t root = 0;
     std::size_t plane_count = 0;
     std::string defines;
     cl::Program program;
-    cl::Buffer nodes_buf, records_buf, planes_buf, slots_buf;
+    cl::Buffer nodes_buf, records_buf, planes_buf, slots_buf, leaves_buf;
 
     // A buffer holding `v` (one dummy element when empty: OpenCL has no empty buffers).
     template <class T>
@@ -81,8 +138,8 @@ struct Intersector::Impl {
         k.setArg(1, hits);
         k.setArg(2, cl_uint(count));
         k.setArg(3, nodes_buf);
-        k.setArg(4, records_buf);
-        k.setArg(5, cl_uint(wide.root));
+        k.setArg(4, vertex_leaves ? leaves_buf : records_buf);
+        k.setArg(5, cl_uint(root));
         k.setArg(6, planes_buf);
         k.setArg(7, cl_uint(plane_count));
         k.setArg(8, slots_buf);
@@ -338,6 +395,17 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
         if (!m.wide.nodes.empty())
             std::memcpy(node_floats.data(), m.wide.nodes.data(),
                         node_floats.size() * sizeof(float));
+        m.root = m.wide.root;
+        // kernels/intersect.cl BOUNCE_LEAF_VERTICES: programs with triangles and no spheres.
+        m.vertex_leaves = triangles && !spheres;
+        if (m.vertex_leaves) {
+            // The kernel's leaf layout, as the 4-wide collapse: its time counts as build time.
+            const auto t0 = std::chrono::steady_clock::now();
+            std::vector<float> leaves = shared_vertex_leaves(m.records, node_floats, m.root);
+            m.bvh.stats.build_seconds +=
+                std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+            m.leaves_buf = m.upload(leaves);
+        }
         m.nodes_buf = m.upload(node_floats);
         m.records_buf = m.upload(m.records);
         m.planes_buf = m.upload(m.planes);

@@ -53,8 +53,11 @@ struct IntersectOptions {
     // Rays per device chunk (streaming). A device out of memory halves it, down to 1024 rays,
     // and runs the rays not yet done again (IntersectStats::retries).
     std::size_t chunk_rays = std::size_t(1) << 20;
-    std::size_t leaf_size = 4;                     // most primitives per BVH leaf
-    std::size_t local_size = 8;                    // work-items (16 rays each) per work-group
+    // Most primitives per BVH leaf. 8: with the triangle leaves' shared vertices
+    // (kernels/intersect.cl BOUNCE_LEAF_VERTICES) larger leaves pay, 0-10% faster than 4 on the
+    // bench's triangle scenes (measured), within 3% either way on its sphere scenes.
+    std::size_t leaf_size = 8;
+    std::size_t local_size = 8;  // work-items (16 rays each) per work-group
 };
 
 struct IntersectStats {
