@@ -67,24 +67,32 @@ double median_of(std::vector<double> v) {
 
 // Traces each batch of rays that a render hands its intersector again, alone: the batch copied to
 // page-aligned memory (so that the Intersector uses it in place, as it does the renderer's
-// buffers; the copy is not timed), `repeats` calls of Intersector::intersect with the same query,
-// the median of each batch's wall and kernel times summed.
+// buffers; the copy is not timed), `repeats` calls of the Intersector call the render made
+// (intersect with Query::closest, or occluded), the median of each batch's wall and kernel times
+// summed.
 struct TracePeer {
     Intersector& ix;
     int repeats;
     aligned_vector<Ray> rays;
     aligned_vector<Hit> hits;
+    aligned_vector<std::uint8_t> flags;
     std::size_t batches = 0, slots = 0;
     double seconds = 0, kernel_seconds = 0;
 
-    void trace(std::span<const Ray> batch, Query query) {
+    void trace(std::span<const Ray> batch, TraceCall call) {
         rays.assign(batch.begin(), batch.end());
-        hits.resize(batch.size());
+        if (call == TraceCall::closest)
+            hits.resize(batch.size());
+        else
+            flags.resize(batch.size());
         const std::size_t n = std::size_t(repeats);
         std::vector<double> wall(n), kernel(n);
         for (std::size_t r = 0; r < n; ++r) {
             IntersectStats st;
-            wall[r] = wall_seconds([&] { st = ix.intersect(rays, hits, query); });
+            wall[r] = wall_seconds([&] {
+                st = call == TraceCall::closest ? ix.intersect(rays, hits, Query::closest)
+                                                : ix.occluded(rays, flags);
+            });
             kernel[r] = st.kernel_seconds;
         }
         ++batches;
@@ -130,9 +138,9 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
     // The peer: one more frame (the same seed gives the same rays), each batch traced again alone.
     // Its own render time is not a figure: the peer's work sits inside it.
     Intersector ix(rt.shared_from_this(), scene.shapes);
-    TracePeer peer{ix, o.trace_repeats, {}, {}};
+    TracePeer peer{ix, o.trace_repeats, {}, {}, {}};
     RenderOptions traced = ro;
-    traced.on_trace = [&](std::span<const Ray> batch, Query q) { peer.trace(batch, q); };
+    traced.on_trace = [&](std::span<const Ray> batch, TraceCall c) { peer.trace(batch, c); };
     RenderStats check;
     renderer->render(traced, &check);
     if (check.rays() != res.stats.rays())
@@ -214,7 +222,8 @@ void print_render_bench(std::ostream& out, const RenderBenchReport& rep) {
            "Renderer and its buffers kept, as an application renders frame after frame); median "
            "and best of the frames; the stages are those of the median frame\n"
         << "peer:          intersect alone: every batch of rays that a frame hands its "
-           "Intersector (camera, mirror: closest hit; shadow: any hit, empty slots included), "
+           "Intersector (camera, mirror: closest hit; shadow: occlusion flags, the any-hit "
+           "query, empty slots included), "
            "copied out and traced again by an Intersector of the same scene, median of "
         << o.trace_repeats << " calls a batch, summed\n";
     print_other_load(out, rep,

@@ -53,7 +53,8 @@ struct RenderSceneResult {
     double frame_s = 0, frame_min_s = 0;  // their median and minimum
     RenderStats stats;  // of the median frame (the lower middle one of an even count)
     // The peer: every batch that the median frame's render handed the intersector, traced again
-    // alone (page-aligned copies, same queries, same order) by an Intersector of the same scene.
+    // alone (page-aligned copies, same Intersector calls, same order) by an Intersector of the
+    // same scene.
     std::size_t trace_batches = 0, trace_slots = 0;  // batches and rays in them (empty included)
     double trace_s = 0;                              // the sum of each batch's median
     double trace_kernel_s = 0;                       // the same, kernels' profiling time

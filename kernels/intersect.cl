@@ -867,6 +867,36 @@ BOUNCE_INLINE void prefetch_ahead(__global const float* rays, __global float* hi
 BOUNCE_INTERSECT_KERNEL(intersect_closest, 0)
 BOUNCE_INTERSECT_KERNEL(intersect_any, 1)
 
+// The any-hit query as one byte a ray (Embree's rtcOccluded): 1 where intersect_any finds a hit
+// (its prim >= 0), else 0, from the same packet load and traversal, without the hit record and
+// its (u, v): a shadow ray needs only the flag (the renderer's shadow rays, kernels/render.cl).
+// The arguments are intersect_any's, with the flags in place of the hits (`slots` unused).
+__kernel void intersect_occluded(__global const float* restrict rays,
+                                 __global uchar* restrict occluded, uint count,
+                                 __global const float* restrict nodes,
+                                 __global const float* restrict records, uint root,
+                                 __global const float* restrict planes, uint plane_count,
+                                 __global const uint* restrict slots) {
+    (void)slots;
+    const uint first = 16u * (uint)get_global_id(0);
+    if (first >= count) return;
+    // The rays two packets ahead, as prefetch_ahead does (the flags are 16 bytes a packet).
+    if (first + 48u <= count)
+        for (int k = 0; k < 8; ++k) BOUNCE_PREFETCH(rays + 8 * (first + 32u) + 16 * k);
+    Packet p;
+    packet_load(rays, first, count - first, &p);
+    BOUNCE_WOOP_SETUP(&p);
+    trace_packet(&p, nodes, records, root, planes, plane_count, 1);
+    const uchar16 flags = __builtin_convertvector(p.prim != (vi)INT_MAX, uchar16) & (uchar)1;
+    if (count - first >= 16u) {
+        vstore16(flags, 0, occluded + first);
+        return;
+    }
+    uchar a[16];
+    vstore16(flags, 0, a);
+    for (uint k = 0; k < count - first; ++k) occluded[first + k] = a[k];
+}
+
 // ---- surface points ----------------------------------------------------------------------------
 // The hit point, the geometric unit normal facing against the ray, and pbrt-v4's per-axis bound on
 // the point's rounding error (docs/ACCURACY.md, "Surface points and secondary rays"), for 16 hits

@@ -1,7 +1,7 @@
 // The renderer's own kernels: camera rays, shading and the shadow rays' light with the path
 // compaction. Host wrapper: src/bounce/render.cpp, which runs them as a wavefront around the batch
 // intersect kernels (kernels/intersect.cl through bounce::Intersector):
-//   render_camera -> intersect (closest) -> render_shade -> intersect (any, the shadow rays)
+//   render_camera -> intersect (closest) -> render_shade -> occluded (any hit, the shadow rays)
 //   -> render_finish -> intersect (closest, the mirror rays) -> render_shade ...
 // The shading model and its formulas: docs/SCENES.md ("Rendering"); the scalar double-precision
 // reference that the tests compare with, formula for formula: tests/render_reference.hpp.
@@ -21,6 +21,8 @@
 //   shadow_rays        nl * n16 Rays, light-major: light l's ray of path k at l * n16 + k (16
 //                      consecutive shadow rays go to one light: coherent packets); empty where
 //                      the light is below the horizon
+//   shadow_occluded    nl * n16 bytes, the shadow rays' occlusion flags (Intersector::occluded,
+//                      the any-hit query as 1 where blocked, else 0)
 //   shadow_contrib     3 * nl * n16 floats, light-major planes: (3 l + c) * n16 + k, 0 where empty
 //                      (light 0's slot of a path that missed: its background); the 16 slots
 //                      of a work-item and light are stored only where its slot mask is not 0
@@ -28,11 +30,13 @@
 //                      l * n16 / 16 + w whose slot may add light: the lit ones in bits 0-15, for
 //                      light 0 the misses (their background) in bits 16-31; 0: render_finish
 //                      skips the slots (all their contributions are 0); no lit lane: it adds
-//                      the contributions without reading the shadow hits (all empty slots)
+//                      the contributions without reading the occlusion flags (all empty slots)
 //   mirror_rays        n16 Rays: the reflected rays of the paths that go on
 //   counts             4 uints a work-item: paths that go on, non-empty shadow rays, the lane
-//                      mask of the paths that go on, and (set by the host) the exclusive prefix
-//                      of the first: where the work-item's paths go in the compaction
+//                      mask of the paths that go on (bits 0-15; bit 31: render_shade has stored
+//                      the 16 pixels, all misses of sample 0), and (set by the host) the
+//                      exclusive prefix of the first: where the work-item's paths go in the
+//                      compaction
 #include "intersect.cl"
 
 typedef struct {
@@ -152,6 +156,20 @@ BOUNCE_INLINE void rn_aos3(vf r, vf g, vf b, vf* o) {
     o[2] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_2A), b, RN_A3_2B);
 }
 
+// The first write of 16 consecutive pixels' radiance (rn_aos3's 48 floats) at rp. Streaming
+// stores where rp is 64-byte aligned (the radiance buffer is, and 16 pixels are 192 bytes: all
+// but chunks whose first pixel is not a multiple of 16): no read for ownership of lines that are
+// only written here, and read back, if at all, after tens of MB of other traffic.
+BOUNCE_INLINE void rn_store_pixels16(__global float* rp, const vf* o) {
+    if (((size_t)rp & 63u) == 0) {
+        __global vf* q = (__global vf*)rp;
+        __builtin_nontemporal_store(o[0], q), __builtin_nontemporal_store(o[1], q + 1);
+        __builtin_nontemporal_store(o[2], q + 2);
+    } else {
+        vstore16(o[0], 0, rp), vstore16(o[1], 1, rp), vstore16(o[2], 2, rp);
+    }
+}
+
 // ---- camera rays: the unit directions of 16 consecutive pixels from image pixel i0, sample
 // P->sample. render_shade recomputes them at depth 0 (the same operations: the same bits) instead
 // of reading the camera rays back: 32 bytes a path less to move.
@@ -169,10 +187,11 @@ BOUNCE_INLINE void rn_camera16(__global const rn_params* P, uint i0, vf* dx, vf*
     const vf u0 = rn_uniform16(P->seed_key, pixel, rn_pcg(s * 2u));
     const vf u1 = rn_uniform16(P->seed_key, pixel, rn_pcg(s * 2u + 1u));
     // Stratified: sample s < m^2 lies in cell (s mod m, s div m) of an m x m grid over the pixel;
-    // the samples beyond m^2 are uniform over the pixel.
+    // the samples beyond m^2 are uniform over the pixel. With m = 1 the cell is the pixel:
+    // (0 + u) / 1 is u exactly, and the two divisions are skipped.
     const float fm = (float)m;
     vf jx = u0, jy = u1;
-    if (s < m * m) {
+    if (s < m * m && m > 1u) {
         jx = ((float)(s % m) + u0) / fm;
         jy = ((float)(s / m) + u1) / fm;
     }
@@ -186,10 +205,12 @@ BOUNCE_INLINE void rn_camera16(__global const rn_params* P, uint i0, vf* dx, vf*
 }
 
 // 16 pixels a work-item, from pixel `first` of the image (the chunk's first); ray k of the chunk
-// is pixel first + k: origin the camera's, [0, +inf].
+// is pixel first + k: origin the camera's, [0, +inf]. `count` pixels (the launch is rounded up to
+// whole work-groups; the last work-item's lanes past count are written, within the buffer's 16).
 __kernel void render_camera(__global const rn_params* restrict P, __global float* restrict rays,
-                            uint first) {
+                            uint first, uint count) {
     const uint k0 = 16u * (uint)get_global_id(0);
+    if (k0 >= count) return;
     vf dx, dy, dz;
     rn_camera16(P, first + k0, &dx, &dy, &dz);
     store_rays16(rays + 8 * k0, (vf)P->cam_org[0], (vf)P->cam_org[1], (vf)P->cam_org[2], (vf)0.0f,
@@ -312,6 +333,7 @@ __kernel void render_shade(
     __global uint* restrict counts, __global float* restrict aov_z, __global float* restrict aov_n,
     __global float* restrict aov_bounces, __global uint* restrict slot_masks) {
     const uint w = (uint)get_global_id(0), first = 16u * w, n16 = (n + 15u) & ~15u;
+    if (first >= n) return;  // past the paths: the launch is whole work-groups
     const int nl = P->nlights, depth = P->depth;
     const vi valid = RN_LANES < (int)(n - first);
     __global uint* const sm = slot_masks + w;  // light l's mask at sm[l * n16 / 16]
@@ -386,12 +408,22 @@ __kernel void render_shade(
     offset_ray_origin16(&s, &sox, &soy, &soz);
     uint shadows = 0;
     const int any_hit = any_v(hit);
+    // 16 misses at the first write of their pixels (the sky of sample 0): the pixels get their
+    // background here, as 0 + background, the sum render_finish would form from light 0's slot,
+    // and render_finish leaves them alone (bit 31 of the counts' lane mask): no contributions
+    // stored and read back, one kernel less touching the pixels.
+    const int sky_done = nl > 0 && !any_hit && fresh && full;
+    if (sky_done) {
+        vf o[3];
+        rn_aos3(0.0f + br, 0.0f + bg, 0.0f + bb, o);
+        rn_store_pixels16(radiance + 3 * (first_pixel + first), o);
+    }
     for (int l = 0; l < nl; ++l) {
         if (!any_hit) {
-            // 16 misses (the sky): empty shadow rays, the background in light 0's slot, the
-            // other lights' slots all 0: not stored (their mask is 0).
+            // 16 misses (the sky): empty shadow rays, the background in light 0's slot (unless
+            // stored above), the other lights' slots all 0: not stored (their mask is 0).
             const vf zero = (vf)0.0f;
-            const uint slots = l == 0 ? rn_bits(miss) << 16 : 0u;
+            const uint slots = l == 0 && !sky_done ? rn_bits(miss) << 16 : 0u;
             sm[(uint)l * (n16 / 16u)] = slots;
             if (slots) {
                 __global float* sc = shadow_contrib + first;
@@ -471,7 +503,7 @@ __kernel void render_shade(
     }
     counts[4 * w] = __builtin_popcount(mask);
     counts[4 * w + 1] = shadows;
-    counts[4 * w + 2] = mask;
+    counts[4 * w + 2] = mask | (sky_done ? 0x80000000u : 0u);
 
     if (P->aov && P->sample == 0) {
         int pa[16], ha[16];
@@ -491,23 +523,43 @@ __kernel void render_shade(
     }
 }
 
+// The energy that the paths in `mask` carry on (RenderStats::carried): each path's mean
+// throughput, (t_r + t_g + t_b) / 3 in double (float without cl_khr_fp64), summed in lane order.
+#ifdef cl_khr_fp64
+typedef double rn_acc;
+#else
+typedef float rn_acc;
+#endif
+BOUNCE_INLINE rn_acc rn_carried16(__global const float* paths, uint mask) {
+    rn_acc e = 0;
+    for (uint m = mask; m; m &= m - 1u) {
+        __global const float* t = paths + 4 * __builtin_ctz(m);
+        e += ((rn_acc)t[0] + (rn_acc)t[1] + (rn_acc)t[2]) / 3;
+    }
+    return e;
+}
+
 // ---- the shadow rays' light and the compaction: 16 paths a work-item. Each path's unoccluded
 // shadow rays add their contributions, in light order, to its pixel; then (with `compact`) the
 // paths that go on move with their mirror rays to the front of out_paths and rays, in order
 // (stable, so that the image does not depend on it), at the work-item's offset counts[4 w + 3].
 __kernel void render_finish(__global const rn_params* restrict P, uint n, uint first_pixel,
-                            int compact, __global const float* restrict shadow_hits,
+                            int compact, __global const uchar* restrict shadow_occluded,
                             __global const float* restrict shadow_contrib,
                             __global const uint* restrict counts,
                             __global const float* restrict paths,
                             __global const float* restrict mirror_rays,
                             __global float* restrict radiance, __global float* restrict out_paths,
                             __global float* restrict out_rays,
-                            __global const uint* restrict slot_masks) {
+                            __global const uint* restrict slot_masks,
+                            __global float* restrict carried) {
     const uint w = (uint)get_global_id(0), first = 16u * w, n16 = (n + 15u) & ~15u;
+    if (first >= n) return;  // past the paths: the launch is whole work-groups
     const int nl = P->nlights, depth = P->depth;
     const uint live = min(n - first, 16u);
-    if (nl > 0) {
+    // Bit 31 of the lane mask: render_shade has stored these pixels (16 misses of sample 0).
+    const uint lanes = counts[4 * w + 2];
+    if (nl > 0 && !(lanes >> 31)) {
         vf sr = (vf)0.0f, sg = (vf)0.0f, sb = (vf)0.0f;
         for (int l = 0; l < nl; ++l) {
             // No lane lit and no background in the slots: every contribution is 0 (not stored),
@@ -522,12 +574,10 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
                 sb = sb + vload16(0, sc + 2 * n16);
                 continue;
             }
-            // The prim of 16 hits (every fourth float); an empty slot is a miss with 0 light.
-            __global const float* hp = shadow_hits + 4 * ((uint)l * n16 + first);
-#define RN_PRIMS 1, 5, 9, 13, 17, 21, 25, 29, 1, 5, 9, 13, 17, 21, 25, 29
-            const vf a = BOUNCE_SHUF(vload16(0, hp), vload16(1, hp), RN_PRIMS);
-            const vf b = BOUNCE_SHUF(vload16(2, hp), vload16(3, hp), RN_PRIMS);
-            const vi lit = as_int16(BOUNCE_SHUF(a, b, BOUNCE_LO8)) < 0;
+            // The 16 slots' occlusion flags (Intersector::occluded); an empty slot is never
+            // occluded and holds 0 light.
+            const uchar16 occ = vload16(0, shadow_occluded + (uint)l * n16 + first);
+            const vi lit = __builtin_convertvector(occ, vi) == 0;
             sr = sr + select((vf)0.0f, vload16(0, sc), lit);
             sg = sg + select((vf)0.0f, vload16(0, sc + n16), lit);
             sb = sb + select((vf)0.0f, vload16(0, sc + 2 * n16), lit);
@@ -540,7 +590,7 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
             rn_aos3(sr, sg, sb, o);
             __global float* rp = radiance + 3 * (first_pixel + first);
             if (fresh) {
-                vstore16(o[0], 0, rp), vstore16(o[1], 1, rp), vstore16(o[2], 2, rp);
+                rn_store_pixels16(rp, o);
             } else {
                 vstore16(vload16(0, rp) + o[0], 0, rp);
                 vstore16(vload16(1, rp) + o[1], 1, rp);
@@ -560,12 +610,27 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
                 load_quads16(paths + 4 * first, pa);
                 pixel = as_int16(pa[3]);
             }
-            rn_scatter_add(radiance, pixel, sr, sg, sb, RN_LANES < (int)live);
+            const int p0 = pixel.s0;
+            if (live == 16u && all_v(pixel == (vi)p0 + RN_LANES)) {
+                // 16 consecutive pixels (whole runs of paths go on, as in the hall of mirrors):
+                // the same additions as the scatter, as three vector read-modify-writes.
+                vf o[3];
+                rn_aos3(sr, sg, sb, o);
+                __global float* rp = radiance + 3 * p0;
+                vstore16(vload16(0, rp) + o[0], 0, rp);
+                vstore16(vload16(1, rp) + o[1], 1, rp);
+                vstore16(vload16(2, rp) + o[2], 2, rp);
+            } else {
+                rn_scatter_add(radiance, pixel, sr, sg, sb, RN_LANES < (int)live);
+            }
         }
     }
     if (!compact) return;
-    const uint mask = counts[4 * w + 2];
+    const uint mask = lanes & 0xffffu;
     uint o = counts[4 * w + 3];
+    // One partial sum a work-item (8 bytes: a double, or a float in the first 4 without fp64),
+    // which the host adds up in order: no host pass over the paths.
+    ((__global rn_acc*)carried)[w] = rn_carried16(paths + 4 * first, mask);
     if (mask == 0xffffu) {
         // All 16 go on (the hall of mirrors): one block copy (unaligned at the destination).
         for (int j = 0; j < 4; ++j) vstore16(vload16(j, paths + 4 * first), j, out_paths + 4 * o);
@@ -573,11 +638,10 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
             vstore16(vload16(j, mirror_rays + 8 * first), j, out_rays + 8 * o);
         return;
     }
-    for (uint k = 0; k < live; ++k) {
-        if (!((mask >> k) & 1u)) continue;
-        const uint i = first + k;
+    // The set lanes only (the mask holds live lanes only), lowest first: in order.
+    for (uint m = mask; m; m &= m - 1u, ++o) {
+        const uint i = first + (uint)__builtin_ctz(m);
         vstore4(vload4(i, paths), o, out_paths);
         vstore8(vload8(i, mirror_rays), o, out_rays);
-        ++o;
     }
 }

@@ -1,7 +1,8 @@
 // The renderer: the scene format's render keys and their errors, every scene of scenes/ against
 // the double-precision reference renderer (tests/render_reference.hpp) pixel by pixel within the
 // bound of docs/ACCURACY.md section 16, the invariants of mirrors, determinism, and the files
-// written (EXR read back, PNG, the CLI).
+// written (EXR read back, PNG, the CLI); and Intersector::occluded, the shadow rays' any-hit query
+// as flags, against Query::any ray by ray (random rays and the renderer's own shadow batches).
 #include <OpenEXR/ImfChannelList.h>
 #include <OpenEXR/ImfFrameBuffer.h>
 #include <OpenEXR/ImfHeader.h>
@@ -10,11 +11,15 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <limits>
 #include <nlohmann/json.hpp>
+#include <random>
+#include <span>
 #include <sstream>
 
 #include "bounce/error.hpp"
 #include "bounce/exr_io.hpp"
+#include "bounce/intersect.hpp"
 #include "bounce/render.hpp"
 #include "bounce/render_scene.hpp"
 #include "render_reference.hpp"
@@ -535,4 +540,140 @@ TEST_CASE("bounce render writes EXR and PNG, and rejects bad scenes before rende
     auto missing = run("render " + dir / "none.json" + " -o " + dir / "none.exr");
     CHECK(missing.code == 3);
     CHECK(!fs::exists(dir / "none.exr"));
+}
+
+namespace {
+
+// Intersector::occluded against Intersector::intersect(..., Query::any) on the same rays: the flag
+// must be 1 exactly where the any-hit query finds a hit, ray by ray, and stats.hits the same
+// count. Prints the seed, the ray and its inputs at the first difference.
+void check_occluded(bounce::Intersector& ix, const std::vector<bounce::Ray>& rays,
+                    const std::string& what, std::size_t* occluded_out = nullptr) {
+    std::vector<bounce::Hit> hits(rays.size());
+    std::vector<std::uint8_t> flags(rays.size(), 0xee);
+    const auto any = ix.intersect(rays, hits, bounce::Query::any);
+    const auto occ = ix.occluded(rays, flags);
+    std::size_t bad = 0, occluded = 0;
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        const bool want = hits[i].prim >= 0;
+        occluded += flags[i] == 1;
+        if (flags[i] != (want ? 1 : 0)) {
+            if (bad++ == 0) {
+                const bounce::Ray& r = rays[i];
+                FAIL_CHECK(what << ": ray " << i << " of " << rays.size() << " (org " << r.org[0]
+                                << " " << r.org[1] << " " << r.org[2] << ", dir " << r.dir[0] << " "
+                                << r.dir[1] << " " << r.dir[2] << ", [" << r.tmin << ", " << r.tmax
+                                << "]): occluded flag " << int(flags[i]) << ", any-hit prim "
+                                << hits[i].prim << "; " << bounce::test::seed_text());
+            }
+        }
+    }
+    CHECK(bad == 0);
+    CHECK(occ.hits == any.hits);
+    CHECK(occ.hits == occluded);
+    if (occluded_out) *occluded_out = occluded;
+}
+
+// Random rays about the scene's camera: origins in a box around it and the scene, random
+// directions (not normalized), intervals from [0, inf] to short ones, and some empty or
+// non-finite rays (which the kernels treat as misses).
+std::vector<bounce::Ray> random_rays(const bounce::RenderScene& s, std::size_t n,
+                                     std::mt19937_64& rng) {
+    std::uniform_real_distribution<float> u(0.0f, 1.0f);
+    std::vector<bounce::Ray> rays(n);
+    for (auto& r : rays) {
+        for (int a = 0; a < 3; ++a) {
+            // Between the camera and the origin, widened: rays start inside and outside objects.
+            const float c = s.camera.position[a];
+            r.org[a] = (u(rng) * 1.4f - 0.2f) * c + (u(rng) - 0.5f) * 6.0f;
+            r.dir[a] = u(rng) * 2.0f - 1.0f;
+        }
+        r.tmin = u(rng) < 0.5f ? 0.0f : 0x1p-126f;
+        const float k = u(rng);
+        r.tmax = k < 0.4f ? INFINITY : k < 0.9f ? u(rng) * 12.0f : -1.0f;  // 10% empty
+        if (u(rng) < 0.02f) r.dir[rng() % 3] = std::numeric_limits<float>::quiet_NaN();
+        if (u(rng) < 0.02f) r.org[rng() % 3] = INFINITY;
+    }
+    return rays;
+}
+
+}  // namespace
+
+TEST_CASE("Intersector::occluded flags exactly the rays the any-hit query hits",
+          "[render][occluded]") {
+    std::mt19937_64 rng(bounce::test::seed());
+    for (const char* name : {"default", "hall", "glossy", "mesh", "chrome"}) {
+        DYNAMIC_SECTION(name) {
+            const auto scene = bounce::load_render_scene(kScenes / (std::string(name) + ".json"));
+            bounce::Intersector ix(bounce::test::runtime(), scene.shapes);
+            const auto rays = random_rays(scene, 20000, rng);
+            std::size_t occluded = 0;
+            check_occluded(ix, rays, std::string(name) + ", random rays", &occluded);
+            // Both answers occur (at least 1% each; chrome's one ball blocks 4% of these rays):
+            // a constant flag would fail.
+            CHECK(occluded > rays.size() / 100);
+            CHECK(occluded < rays.size() - rays.size() / 100);
+            // Partial packets (the last work-item's lanes past the count) and small batches.
+            for (std::size_t count : {0, 1, 15, 17, 1007}) {
+                const std::vector<bounce::Ray> part(rays.begin(), rays.begin() + count);
+                check_occluded(ix, part,
+                               std::string(name) + ", " + std::to_string(count) + " rays");
+            }
+            // Chunks of 64 rays: the flags of each chunk land at its offset.
+            bounce::IntersectOptions small;
+            small.chunk_rays = 64;
+            bounce::Intersector chunked(bounce::test::runtime(), scene.shapes, small);
+            check_occluded(chunked, std::vector<bounce::Ray>(rays.begin(), rays.begin() + 1001),
+                           std::string(name) + ", chunks of 64");
+        }
+    }
+}
+
+TEST_CASE("The renderer's shadow batches get the any-hit query's answers from occluded",
+          "[render][occluded]") {
+    // The very batches a render hands Intersector::occluded (empty slots included), through
+    // RenderOptions::on_trace, checked against the any-hit query ray by ray. Chrome is left out:
+    // nothing in it casts a shadow.
+    for (const char* name : {"default", "hall", "glossy", "mesh"}) {
+        DYNAMIC_SECTION(name) {
+            const auto scene = bounce::load_render_scene(kScenes / (std::string(name) + ".json"));
+            bounce::Renderer renderer(bounce::test::runtime(), scene);
+            bounce::Intersector ix(bounce::test::runtime(), scene.shapes);
+            bounce::RenderOptions opt;
+            opt.width = 80, opt.height = 45, opt.spp = 1, opt.max_depth = 3;
+            std::vector<std::vector<bounce::Ray>> batches;
+            std::size_t closest = 0;
+            opt.on_trace = [&](std::span<const bounce::Ray> rays, bounce::TraceCall call) {
+                if (call == bounce::TraceCall::occluded)
+                    batches.emplace_back(rays.begin(), rays.end());
+                else
+                    ++closest;
+            };
+            renderer.render(opt);
+            REQUIRE(!batches.empty());
+            CHECK(closest == batches.size());  // one shadow batch after each closest-hit batch
+            std::size_t occluded = 0, slots = 0;
+            for (std::size_t b = 0; b < batches.size(); ++b) {
+                std::size_t o = 0;
+                check_occluded(ix, batches[b],
+                               std::string(name) + ", shadow batch " + std::to_string(b), &o);
+                occluded += o, slots += batches[b].size();
+            }
+            CHECK(occluded > 0);  // some shadows: the flags were tested on both answers
+            CHECK(occluded < slots);
+        }
+    }
+}
+
+TEST_CASE("Intersector::occluded rejects a flag buffer of the wrong length", "[render][occluded]") {
+    bounce::Intersector ix(bounce::test::runtime(), bounce::default_render_scene().shapes);
+    std::vector<bounce::Ray> rays(5);
+    std::vector<std::uint8_t> flags(4);
+    try {
+        ix.occluded(rays, flags);
+        FAIL("no error");
+    } catch (const bounce::Error& e) {
+        CHECK(e.code() == bounce::Exit::bad_input);
+        CHECK(std::string(e.what()).find("5 rays but room for 4 flags") != std::string::npos);
+    }
 }

@@ -130,12 +130,14 @@ struct Intersector::Impl {
         return (items + local - 1) / local * local;
     }
 
-    // Launches the query over `count` rays of resident buffers on queue q; returns its event.
-    cl::Event launch_intersect(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& hits,
-                               std::size_t count, Query query) {
-        cl::Kernel k(program, query == Query::closest ? "intersect_closest" : "intersect_any");
+    // Launches `kernel` (intersect_closest, intersect_any or intersect_occluded: the same
+    // arguments, with one flag byte a ray in `out` for the last) over `count` rays of resident
+    // buffers on queue q; returns its event.
+    cl::Event launch_traversal(cl::CommandQueue& q, const char* kernel, const cl::Buffer& rays,
+                               const cl::Buffer& out, std::size_t count) {
+        cl::Kernel k(program, kernel);
         k.setArg(0, rays);
-        k.setArg(1, hits);
+        k.setArg(1, out);
         k.setArg(2, cl_uint(count));
         k.setArg(3, nodes_buf);
         k.setArg(4, vertex_leaves ? leaves_buf : records_buf);
@@ -148,6 +150,15 @@ struct Intersector::Impl {
         q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(items_global(items)),
                                cl::NDRange(options.local_size), nullptr, &e);
         return e;
+    }
+    cl::Event launch_intersect(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& hits,
+                               std::size_t count, Query query) {
+        return launch_traversal(q, query == Query::closest ? "intersect_closest" : "intersect_any",
+                                rays, hits, count);
+    }
+    cl::Event launch_occluded(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& flags,
+                              std::size_t count) {
+        return launch_traversal(q, "intersect_occluded", rays, flags, count);
     }
 
     cl::Event launch_per_ray(cl::CommandQueue& q, const char* name, const cl::Buffer& rays,
@@ -428,6 +439,20 @@ IntersectStats Intersector::intersect(std::span<const Ray> rays, std::span<Hit> 
                      return m.launch_intersect(q, b[0], b[1], n, query);
                  });
     for (const Hit& h : hits) stats.hits += h.prim >= 0;
+    return stats;
+}
+
+IntersectStats Intersector::occluded(std::span<const Ray> rays, std::span<std::uint8_t> occluded) {
+    if (occluded.size() != rays.size())
+        bad_input("occluded: " + std::to_string(rays.size()) + " rays but room for " +
+                  std::to_string(occluded.size()) + " flags");
+    Impl& m = *impl_;
+    IntersectStats stats =
+        m.stream({{rays.data(), sizeof(Ray)}}, {occluded.data(), 1}, rays.size(),
+                 [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
+                     return m.launch_occluded(q, b[0], b[1], n);
+                 });
+    for (const std::uint8_t f : occluded) stats.hits += f;
     return stats;
 }
 

@@ -82,6 +82,12 @@ class Intersector {
     IntersectStats intersect(std::span<const Ray> rays, std::span<Hit> hits,
                              Query query = Query::closest);
 
+    // The any-hit query as one flag a ray (Embree's rtcOccluded): occluded[i] = 1 where
+    // intersect(..., Query::any) gives ray i a hit (prim >= 0), else 0, from the same traversal,
+    // without the hit record: what a shadow ray needs, in 1 byte instead of 16. stats.hits counts
+    // the occluded rays.
+    IntersectStats occluded(std::span<const Ray> rays, std::span<std::uint8_t> occluded);
+
     // The hit point, normal and error bound of each hit (prim = -1 where the ray missed).
     void surface(std::span<const Ray> rays, std::span<const Hit> hits, std::span<SurfacePoint> out);
 

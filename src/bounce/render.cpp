@@ -35,7 +35,8 @@ struct Path {
 static_assert(sizeof(Path) == 16);
 
 // render_shade's counts of a work-item (16 paths): paths that go on, non-empty shadow rays, the
-// lane mask of the first, and the offset of its paths in the compaction (set by the host).
+// lane mask of the first (bit 31: the pixels are stored, kernels/render.cl), and the offset of its
+// paths in the compaction (set by the host).
 struct ItemCounts {
     std::uint32_t live, shadows, mask, offset;
 };
@@ -135,10 +136,14 @@ struct Shared {
 // header comment has the layouts).
 struct Buffers {
     Shared<Ray> rays, mrays, srays;
-    Shared<Hit> hits, shits;
+    Shared<Hit> hits;
+    Shared<std::uint8_t> socc;  // the shadow rays' occlusion flags (Intersector::occluded)
     Shared<Path> paths[2];
     Shared<ItemCounts> counts;
     Shared<std::uint32_t> slot_masks;  // nl a work-item, light-major
+    // render_finish's partial sums of RenderStats::carried, one a work-item: a double, or with no
+    // fp64 on the device a float in its first 4 bytes.
+    Shared<double> carried;
     Shared<float> scontrib, radiance, aov_z, aov_n, aov_b;
     Shared<Params> params;
 };
@@ -215,22 +220,15 @@ struct Renderer::Impl {
         }
     }
 
-    // An exact launch of n work-items, so that the kernels need no bounds test: whole work-groups
-    // of kLocal, then the rest as work-groups of kLocal / 2, ..., 1 at increasing offsets (OpenCL
-    // 1.2 has no non-uniform work-groups). PoCL compiles a work-group function per local size, so
-    // the local sizes are these five whatever n is; a work-group of exactly the rest would cost a
-    // compilation for every new count of live paths.
+    // n work-items as whole work-groups of kLocal, one enqueue: the kernels return at once past
+    // their paths (their bounds test). OpenCL 1.2 has no non-uniform work-groups; launching the
+    // rest as work-groups of kLocal / 2, ..., 1 took up to six enqueues a kernel, each with
+    // PoCL's fixed cost, at every depth.
     void launch(cl::Kernel& k, std::size_t n) {
-        auto& q = runtime->queue(0);
-        const std::size_t main = n / kLocal * kLocal;
-        if (main) q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(main), cl::NDRange(kLocal));
-        std::size_t offset = main;
-        for (std::size_t local = kLocal / 2; local > 0; local /= 2)
-            if ((n - offset) >= local) {
-                q.enqueueNDRangeKernel(k, cl::NDRange(offset), cl::NDRange(local),
-                                       cl::NDRange(local));
-                offset += local;
-            }
+        const std::size_t global = (n + kLocal - 1) / kLocal * kLocal;
+        if (global)
+            runtime->queue(0).enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(global),
+                                                   cl::NDRange(kLocal));
     }
 };
 
@@ -265,6 +263,7 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     const std::size_t chunk = std::min(npix, options.chunk_pixels);
     const auto& ctx = I.runtime->context();
     auto& q = I.runtime->queue(0);
+    const bool fp64 = I.runtime->info().fp64;  // render_finish's partial sums are doubles
 
     // The camera frame in double, rounded once to float: pixel (x, y)'s image point is
     // corner + x du + y dv (docs/SCENES.md).
@@ -322,9 +321,10 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
         B.hits.reserve(ctx, chunk16);
         for (auto& p : B.paths) p.reserve(ctx, chunk16);
         B.counts.reserve(ctx, chunk16 / kLanes);
+        B.carried.reserve(ctx, chunk16 / kLanes);
         B.slot_masks.reserve(ctx, chunk16 / kLanes * nl);
         B.srays.reserve(ctx, chunk16 * nl);
-        B.shits.reserve(ctx, chunk16 * nl);
+        B.socc.reserve(ctx, chunk16 * nl);
         B.scontrib.reserve(ctx, 3 * chunk16 * nl);
         B.params.reserve(ctx, 1);
         // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
@@ -356,12 +356,13 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
         cl::Kernel& f = I.finish;
         f.setArg(0, B.params.buffer);
         a = 4;
-        for (const cl::Buffer* b : {&B.shits.buffer, &B.scontrib.buffer, &B.counts.buffer})
+        for (const cl::Buffer* b : {&B.socc.buffer, &B.scontrib.buffer, &B.counts.buffer})
             f.setArg(a++, *b);
         f.setArg(8, B.mrays.buffer);
         f.setArg(9, B.radiance.buffer);
         f.setArg(11, B.rays.buffer);
         f.setArg(12, B.slot_masks.buffer);
+        f.setArg(13, B.carried.buffer);
         k.setArg(21, B.slot_masks.buffer);
         I.camera_k.setArg(0, B.params.buffer);
         I.camera_k.setArg(1, B.rays.buffer);
@@ -383,6 +384,7 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
                 auto t0 = Clock::now();
                 B.params[0] = P;
                 I.camera_k.setArg(2, cl_uint(first));
+                I.camera_k.setArg(3, cl_uint(count));
                 I.launch(I.camera_k, round16(count) / kLanes);
                 q.finish();
                 st.camera += since(t0);
@@ -393,7 +395,7 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
                 for (int depth = 0; depth <= options.max_depth && n > 0; ++depth) {
                     const std::size_t n16 = round16(n), items = n16 / kLanes;
                     const std::span<const Ray> rs(B.rays.data(), n);
-                    if (options.on_trace) options.on_trace(rs, Query::closest);
+                    if (options.on_trace) options.on_trace(rs, TraceCall::closest);
                     t0 = Clock::now();
                     st.intersect_kernel +=
                         I.intersector
@@ -427,12 +429,11 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
 
                     if (nl > 0) {
                         const std::span<const Ray> shadow(B.srays.data(), n16 * nl);
-                        if (options.on_trace) options.on_trace(shadow, Query::any);
+                        if (options.on_trace) options.on_trace(shadow, TraceCall::occluded);
                         t0 = Clock::now();
                         st.intersect_kernel +=
                             I.intersector
-                                .intersect(shadow, std::span<Hit>(B.shits.data(), n16 * nl),
-                                           Query::any)
+                                .occluded(shadow, std::span<std::uint8_t>(B.socc.data(), n16 * nl))
                                 .kernel_seconds;
                         st.shadow_intersect += since(t0);
                     }
@@ -456,10 +457,12 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
                     n = total;
                     cur = nxt;
                     st.mirror_rays += n;
+                    // The energy carried on: render_finish's sums, one a work-item, in order.
                     double carried = 0;
-                    for (std::size_t k = 0; k < n; ++k) {
-                        const float* t = B.paths[cur][k].thr;
-                        carried += (double(t[0]) + t[1] + t[2]) / 3;
+                    for (std::size_t w = 0; w < items; ++w) {
+                        float f;
+                        std::memcpy(&f, &B.carried[w], sizeof f);
+                        carried += fp64 ? B.carried[w] : double(f);
                     }
                     st.carried[std::size_t(depth) + 1] += carried;
                     // rays holds the mirror rays, paths[cur] their paths: go on.

@@ -2,9 +2,9 @@
 // sample pass traces every pixel's camera ray (render_camera), then repeats up to max_depth times:
 // closest hits (bounce::Intersector), shading (render_shade: the surface points with
 // kernels/intersect.cl's surface16, the background for misses, one shadow ray per light, the
-// mirror's throughput and its reflected ray), any-hit shadow rays (Intersector), and
-// render_finish: the unoccluded lights' contributions added and the live paths with their mirror
-// rays compacted to the front. The shading model: docs/SCENES.md.
+// mirror's throughput and its reflected ray), the shadow rays' occlusion (Intersector::occluded),
+// and render_finish: the unoccluded lights' contributions added and the live paths with their
+// mirror rays compacted to the front. The shading model: docs/SCENES.md.
 #pragma once
 
 #include <cstddef>
@@ -22,6 +22,11 @@
 
 namespace bounce {
 
+// The Intersector call that a batch of the wavefront goes to: the closest hits of the camera and
+// mirror rays (Intersector::intersect, Query::closest), or the shadow rays' occlusion flags
+// (Intersector::occluded: the any-hit query as one byte a ray).
+enum class TraceCall { closest, occluded };
+
 struct RenderOptions {
     int width = 0;  // 0: the scene camera's
     int height = 0;
@@ -30,15 +35,15 @@ struct RenderOptions {
     std::uint64_t seed = 0;
     bool aov = false;  // also fill RenderImage's depth, normal and bounces (sample 0 of each pixel)
     // Pixels traced together in one wavefront: the device buffers hold this many paths (about
-    // 230 bytes each with two lights). 2^21 holds a 1920 x 1080 frame.
+    // 200 bytes each with two lights). 2^21 holds a 1920 x 1080 frame.
     std::size_t chunk_pixels = std::size_t(1) << 21;
     // Called after each wavefront with the fraction of the estimated work done and the rays so far.
     std::function<void(double fraction, std::size_t rays)> progress;
-    // Called with each batch of rays just before it goes to the intersector (closest hits of the
-    // camera and mirror rays; any hits of the shadow rays, empty slots included), for a bench that
-    // traces the very same batches alone (bench/render_bench.cpp). Its time is no stage's: it
-    // counts in RenderStats::seconds only.
-    std::function<void(std::span<const Ray> rays, Query query)> on_trace;
+    // Called with each batch of rays just before it goes to the intersector, and the call it goes
+    // to (closest hits of the camera and mirror rays; occlusion flags of the shadow rays, empty
+    // slots included), for a bench that traces the very same batches alone with the same calls
+    // (bench/render_bench.cpp). Its time is no stage's: it counts in RenderStats::seconds only.
+    std::function<void(std::span<const Ray> rays, TraceCall call)> on_trace;
 };
 
 struct RenderImage {
@@ -60,7 +65,7 @@ struct RenderStats {
     double camera = 0;            // camera rays generated
     double camera_intersect = 0;  // closest hits of the camera rays
     double mirror_intersect = 0;  // closest hits of the mirror rays
-    double shadow_intersect = 0;  // any hits of the shadow rays
+    double shadow_intersect = 0;  // occlusion flags of the shadow rays (the any-hit query)
     double intersect_kernel = 0;  // of the three, the intersect kernels' profiling time
     // render_shade: surface points, background, shadow rays and their light, mirror rays.
     double shade = 0;
@@ -73,7 +78,8 @@ struct RenderStats {
     std::size_t camera_rays = 0, shadow_rays = 0, mirror_rays = 0;  // rays traced (non-empty)
     std::size_t shadow_slots = 0;  // shadow rays handed to the any-hit query, empty ones included
     // The energy each bounce carries: the sum over the paths that trace a ray at depth k of their
-    // throughput (mean of R, G, B); [0] is the number of camera rays.
+    // throughput (mean of R, G, B); [0] is the number of camera rays. Summed by render_finish,
+    // one partial sum a work-item, which the host adds in order.
     std::vector<double> carried;
     std::size_t rays() const { return camera_rays + shadow_rays + mirror_rays; }
 };

@@ -36,12 +36,13 @@ double mrays(std::size_t rays, double seconds) {
 // per pixel the radiance (12 bytes), the image (12) and the AOVs (20, twice: device buffers and
 // image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
 // per path of a wavefront its rays, hits and paths (two of each: 64 + 32 + 32), its surface point
-// (48), a live flag (4), and per light a shadow ray, hit and contribution (32 + 16 + 12).
+// (48), a live flag (4), and per light a shadow ray, its occlusion flag and its contribution
+// (32 + 1 + 12).
 std::uint64_t render_bytes(std::uint64_t pixels, std::uint64_t lights, bool aov, bool float32) {
     const std::uint64_t chunk = std::min<std::uint64_t>(pixels, RenderOptions{}.chunk_pixels);
     const std::uint64_t channels = aov ? 9 : 4;
     const std::uint64_t per_pixel = 12 + 12 + (aov ? 40 : 0) + channels * (float32 ? 4 : 2) + 4;
-    return pixels * per_pixel + chunk * (180 + 60 * lights);
+    return pixels * per_pixel + chunk * (180 + 45 * lights);
 }
 
 // "37% (5 of 16 sample passes done, 12.5 M rays traced)": how far a render got.
