@@ -4,8 +4,8 @@
 // Variants (the table in src/bounce/reflect.cpp names them):
 //   f32            float32, the formula with fixed fma order and a range guard for huge D; 16 rays
 //                  a work-item, streaming, with a _tail kernel for the last rays of a batch
-//   f32-normalize  as f32, after normalizing N (for normals that are not unit length); one ray a
-//                  work-item
+//   f32-normalize  as f32, after normalizing N (for normals that are not unit length); as f32, 16
+//                  rays a work-item
 //   f64            double arithmetic on float storage: the on-device reference; one ray a work-item
 //   f16, oct32, oct32-precise: compact storage, 16 rays a work-item (below)
 // Layouts: *_aos takes packed float3 (12 bytes a vector); *_soa takes three float planes.
@@ -14,22 +14,6 @@
 #include "common.cl"
 
 // reflect_f32, the f32 formula, lives in common.cl: kernels/intersect.cl reflects with it too.
-
-// N/|N| without overflow or underflow of |N|^2: N is first scaled by a power of two that brings its
-// largest component into [1, 2) (into [2, 4) at the very top of the range, and as far up as a
-// normal float factor reaches for subnormal N), which is exact and changes neither the rounding of
-// sqrt nor the quotient. A zero N gives 0 * Inf = NaN: there is no mirror without a normal.
-BOUNCE_INLINE vec3f normalize_f32(vec3f n) {
-    const int e = (int)(max_abs_bits3(n) >> 23);  // biased exponent; 0 for zero and subnormal
-    const int se = min(max(254 - e, 1), 254);     // 2^(127-e), kept a normal float
-    n = scale3(as_float(se << 23), n);
-    const float inv = 1.0f / sqrt(dot3(n, n));
-    return scale3(inv, n);
-}
-
-BOUNCE_INLINE vec3f reflect_f32_normalize(vec3f d, vec3f n) {
-    return reflect_f32(d, normalize_f32(n));
-}
 
 #ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
@@ -66,7 +50,6 @@ BOUNCE_INLINE vec3f nan_unless_finite(vec3f d, vec3f n, vec3f r) {
         rz[i] = rv.z;                                                                              \
     }
 
-BOUNCE_REFLECT_KERNELS(reflect_f32_normalize, reflect_f32_normalize)
 #ifdef cl_khr_fp64
 BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
 #endif
@@ -138,42 +121,113 @@ BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* r
     *ry = select(*ry, (fv)(NAN), bad);
     *rz = select(*rz, (fv)(NAN), bad);
 }
-// f32's kernels: 16 rays a work-item, streaming (the one-ray form of BOUNCE_REFLECT_KERNELS left
-// the loads to the hardware prefetcher and paid a read of every output line: 1.4x slower).
-__kernel void reflect_f32_aos(__global const float* restrict d, __global const float* restrict n,
-                              __global float* restrict r) {
-    const size_t i = get_global_id(0);
-    __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i;
-    for (int k = 0; k < 3; ++k) {
-        BOUNCE_STREAM_PREFETCH(dv + k);
-        BOUNCE_STREAM_PREFETCH(nv + k);
+// N/|N| without overflow or underflow of |N|^2, on 16 lanes: N is first scaled by a power of two
+// that brings its largest component into [1, 2) (into [2, 4) at the very top of the range, and as
+// far up as a normal float factor reaches for subnormal N), which is exact and changes neither the
+// rounding of sqrt nor the quotient; then 1/sqrt(n.n), both correctly rounded, as
+// ref::normalize. A zero N gives 0 * Inf = NaN: there is no mirror without a normal.
+BOUNCE_INLINE void normalize_f32_v(fv* nx, fv* ny, fv* nz) {
+    const uv m = (uv)0x7fffffffu;
+    const uv ax = as_uint16(*nx) & m, ay = as_uint16(*ny) & m, az = as_uint16(*nz) & m;
+    const uv axy = select(ax, ay, ax < ay);
+    const iv e = as_int16(select(axy, az, axy < az) >> 23);  // biased exponent; 0 for subnormal
+    iv se = (iv)254 - e;
+    se = select(se, (iv)1, se < 1);
+    se = select(se, (iv)254, se > 254);
+    const fv k = as_float16(se << 23);
+    *nx = k * *nx, *ny = k * *ny, *nz = k * *nz;
+    const fv inv = 1.0f / sqrt(fma(*nz, *nz, fma(*ny, *ny, *nx * *nx)));
+    *nx = inv * *nx, *ny = inv * *ny, *nz = inv * *nz;
+}
+BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx,
+                                           fv* ry, fv* rz) {
+    // The non-finite test on N as given, as nan_unless_finite(d, n, ...) in the one-ray kernel.
+    const fv z = (0.0f * dx + 0.0f * dy) + (0.0f * dz + 0.0f * nx) + (0.0f * ny + 0.0f * nz);
+    const iv bad = z != z;
+    normalize_f32_v(&nx, &ny, &nz);
+    reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
+    *rx = select(*rx, (fv)(NAN), bad);
+    *ry = select(*ry, (fv)(NAN), bad);
+    *rz = select(*rz, (fv)(NAN), bad);
+}
+
+// The float-storage kernels of 16 rays a work-item, streaming (the one-ray form of
+// BOUNCE_REFLECT_KERNELS left the loads to the hardware prefetcher and paid a read of every output
+// line: f32 1.4x slower), and their tails.
+#define BOUNCE_F32X16_KERNELS(NAME, FN)                                                            \
+    __kernel void NAME##_aos(__global const float* restrict d, __global const float* restrict n,   \
+                             __global float* restrict r) {                                         \
+        const size_t i = get_global_id(0);                                                         \
+        __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i; \
+        for (int k = 0; k < 3; ++k) {                                                              \
+            BOUNCE_STREAM_PREFETCH(dv + k);                                                        \
+            BOUNCE_STREAM_PREFETCH(nv + k);                                                        \
+        }                                                                                          \
+        fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;                                         \
+        BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);                                  \
+        BOUNCE_DEINTERLEAVE3(nv[0], nv[1], nv[2], &nx, &ny, &nz);                                  \
+        FN(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);                                                 \
+        BOUNCE_INTERLEAVE3(rx, ry, rz, &o0, &o1, &o2);                                             \
+        __global fv* rv = (__global fv*)r + 3 * i;                                                 \
+        BOUNCE_STREAM_STORE(o0, rv, 0);                                                            \
+        BOUNCE_STREAM_STORE(o1, rv, 1);                                                            \
+        BOUNCE_STREAM_STORE(o2, rv, 2);                                                            \
+    }                                                                                              \
+    __kernel void NAME##_soa(__global const float* restrict dx, __global const float* restrict dy, \
+                             __global const float* restrict dz, __global const float* restrict nx, \
+                             __global const float* restrict ny, __global const float* restrict nz, \
+                             __global float* restrict rx, __global float* restrict ry,             \
+                             __global float* restrict rz) {                                        \
+        const size_t i = get_global_id(0);                                                         \
+        __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,                \
+                                    (__global const fv*)dz, (__global const fv*)nx,                \
+                                    (__global const fv*)ny, (__global const fv*)nz};               \
+        for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i);                             \
+        fv x, y, z;                                                                                \
+        FN(in[0][i], in[1][i], in[2][i], in[3][i], in[4][i], in[5][i], &x, &y, &z);                \
+        BOUNCE_STREAM_STORE(x, (__global fv*)rx, i);                                               \
+        BOUNCE_STREAM_STORE(y, (__global fv*)ry, i);                                               \
+        BOUNCE_STREAM_STORE(z, (__global fv*)rz, i);                                               \
+    }                                                                                              \
+    __kernel void NAME##_aos_tail(__global const float* restrict d,                                \
+                                  __global const float* restrict n, __global float* restrict r,    \
+                                  uint first, uint count) {                                        \
+        float t[6][16], o[3][16];                                                                  \
+        for (int k = 0; k < 16; ++k)                                                               \
+            for (int c = 0; c < 3; ++c) {                                                          \
+                t[c][k] = d[3 * BOUNCE_TAIL_LANE(k) + c];                                          \
+                t[3 + c][k] = n[3 * BOUNCE_TAIL_LANE(k) + c];                                      \
+            }                                                                                      \
+        BOUNCE_F32_ROWS(FN, t, o);                                                                 \
+        for (uint k = 0; k < count; ++k)                                                           \
+            for (int c = 0; c < 3; ++c) r[3 * (first + k) + c] = o[c][k];                          \
+    }                                                                                              \
+    __kernel void NAME##_soa_tail(                                                                 \
+        __global const float* restrict dx, __global const float* restrict dy,                      \
+        __global const float* restrict dz, __global const float* restrict nx,                      \
+        __global const float* restrict ny, __global const float* restrict nz,                      \
+        __global float* restrict rx, __global float* restrict ry, __global float* restrict rz,     \
+        uint first, uint count) {                                                                  \
+        float t[6][16], o[3][16];                                                                  \
+        for (int k = 0; k < 16; ++k) {                                                             \
+            const uint j = BOUNCE_TAIL_LANE(k);                                                    \
+            t[0][k] = dx[j], t[1][k] = dy[j], t[2][k] = dz[j];                                     \
+            t[3][k] = nx[j], t[4][k] = ny[j], t[5][k] = nz[j];                                     \
+        }                                                                                          \
+        BOUNCE_F32_ROWS(FN, t, o);                                                                 \
+        for (uint k = 0; k < count; ++k)                                                           \
+            rx[first + k] = o[0][k], ry[first + k] = o[1][k], rz[first + k] = o[2][k];             \
     }
-    fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;
-    BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);
-    BOUNCE_DEINTERLEAVE3(nv[0], nv[1], nv[2], &nx, &ny, &nz);
-    reflect_f32_v(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);
-    BOUNCE_INTERLEAVE3(rx, ry, rz, &o0, &o1, &o2);
-    __global fv* rv = (__global fv*)r + 3 * i;
-    BOUNCE_STREAM_STORE(o0, rv, 0);
-    BOUNCE_STREAM_STORE(o1, rv, 1);
-    BOUNCE_STREAM_STORE(o2, rv, 2);
-}
-__kernel void reflect_f32_soa(__global const float* restrict dx, __global const float* restrict dy,
-                              __global const float* restrict dz, __global const float* restrict nx,
-                              __global const float* restrict ny, __global const float* restrict nz,
-                              __global float* restrict rx, __global float* restrict ry,
-                              __global float* restrict rz) {
-    const size_t i = get_global_id(0);
-    __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,
-                                (__global const fv*)dz, (__global const fv*)nx,
-                                (__global const fv*)ny, (__global const fv*)nz};
-    for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i);
-    fv x, y, z;
-    reflect_f32_v(in[0][i], in[1][i], in[2][i], in[3][i], in[4][i], in[5][i], &x, &y, &z);
-    BOUNCE_STREAM_STORE(x, (__global fv*)rx, i);
-    BOUNCE_STREAM_STORE(y, (__global fv*)ry, i);
-    BOUNCE_STREAM_STORE(z, (__global fv*)rz, i);
-}
+// A tail's 16 lanes: the six input components as rows of t, R's three as rows of o.
+#define BOUNCE_F32_ROWS(FN, t, o)                                                                  \
+    do {                                                                                           \
+        fv x_, y_, z_;                                                                             \
+        FN(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),                 \
+           vload16(0, t[4]), vload16(0, t[5]), &x_, &y_, &z_);                                     \
+        vstore16(x_, 0, o[0]);                                                                     \
+        vstore16(y_, 0, o[1]);                                                                     \
+        vstore16(z_, 0, o[2]);                                                                     \
+    } while (0)
 
 // f16: half storage in and out, float arithmetic. Halves are floats exactly, and |D.N| stays far
 // below float's range, so this is reflect_f32 without the guard, rounded to half at the end; a ray
@@ -346,45 +400,7 @@ __kernel void reflect_f16_soa_tail(
         bx[first + k] = o[0][k], by[first + k] = o[1][k], bz[first + k] = o[2][k];
 }
 
-// f32's tails: the six input components of the 16 lanes as rows of t, R's three as rows of o.
-BOUNCE_INLINE void reflect_f32_rows(float t[6][16], float o[3][16]) {
-    fv x, y, z;
-    reflect_f32_v(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),
-                  vload16(0, t[4]), vload16(0, t[5]), &x, &y, &z);
-    vstore16(x, 0, o[0]);
-    vstore16(y, 0, o[1]);
-    vstore16(z, 0, o[2]);
-}
-__kernel void reflect_f32_aos_tail(__global const float* restrict d,
-                                   __global const float* restrict n, __global float* restrict r,
-                                   uint first, uint count) {
-    float t[6][16], o[3][16];
-    for (int k = 0; k < 16; ++k)
-        for (int c = 0; c < 3; ++c) {
-            t[c][k] = d[3 * BOUNCE_TAIL_LANE(k) + c];
-            t[3 + c][k] = n[3 * BOUNCE_TAIL_LANE(k) + c];
-        }
-    reflect_f32_rows(t, o);
-    for (uint k = 0; k < count; ++k)
-        for (int c = 0; c < 3; ++c) r[3 * (first + k) + c] = o[c][k];
-}
-
-__kernel void reflect_f32_soa_tail(
-    __global const float* restrict dx, __global const float* restrict dy,
-    __global const float* restrict dz, __global const float* restrict nx,
-    __global const float* restrict ny, __global const float* restrict nz,
-    __global float* restrict rx, __global float* restrict ry, __global float* restrict rz,
-    uint first, uint count) {
-    float t[6][16], o[3][16];
-    for (int k = 0; k < 16; ++k) {
-        const uint j = BOUNCE_TAIL_LANE(k);
-        t[0][k] = dx[j], t[1][k] = dy[j], t[2][k] = dz[j];
-        t[3][k] = nx[j], t[4][k] = ny[j], t[5][k] = nz[j];
-    }
-    reflect_f32_rows(t, o);
-    for (uint k = 0; k < count; ++k)
-        rx[first + k] = o[0][k], ry[first + k] = o[1][k], rz[first + k] = o[2][k];
-}
-
+BOUNCE_F32X16_KERNELS(reflect_f32, reflect_f32_v)
+BOUNCE_F32X16_KERNELS(reflect_f32_normalize, reflect_f32_normalize_v)
 BOUNCE_OCT_KERNELS(reflect_oct32, reflect_oct32_v)
 BOUNCE_OCT_KERNELS(reflect_oct32_precise, reflect_oct32_precise_v)

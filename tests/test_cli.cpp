@@ -7,6 +7,8 @@
 #include <fstream>
 #include <limits>
 #include <random>
+#include <sstream>
+#include <string>
 
 #include "bounce/exr_io.hpp"
 #include "bounce/intersect.hpp"
@@ -228,21 +230,32 @@ TEST_CASE("bounce check passes on this device and fails a broken kernel with exi
         CHECK(ok.output.find(v) != std::string::npos);
 
     // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
-    // The f32 reflection is the inline helper in common.cl, which reflect.cl includes.
+    // The f32 reflection is the pair of inline helpers in common.cl, which reflect.cl includes:
+    // reflect_f32 (one ray) and reflect_f32_x16 (16 lanes: the f32 and f32-normalize kernels).
     TempDir dir;
     for (const auto& e : fs::directory_iterator(BOUNCE_SOURCE_DIR "/kernels"))
         fs::copy_file(e.path(), dir / e.path().filename().string());
     std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/common.cl");
     std::string src((std::istreambuf_iterator<char>(in)), {});
-    const std::string from = "2.0f * dot3(d, n)";
-    const auto at = src.find(from);
-    REQUIRE(at != std::string::npos);
-    src.replace(at, from.size(), "2.02f * dot3(d, n)");
+    for (const std::string from : {"2.0f * dot3(d, n)", "2.0f * fma(dz, nz, fma(dy, ny, dx * nx))"}) {
+        const auto at = src.find(from);
+        REQUIRE(at != std::string::npos);
+        src.replace(at, 4, "2.02f");
+    }
     write_bytes(dir / "common.cl", src);
     auto bad = run("check --rays 20000", "BOUNCE_KERNEL_DIR=" + dir.path.string());
     INFO(bad.output);
     CHECK(bad.code == 1);
-    CHECK(bad.output.find("FAIL") != std::string::npos);
+    // Every row of the two f32 variants fails (f64 has its own formula).
+    for (const char* v : {"f32 ", "f32-normalize "}) {
+        std::size_t rows = 0, failed = 0;
+        std::istringstream lines(bad.output);
+        for (std::string line; std::getline(lines, line);)
+            if (line.rfind(v, 0) == 0) ++rows, failed += line.find("FAIL") != std::string::npos;
+        INFO(v);
+        CHECK(rows > 0);
+        CHECK(failed == rows);
+    }
 }
 
 TEST_CASE("devices are chosen by index, by name substring, or by BOUNCE_DEVICE", "[cli][device]") {

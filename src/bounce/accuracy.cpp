@@ -64,7 +64,7 @@ std::array<L, 3> f32_arith(V3l A, V3l nmag, std::array<L, 3> rmag) {
 // The scale the kernel's range guard applies to D (§7): 1/4 at and above kGuardThreshold.
 L guard_scale(V3f d) { return max_abs(d) >= kGuardThreshold ? 0.25L : 1.0L; }
 
-// §5: the power of two ref::normalize and normalize_f32 scale N by before |N|^2.
+// §5: the power of two ref::normalize and normalize_f32_v scale N by before |N|^2.
 int normalize_exponent(V3f n) {
     const float m = max_abs(n);
     int e = 0;

@@ -66,7 +66,7 @@ Vec3<T> reflect(Vec3<T> d, Vec3<T> n) {
     return {std::fma(-s, n.x, d.x), std::fma(-s, n.y, d.y), std::fma(-s, n.z, d.z)};
 }
 
-// N/|N|, as normalize_f32 in kernels/reflect.cl: N is first scaled by the power of two 2^k that
+// N/|N|, as normalize_f32_v in kernels/reflect.cl: N is first scaled by the power of two 2^k that
 // brings its largest component into [1, 2) (k kept within float's normal exponents, [-126, 127]),
 // so |N|^2 neither overflows nor underflows; the scaling is exact and leaves the quotient
 // unchanged. Zero N gives NaN: there is no mirror without a normal.

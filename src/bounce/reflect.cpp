@@ -23,7 +23,7 @@ constexpr std::array<ReflectVariant, 6> kVariants{{
     {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order",
      Storage::f32, true, 16},
     {"f32-normalize", "reflect_f32_normalize", false, true,
-     "float32, normalizes N first (for normals that are not unit length)"},
+     "float32, normalizes N first (for normals that are not unit length)", Storage::f32, true, 16},
     {"f64", "reflect_f64", true, false,
      "double arithmetic on float storage: the on-device reference"},
     {"f16", "reflect_f16", false, false, "IEEE half storage in and out, float arithmetic: 18 bytes a ray",
