@@ -398,7 +398,7 @@ __kernel void render_shade(
     if (any_v(chk)) {
         const vf cu = floor(h[2] / m.size), cv = floor(h[3] / m.size);
         const vi odd =
-            chk & ((__builtin_convertvector(cu, vi) + __builtin_convertvector(cv, vi)) & 1) != 0;
+            chk & (((__builtin_convertvector(cu, vi) + __builtin_convertvector(cv, vi)) & 1) != 0);
         ar = select(ar, m.cr, odd), ag = select(ag, m.cg, odd), ab = select(ab, m.cb, odd);
     }
     const vf vx = -dx, vy = -dy, vz = -dz;  // towards the eye
