@@ -602,9 +602,13 @@ std::vector<bounce::Ray> random_rays(const bounce::RenderScene& s, std::size_t n
 TEST_CASE("Intersector::occluded flags exactly the rays the any-hit query hits",
           "[render][occluded]") {
     std::mt19937_64 rng(bounce::test::seed());
-    for (const char* name : {"default", "hall", "glossy", "mesh", "chrome"}) {
+    for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            const auto scene = bounce::load_render_scene(kScenes / (std::string(name) + ".json"));
+            if (name == "chrome" && bounce::test::shared_dir().empty()) {
+                WARN("chrome skipped: its environment map comes from ../shared, which is absent");
+                continue;
+            }
+            const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Intersector ix(bounce::test::runtime(), scene.shapes);
             const auto rays = random_rays(scene, 20000, rng);
             std::size_t occluded = 0;
