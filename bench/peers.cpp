@@ -78,20 +78,26 @@ PeerResult stream_triad(std::size_t elements, const TimingOptions& opt, bool str
                 const __m256 vs = _mm256_set1_ps(s);
 #endif
                 const std::size_t blocks = elements / w;
-#pragma omp parallel for schedule(static)
-                for (std::size_t k = 0; k < blocks; ++k) {
+                // Each thread fences its own streaming stores before the region ends.
+#pragma omp parallel
+                {
+#pragma omp for schedule(static)
+                    for (std::size_t k = 0; k < blocks; ++k) {
 #if defined(__AVX512F__)
-                    _mm512_stream_ps(pa + w * k,
-                                     _mm512_add_ps(_mm512_load_ps(pb + w * k),
-                                                   _mm512_mul_ps(vs, _mm512_load_ps(pc + w * k))));
+                        _mm512_stream_ps(
+                            pa + w * k,
+                            _mm512_add_ps(_mm512_load_ps(pb + w * k),
+                                          _mm512_mul_ps(vs, _mm512_load_ps(pc + w * k))));
 #else
-                    _mm256_stream_ps(pa + w * k,
-                                     _mm256_add_ps(_mm256_load_ps(pb + w * k),
-                                                   _mm256_mul_ps(vs, _mm256_load_ps(pc + w * k))));
+                        _mm256_stream_ps(
+                            pa + w * k,
+                            _mm256_add_ps(_mm256_load_ps(pb + w * k),
+                                          _mm256_mul_ps(vs, _mm256_load_ps(pc + w * k))));
 #endif
+                    }
+                    _mm_sfence();
                 }
                 for (std::size_t i = blocks * w; i < elements; ++i) pa[i] = pb[i] + s * pc[i];
-                _mm_sfence();
 #endif
             });
         },

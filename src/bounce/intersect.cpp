@@ -210,17 +210,11 @@ struct Intersector::Impl {
                     ++stats.retries;
                     continue;
                 }
-                if (is_out_of_memory(e.err())) {
-                    std::ostringstream msg;
-                    msg << "the device ran out of memory intersecting " << count
-                        << " rays in chunks of " << chunk << " rays, the smallest tried after "
-                        << stats.retries << " halvings: " << e.what() << " returned "
-                        << cl_error_name(e.err()) << "; free device memory or use another device";
-                    if (runtime->alloc_budget())
-                        msg << " (an allocation budget of " << runtime->alloc_budget()
-                            << " bytes is set: BOUNCE_MAX_ALLOC_BYTES)";
-                    throw Error(Exit::device_fault, msg.str());
-                }
+                if (is_out_of_memory(e.err()))
+                    throw_out_of_memory(*runtime, e,
+                                        "intersecting " + std::to_string(count) +
+                                            " rays in chunks of " + std::to_string(chunk) + " rays",
+                                        stats.retries);
                 throw_cl_error(e, "running kernels/intersect.cl");
             }
         }

@@ -440,16 +440,10 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays,
             what << "reflecting " << rays << " rays with " << variant_->kernel << "_"
                  << layout_name(layout) << " in chunks of " << chunk;
             if (is_out_of_memory(e.err())) {
-                std::ostringstream msg;
-                msg << "the device ran out of memory " << what.str() << " rays ("
-                    << s.in.size() + s.out.size() << " buffers of " << chunk * s.width
-                    << " bytes a chunk, two chunks in flight), the smallest chunk tried after "
-                    << stats.retries << " halvings: " << e.what() << " returned "
-                    << cl_error_name(e.err()) << "; free device memory or use another device";
-                if (runtime_->alloc_budget())
-                    msg << " (an allocation budget of " << runtime_->alloc_budget()
-                        << " bytes is set: BOUNCE_MAX_ALLOC_BYTES)";
-                throw Error(Exit::device_fault, msg.str());
+                std::ostringstream doing;
+                doing << what.str() << " rays (" << s.in.size() + s.out.size() << " buffers of "
+                      << chunk * s.width << " bytes a chunk, two chunks in flight)";
+                throw_out_of_memory(*runtime_, e, doing.str(), stats.retries);
             }
             throw_cl_error(e, what.str());
         } catch (...) {

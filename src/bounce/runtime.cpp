@@ -112,6 +112,18 @@ void throw_cl_error(const cl::Error& e, std::string_view while_doing) {
     throw Error(Exit::device_fault, msg.str());
 }
 
+void throw_out_of_memory(const Runtime& runtime, const cl::Error& e, std::string_view while_doing,
+                         std::size_t halvings) {
+    std::ostringstream msg;
+    msg << "the device ran out of memory " << while_doing << ", the smallest chunk tried after "
+        << halvings << " halvings: " << e.what() << " returned " << cl_error_name(e.err())
+        << "; free device memory or use another device";
+    if (runtime.alloc_budget())
+        msg << " (an allocation budget of " << runtime.alloc_budget()
+            << " bytes is set: BOUNCE_MAX_ALLOC_BYTES)";
+    throw Error(Exit::device_fault, msg.str());
+}
+
 double event_seconds(const cl::Event& e) {
     const auto start = e.getProfilingInfo<CL_PROFILING_COMMAND_START>();
     const auto end = e.getProfilingInfo<CL_PROFILING_COMMAND_END>();

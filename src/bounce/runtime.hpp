@@ -99,6 +99,12 @@ class Runtime : public std::enable_shared_from_this<Runtime> {
 // Turns an OpenCL exception into a bounce::Error naming the call and the error's symbolic name.
 [[noreturn]] void throw_cl_error(const cl::Error& e, std::string_view while_doing);
 
+// The batch drivers' error once the device is out of memory (is_out_of_memory) at their smallest
+// chunk: a device fault saying what was being done, after how many halvings, the call and its
+// error, and the allocation budget where one is set.
+[[noreturn]] void throw_out_of_memory(const Runtime& runtime, const cl::Error& e,
+                                      std::string_view while_doing, std::size_t halvings);
+
 // Seconds between an event's profiling start and end.
 double event_seconds(const cl::Event& e);
 
