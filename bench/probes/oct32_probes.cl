@@ -66,14 +66,9 @@ __kernel void exp_nostream(__global const uint* restrict d, __global const uint*
     const size_t i = get_global_id(0);
     ((__global uv*)r)[i] = reflect_oct32_v(((__global const uv*)d)[i], ((__global const uv*)n)[i]);
 }
-__kernel void exp_copy12_stream(__global const uint* restrict d, __global const uint* restrict n,
-                                __global uint* restrict r) {
-    const size_t i = get_global_id(0);
-    __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
-    BOUNCE_STREAM_PREFETCH(dv + i);
-    BOUNCE_STREAM_PREFETCH(nv + i);
-    BOUNCE_STREAM_STORE(dv[i] ^ nv[i], (__global uv*)r, i);
-}
+// The streaming kernels through reflect.cl's own BOUNCE_OCT_KERNELS: exp_copy12_stream_aos and
+// exp_mul2_aos (with _aos_tail kernels, unused here).
+BOUNCE_INLINE uv exp_xor_v(uv ed, uv en) { return ed ^ en; }
 BOUNCE_INLINE uv exp_mul2_v(uv ed, uv en) {
     fv x, y, z;
     reflect_unnormalized_v(ed, en, &x, &y, &z);
@@ -84,11 +79,32 @@ BOUNCE_INLINE uv exp_mul2_v(uv ed, uv en) {
     const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, 0x1.8p23f));
     return (qu & 0xffffu) | (qv << 16);
 }
-__kernel void exp_mul2(__global const uint* restrict d, __global const uint* restrict n,
-                       __global uint* restrict r) {
-    const size_t i = get_global_id(0);
+BOUNCE_OCT_KERNELS(exp_copy12_stream, exp_xor_v)
+BOUNCE_OCT_KERNELS(exp_mul2, exp_mul2_v)
+// 32 rays a work-item, streaming (exp_oct32_x2_stream:32:32 is 1024 rays a work-group).
+__kernel void exp_oct32_x2_stream(__global const uint* restrict d, __global const uint* restrict n,
+                                  __global uint* restrict r) {
+    const size_t i = 2 * get_global_id(0);
     __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;
-    BOUNCE_STREAM_PREFETCH(dv + i);
-    BOUNCE_STREAM_PREFETCH(nv + i);
-    BOUNCE_STREAM_STORE(exp_mul2_v(dv[i], nv[i]), (__global uv*)r, i);
+    for (int k = 0; k < 2; ++k) BOUNCE_STREAM_PREFETCH(dv + i + k), BOUNCE_STREAM_PREFETCH(nv + i + k);
+    const uv a = reflect_oct32_v(dv[i], nv[i]), b = reflect_oct32_v(dv[i + 1], nv[i + 1]);
+    BOUNCE_STREAM_STORE(a, (__global uv*)r, i);
+    BOUNCE_STREAM_STORE(b, (__global uv*)r, i + 1);
+}
+// f32 with its lines prefetched 12 KiB ahead (64 work-items of 192 bytes) instead of 4 KiB.
+__kernel void exp_f32_ahead12k(__global const float* restrict d, __global const float* restrict n,
+                               __global float* restrict r) {
+    const size_t i = get_global_id(0);
+    __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i;
+    for (int k = 0; k < 3; ++k)  // BOUNCE_STREAM_PREFETCH adds 4 KiB (64 fv) to 8 KiB more
+        BOUNCE_STREAM_PREFETCH(dv + 128 + k), BOUNCE_STREAM_PREFETCH(nv + 128 + k);
+    fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;
+    BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);
+    BOUNCE_DEINTERLEAVE3(nv[0], nv[1], nv[2], &nx, &ny, &nz);
+    reflect_f32_v(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);
+    BOUNCE_INTERLEAVE3(rx, ry, rz, &o0, &o1, &o2);
+    __global fv* rv = (__global fv*)r + 3 * i;
+    BOUNCE_STREAM_STORE(o0, rv, 0);
+    BOUNCE_STREAM_STORE(o1, rv, 1);
+    BOUNCE_STREAM_STORE(o2, rv, 2);
 }

@@ -8,7 +8,7 @@
 //       build/libbounce.a -lOpenCL -fopenmp -ltinyobjloader -o /tmp/probes/run &&
 //   BOUNCE_KERNEL_DIR=/tmp/probes /tmp/probes/run reflect_f32_aos:16:16 reflect_oct32_aos:16:16 \
 //       reflect_oct32_precise_aos:16:16 exp_nostream:16:16 exp_copy12:16:16 \
-//       exp_copy12_stream:16:16 exp_mul2:16:16
+//       exp_copy12_stream_aos:16:16 exp_mul2_aos:16:16
 // (f32 is 16 rays a work-item since session 4; before, reflect_f32_aos:1:256. Names with "f16" get
 // half buffers, names starting reflect_f32 or exp_f32 float buffers, the rest octahedral words.)
 #include <bounce/runtime.hpp>
