@@ -73,14 +73,20 @@ BOUNCE_INLINE uv oct_pack_v(iv qu, iv qv) {
 // scaling, sign(x) (|x| + max(-z, 0)) S / |r|_1 (the same point as S - |v| of the projection, without
 // its cancellation), and one fma rounds that product to the integer: with 1.5 2^23 added, the
 // float's ulp is 1, and the low 16 bits of its encoding are the integer's (docs/ACCURACY.md §14).
+// 2^15 more is added (an even number: the same rounding, ties to the even code), so that the low
+// 16 bits are the code with its top bit flipped and the 16 above them the constant 0x4b40, for
+// every code in [-32767, 32767]: the two words pack with one shift and one three-way xor that
+// restores both top bits and clears 0x4b40 (a 16-bit shuffle, which the and-or form compiles
+// to, costs one operation more on AVX-512).
+#define BOUNCE_OCT_ROUND (0x1.8p23f + 32768.0f)
+#define BOUNCE_OCT_PACK_FIX (((0x4b40u ^ 0x8000u) << 16) | 0x8000u)
 BOUNCE_INLINE uv oct_encode_v(fv x, fv y, fv z) {
     const fv ax = abs_v(x), ay = abs_v(y);
     const fv scale = BOUNCE_OCT_SCALE / (ax + ay + abs_v(z));
     const fv zl = select((fv)(0.0f), z, z < 0.0f);
-    const fv magic = 0x1.8p23f;
-    const uv qu = as_uint16(fma(copysign_v(ax - zl, x), scale, magic));
-    const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, magic));
-    return (qu & 0xffffu) | (qv << 16);
+    const uv qu = as_uint16(fma(copysign_v(ax - zl, x), scale, BOUNCE_OCT_ROUND));
+    const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, BOUNCE_OCT_ROUND));
+    return qu ^ (qv << 16) ^ BOUNCE_OCT_PACK_FIX;
 }
 // floor(x) for |x| < 2^22: round to nearest, one less where that rounded up.
 BOUNCE_INLINE fv floor_v(fv x) {

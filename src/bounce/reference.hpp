@@ -148,7 +148,9 @@ inline std::uint32_t oct_pack(int qu, int qv) {
 // Round-to-nearest quantization of each coordinate, as the oct32 kernel encodes R: the fold taken
 // before the scaling, sign(x) (|x| + max(-z, 0)) S / |r|_1, the same point as oct_project's
 // without its cancellation in S - |v|, and the product rounded once, to the integer, by an fma
-// into 1.5 2^23 (whose ulp is 1). Same operations as oct_encode_v, so the same bits.
+// into 1.5 2^23 (whose ulp is 1). Same operations as oct_encode_v, so the same bits (the kernel
+// adds 2^15 more, an even number and below the ulp's 2^23 range: the same integer, ties to even
+// alike, with its words in a form that packs in two operations).
 inline std::uint32_t oct_encode(Vec3<float> r) {
     const float ax = std::fabs(r.x), ay = std::fabs(r.y);
     const float scale = kOctScale / (ax + ay + std::fabs(r.z));
