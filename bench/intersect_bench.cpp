@@ -259,28 +259,6 @@ std::size_t count_hits(std::span<const Hit> hits) {
         std::count_if(hits.begin(), hits.end(), [](const Hit& h) { return h.prim >= 0; }));
 }
 
-// Interleaved timing for tracers compared on a shared machine: every round runs each tracer once,
-// so that a load that comes and goes slows all of them alike, and their ratio stays fair. One
-// warm-up round, a probe round that calibrates the rounds (bench/timing.hpp's method, on the
-// slowest tracer), then the median of each tracer's times.
-std::vector<Timing> measure_interleaved(const std::vector<std::function<double()>>& runs,
-                                        const TimingOptions& opt) {
-    for (const auto& run : runs) run();  // warm-up: kernel compilation, page faults, caches
-    double round = 0;
-    for (const auto& run : runs) round += std::max(run(), 1e-9);
-    const std::size_t reps = std::clamp(static_cast<std::size_t>(opt.target_s / round),
-                                        opt.min_repeats, opt.max_repeats);
-    std::vector<std::vector<double>> t(runs.size(), std::vector<double>(reps));
-    for (std::size_t r = 0; r < reps; ++r)
-        for (std::size_t k = 0; k < runs.size(); ++k) t[k][r] = runs[k]();
-    std::vector<Timing> out;
-    for (auto& x : t) {
-        std::sort(x.begin(), x.end());
-        out.push_back({sorted_median(x), x.front(), reps});
-    }
-    return out;
-}
-
 // Times bounce, Embree's packets and Embree's single rays on the same rays, interleaved, and
 // compares the hits. Returns bounce's hits (the secondary rays are spawned from them).
 aligned_vector<Hit> run_kind(KindResult& kr, Intersector& ix, const EmbreePeer* peer,

@@ -247,9 +247,142 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
         }
     }
 
+    // One group of cases of a layout at one size: each one's resident buffers in its storage, the
+    // kernels timed in turn; then each one end to end, one streamed call from (page-aligned) host
+    // memory. A case that fails is skipped with its reason.
+    std::size_t done = 0, total = 0;
+    auto time_group = [&](const std::vector<Case*>& group, Layout layout, std::size_t rays,
+                          aligned_vector<float>& d, aligned_vector<float>& n,
+                          aligned_vector<float>& out, std::size_t stride) {
+        auto plane = [&](aligned_vector<float>& v, std::size_t k) {
+            return std::span<float>(v.data() + k * stride, rays);
+        };
+        auto& q = rt.queue(0);
+        struct Slot {
+            Case* c;
+            std::string name;
+            std::unique_ptr<Reflector> reflector;
+            std::vector<cl::Buffer> bufs;
+            ReflectBenchResult r;
+        };
+        std::vector<Slot> slots;
+        auto skip = [&](const std::string& name, const std::string& why) {
+            rep.skips.push_back({name, rays, why});
+            log << "skip " << name << ", " << rays << " rays: " << why << "\n";
+        };
+        for (Case* c : group) {
+            Slot sl{c, case_name(*c->v, layout), nullptr, {}, {}};
+            try {
+                sl.reflector = std::make_unique<Reflector>(shared, c->v->name);
+                const auto sizes_b = resident_buffer_bytes(*c->v, layout, rays);
+                const std::size_t planes = layout == Layout::aos ? 1 : 3;
+                for (auto* src : {&d, &n}) {
+                    for (std::size_t p = 0; p < planes; ++p) {
+                        const std::span<const float> values =
+                            planes == 1 ? std::span<const float>(*src) : plane(*src, p);
+                        const auto stored = stored_vectors(*c->v, values);
+                        const std::size_t bytes = sizes_b[sl.bufs.size()];
+                        if (stored.size() != bytes)
+                            throw Error(Exit::device_fault,
+                                        "stored data of " + std::to_string(stored.size()) +
+                                            " bytes for a buffer of " + std::to_string(bytes));
+                        sl.bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes);
+                        q.enqueueWriteBuffer(sl.bufs.back(), CL_TRUE, 0, bytes, stored.data());
+                    }
+                }
+                while (sl.bufs.size() < sizes_b.size())
+                    sl.bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, sizes_b[sl.bufs.size()]);
+                sl.r.variant = std::string(c->v->name);
+                sl.r.layout = std::string(layout_name(layout));
+                sl.r.rays = rays;
+                sl.r.bytes_per_ray = bytes_per_ray(*c->v);
+                sl.r.bytes = double(sl.r.bytes_per_ray) * double(rays);
+                slots.push_back(std::move(sl));
+            } catch (const Error& e) {
+                skip(sl.name, e.what());
+            } catch (const cl::Error& e) {
+                skip(sl.name, opencl_failure(e));
+            }
+        }
+        // The kernels alone, in turn; should that fail, each alone, so that only the failing case
+        // is lost.
+        std::vector<std::function<double()>> runs;
+        for (auto& sl : slots)
+            runs.push_back([&sl, layout, rays] {
+                return sl.reflector->run_resident(layout, sl.bufs, rays);
+            });
+        std::vector<bool> ok(slots.size(), true);
+        try {
+            log << "kernels of " << slots.size() << " case" << (slots.size() == 1 ? "" : "s")
+                << " in turn, " << rays << " rays\n";
+            // target_s for each case, as when they were timed one after another.
+            TimingOptions each = opt.timing;
+            each.target_s *= double(runs.size());
+            const auto t = measure_interleaved(runs, each);
+            for (std::size_t i = 0; i < slots.size(); ++i)
+                slots[i].r.kernel_s = t[i].median_s, slots[i].r.repeats = t[i].repeats;
+        } catch (const std::exception&) {
+            for (std::size_t i = 0; i < slots.size(); ++i) {
+                try {
+                    const Timing t = measure(runs[i], opt.timing);
+                    slots[i].r.kernel_s = t.median_s, slots[i].r.repeats = t.repeats;
+                } catch (const Error& e) {
+                    ok[i] = false, skip(slots[i].name, e.what());
+                } catch (const cl::Error& e) {
+                    ok[i] = false, skip(slots[i].name, opencl_failure(e));
+                }
+            }
+        }
+        for (std::size_t i = 0; i < slots.size(); ++i) {
+            if (!ok[i]) continue;
+            Slot& sl = slots[i];
+            sl.bufs.clear();  // the end-to-end call streams from host memory
+            log << "[" << ++done << "/" << total << "] " << sl.name << ", " << rays << " rays";
+            try {
+                ReflectBenchResult& r = sl.r;
+                Reflector& reflector = *sl.reflector;
+                TimingOptions e2e = opt.timing;
+                e2e.min_repeats = 3;
+                Timing t;
+                if (layout == Layout::aos) {
+                    t = measure(
+                        [&] {
+                            const auto s = reflector.reflect(d, n, out);
+                            r.e2e_in_place = s.zero_copy;
+                            return s.wall_seconds;
+                        },
+                        e2e);
+                } else {
+                    const ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};
+                    const ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
+                    const Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
+                    t = measure(
+                        [&] {
+                            const auto s = reflector.reflect(dp, np, op);
+                            r.e2e_in_place = s.zero_copy;
+                            return s.wall_seconds;
+                        },
+                        e2e);
+                }
+                r.end_to_end_s = t.median_s;
+                r.e2e_repeats = t.repeats;
+                char line[96];
+                std::snprintf(line, sizeof line, ": %.1f Mrays/s kernel, %.1f end to end\n",
+                              r.kernel_mrays_per_s(), r.e2e_mrays_per_s());
+                log << line;
+                rep.results.push_back(r);
+            } catch (const Error& e) {
+                rep.skips.push_back({sl.name, rays, e.what()});
+                log << ": skipped: " << e.what() << "\n";
+            } catch (const cl::Error& e) {
+                rep.skips.push_back({sl.name, rays, opencl_failure(e)});
+                log << ": skipped: " << rep.skips.back().reason << "\n";
+            }
+        }
+    };
+
     // Speed: every size, the peers first, then every case.
-    const std::size_t total = rep.sizes_run.size() * cases.size();
-    std::size_t done = 0;
+    total = rep.sizes_run.size() * cases.size();
     for (std::size_t rays : rep.sizes_run) {
         if (opt.peers) {
             log << "peer stream-triad, " << rays << " rays' worth of bytes\n";
@@ -275,87 +408,27 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
             aligned_vector<float> d(3 * stride), n(3 * stride), out(3 * stride);
             fill_unit(d, rays, layout, stride, 1);
             fill_unit(n, rays, layout, stride, 2);
-            auto plane = [&](aligned_vector<float>& v, std::size_t k) {
-                return std::span<float>(v.data() + k * stride, rays);
-            };
-            for (auto& c : cases) {
-                if (c.layout != layout || c.failed) continue;
-                const std::string name = case_name(*c.v, layout);
-                log << "[" << ++done << "/" << total << "] " << name << ", " << rays << " rays";
-                try {
-                    Reflector reflector(shared, c.v->name);
-                    ReflectBenchResult r;
-                    r.variant = std::string(c.v->name);
-                    r.layout = std::string(layout_name(layout));
-                    r.rays = rays;
-                    r.bytes_per_ray = bytes_per_ray(*c.v);
-                    r.bytes = double(r.bytes_per_ray) * double(rays);
-                    {  // Resident buffers in the variant's storage; the kernel alone is timed.
-                        const auto sizes_b = resident_buffer_bytes(*c.v, layout, rays);
-                        std::vector<cl::Buffer> bufs;
-                        auto& q = rt.queue(0);
-                        const std::size_t planes = layout == Layout::aos ? 1 : 3;
-                        for (auto* src : {&d, &n}) {
-                            for (std::size_t p = 0; p < planes; ++p) {
-                                const std::span<const float> values =
-                                    planes == 1 ? std::span<const float>(*src) : plane(*src, p);
-                                const auto stored = stored_vectors(*c.v, values);
-                                const std::size_t bytes = sizes_b[bufs.size()];
-                                if (stored.size() != bytes)
-                                    throw Error(Exit::device_fault,
-                                                "stored data of " + std::to_string(stored.size()) +
-                                                    " bytes for a buffer of " +
-                                                    std::to_string(bytes));
-                                bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes);
-                                q.enqueueWriteBuffer(bufs.back(), CL_TRUE, 0, bytes, stored.data());
-                            }
-                        }
-                        while (bufs.size() < sizes_b.size())
-                            bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE,
-                                              sizes_b[bufs.size()]);
-                        const Timing t = measure(
-                            [&] { return reflector.run_resident(layout, bufs, rays); }, opt.timing);
-                        r.kernel_s = t.median_s;
-                        r.repeats = t.repeats;
-                    }
-                    // End to end: one streamed call from (page-aligned) host memory.
-                    TimingOptions e2e = opt.timing;
-                    e2e.min_repeats = 3;
-                    Timing t;
-                    if (layout == Layout::aos) {
-                        t = measure(
-                            [&] {
-                                const auto s = reflector.reflect(d, n, out);
-                                r.e2e_in_place = s.zero_copy;
-                                return s.wall_seconds;
-                            },
-                            e2e);
-                    } else {
-                        const ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};
-                        const ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
-                        const Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
-                        t = measure(
-                            [&] {
-                                const auto s = reflector.reflect(dp, np, op);
-                                r.e2e_in_place = s.zero_copy;
-                                return s.wall_seconds;
-                            },
-                            e2e);
-                    }
-                    r.end_to_end_s = t.median_s;
-                    r.e2e_repeats = t.repeats;
-                    char line[96];
-                    std::snprintf(line, sizeof line, ": %.1f Mrays/s kernel, %.1f end to end\n",
-                                  r.kernel_mrays_per_s(), r.e2e_mrays_per_s());
-                    log << line;
-                    rep.results.push_back(r);
-                } catch (const Error& e) {
-                    rep.skips.push_back({name, rays, e.what()});
-                    log << ": skipped: " << e.what() << "\n";
-                } catch (const cl::Error& e) {
-                    rep.skips.push_back({name, rays, opencl_failure(e)});
-                    log << ": skipped: " << rep.skips.back().reason << "\n";
+            // The cases of this layout in groups whose resident buffers fit in memory together
+            // (at the common sizes, all of them): each group's kernels are timed in turn
+            // (measure_interleaved), so that their ratios see the same machine.
+            std::vector<Case*> todo;
+            for (auto& c : cases)
+                if (c.layout == layout && !c.failed) todo.push_back(&c);
+            const double budget =
+                std::min(0.5 * double(host ? host : std::uint64_t(1) << 34),
+                         0.9 * double(info.global_mem_bytes));
+            std::size_t next = 0;
+            while (next < todo.size()) {
+                std::vector<Case*> group;
+                double bytes = 0;
+                for (; next < todo.size(); ++next) {
+                    double b = 0;
+                    for (auto x : resident_buffer_bytes(*todo[next]->v, layout, rays)) b += double(x);
+                    if (!group.empty() && bytes + b > budget) break;
+                    group.push_back(todo[next]);
+                    bytes += b;
                 }
+                time_group(group, layout, rays, d, n, out, stride);
             }
         }
     }
@@ -481,7 +554,8 @@ void print_reflect_bench(std::ostream& out, const ReflectBenchReport& rep) {
             << "%: the machine was busy during the run; compare ratios only, or run again\n";
     out << "timing:        median of repeats after a warm-up, repeats calibrated to "
         << fmt("%g", rep.options.timing.target_s)
-        << " s; kernel: profiling events on resident buffers; end to end: wall time of one "
+        << " s a case; kernel: profiling events on resident buffers, the cases of a size and "
+           "layout in turn, one repeat each a round; end to end: wall time of one "
            "Reflector::reflect call\n\n";
 
     std::snprintf(line, sizeof line, "%-34s%-34s%s\n", "", "kernel, resident buffers",

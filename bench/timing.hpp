@@ -43,6 +43,28 @@ inline Timing measure(const std::function<double()>& run, const TimingOptions& o
     return {sorted_median(t), t.front(), reps};
 }
 
+// Interleaved timing for figures compared on a shared machine (tracers, reflect variants): every
+// round runs each of them once, so that a load that comes and goes slows all of them alike, and
+// their ratios stay fair. One warm-up round, a probe round that calibrates how many rounds fill
+// target_s in all (within min_repeats and max_repeats), then the median of each one's times.
+inline std::vector<Timing> measure_interleaved(const std::vector<std::function<double()>>& runs,
+                                               const TimingOptions& opt = {}) {
+    for (const auto& run : runs) run();  // warm-up: kernel compilation, page faults, caches
+    double round = 0;
+    for (const auto& run : runs) round += std::max(run(), 1e-9);
+    const std::size_t reps = std::clamp(static_cast<std::size_t>(opt.target_s / round),
+                                        opt.min_repeats, opt.max_repeats);
+    std::vector<std::vector<double>> t(runs.size(), std::vector<double>(reps));
+    for (std::size_t r = 0; r < reps; ++r)
+        for (std::size_t k = 0; k < runs.size(); ++k) t[k][r] = runs[k]();
+    std::vector<Timing> out;
+    for (auto& x : t) {
+        std::sort(x.begin(), x.end());
+        out.push_back({sorted_median(x), x.front(), reps});
+    }
+    return out;
+}
+
 // Wall-clock seconds of one call of f.
 template <class F>
 double wall_seconds(F&& f) {
