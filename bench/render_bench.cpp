@@ -115,7 +115,9 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
         wall_seconds([&] { renderer = std::make_unique<Renderer>(rt.shared_from_this(), scene); });
     res.bvh_build_s = renderer->bvh_build_seconds();
     RenderStats st;
-    renderer->render(ro, &st);  // warm-up: kernel builds, buffers allocated and first touched
+    // One image for every frame, as an application renders frame after frame into its image.
+    RenderImage image;
+    renderer->render(ro, image, &st);  // warm-up: kernel builds, buffers allocated and touched
     res.warmup_s = st.seconds;
     std::size_t frames = std::size_t(o.repeats);
     if (o.target_s > 0)
@@ -123,7 +125,7 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
             std::size_t(std::clamp(std::ceil(o.target_s / std::max(st.seconds, 1e-6)), 3.0, 100.0));
     std::vector<RenderStats> all(frames);
     for (auto& s : all) {
-        renderer->render(ro, &s);
+        renderer->render(ro, image, &s);
         res.frames_s.push_back(s.seconds);
     }
     std::vector<std::size_t> order(all.size());
@@ -142,7 +144,7 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
     RenderOptions traced = ro;
     traced.on_trace = [&](std::span<const Ray> batch, TraceCall c) { peer.trace(batch, c); };
     RenderStats check;
-    renderer->render(traced, &check);
+    renderer->render(traced, image, &check);
     if (check.rays() != res.stats.rays())
         throw Error(Exit::device_fault, res.name + ": the traced frame has " +
                                             std::to_string(check.rays()) + " rays, the timed one " +

@@ -316,7 +316,7 @@ TEST_CASE("An environment map background matches the reference", "[render][refer
     {
         // Channels R, G, B (and A), as the renderer writes them.
         bounce::RenderImage im;
-        im.width = w, im.height = h, im.rgb = rgb;
+        im.width = w, im.height = h, im.rgb.assign(rgb.begin(), rgb.end());
         bounce::write_render_exr(dir / "env.exr", im, bounce::ExrPixel::float32, false);
     }
     json doc = scene_json("default.json");
@@ -460,6 +460,33 @@ TEST_CASE("An image in many chunks has the bits of one chunk", "[render]") {
     CHECK(whole.rgb == chunked.rgb);
     CHECK(whole.depth == chunked.depth);
     CHECK(whole.bounces == chunked.bounces);
+}
+
+TEST_CASE("Rendering into an image reuses its memory and gives the bits of a fresh render",
+          "[render]") {
+    // The radiance accumulates in the image's own memory: a second frame into the same image
+    // overwrites the first (no clearing), a frame of another size resizes it, and every frame has
+    // the bits of a render into a new image. Poisoned memory shows any pixel left unwritten.
+    const auto scene = bounce::default_render_scene();
+    bounce::Renderer renderer(bounce::test::runtime(), scene);
+    bounce::RenderOptions opt;
+    opt.width = 40, opt.height = 24, opt.spp = 2, opt.max_depth = 4, opt.seed = 3;
+    const auto fresh = renderer.render(opt);
+    bounce::RenderImage image;
+    image.rgb.assign(3 * 40 * 24, std::numeric_limits<float>::quiet_NaN());
+    const float* memory = image.rgb.data();
+    renderer.render(opt, image);
+    CHECK(image.rgb.data() == memory);
+    CHECK(image.width == 40);
+    CHECK(image.height == 24);
+    CHECK(image.rgb == fresh.rgb);
+    renderer.render(opt, image);  // again: the sums restart
+    CHECK(image.rgb == fresh.rgb);
+    opt.width = 24, opt.height = 12, opt.spp = 1;
+    const auto small = renderer.render(opt);
+    renderer.render(opt, image);
+    CHECK(image.rgb.size() == 3 * 24 * 12);
+    CHECK(image.rgb == small.rgb);
 }
 
 TEST_CASE("Render options out of range are errors", "[render]") {

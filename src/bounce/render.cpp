@@ -144,7 +144,7 @@ struct Buffers {
     // render_finish's partial sums of RenderStats::carried, one a work-item: a double, or with no
     // fp64 on the device a float in its first 4 bytes.
     Shared<double> carried;
-    Shared<float> scontrib, radiance, aov_z, aov_n, aov_b;
+    Shared<float> scontrib, aov_z, aov_n, aov_b;
     Shared<Params> params;
 };
 
@@ -158,6 +158,10 @@ struct Renderer::Impl {
     Intersector intersector;
     cl::Program program;
     cl::Kernel camera_k, shade, finish;
+    // The radiance: a buffer over the RenderImage's memory of the last render.
+    cl::Buffer radiance;
+    const float* radiance_host = nullptr;
+    std::size_t radiance_floats = 0;
     cl::Buffer materials, prim_material, lights, env;
     Buffers buf;
 
@@ -240,6 +244,12 @@ Renderer::~Renderer() = default;
 double Renderer::bvh_build_seconds() const { return impl_->intersector.build_seconds(); }
 
 RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_out) {
+    RenderImage img;
+    render(options, img, stats_out);
+    return img;
+}
+
+void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStats* stats_out) {
     Impl& I = *impl_;
     const RenderCamera& cam = I.camera;
     const int W = options.width > 0 ? options.width : cam.width;
@@ -310,9 +320,6 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     P.max_depth = options.max_depth;
     P.aov = options.aov;
 
-    RenderImage img;
-    img.width = W;
-    img.height = H;
     Buffers& B = I.buf;
     const std::size_t chunk16 = round16(chunk);
     try {
@@ -327,12 +334,22 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
         B.socc.reserve(ctx, chunk16 * nl);
         B.scontrib.reserve(ctx, 3 * chunk16 * nl);
         B.params.reserve(ctx, 1);
-        // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
-        // radiance needs no clearing: depth 0 of sample 0 stores every pixel's first value.
-        B.radiance.reserve(ctx, 3 * npix);
         B.aov_z.reserve(ctx, options.aov ? npix : 1);
         B.aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
         B.aov_b.reserve(ctx, options.aov ? npix : 1);
+        // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
+        // radiance is the image's own memory and needs no clearing: depth 0 of sample 0 stores
+        // every pixel's first value. Its buffer is kept while the image's memory is the same.
+        img.width = W;
+        img.height = H;
+        img.rgb.resize(3 * npix);
+        if (I.radiance_host != img.rgb.data() || I.radiance_floats != img.rgb.size()) {
+            I.radiance = cl::Buffer();
+            I.radiance = cl::Buffer(ctx, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR,
+                                    img.rgb.size() * sizeof(float), img.rgb.data());
+            I.radiance_host = img.rgb.data();
+            I.radiance_floats = img.rgb.size();
+        }
     } catch (const cl::Error& e) {
         throw_cl_error(e, "allocating the render buffers");
     }
@@ -350,7 +367,7 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
         I.intersector.set_surface_args(k, 10);
         a = 13;
         for (const cl::Buffer* b :
-             {&B.radiance.buffer, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
+             {&I.radiance, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
               &B.counts.buffer, &B.aov_z.buffer, &B.aov_n.buffer, &B.aov_b.buffer})
             k.setArg(a++, *b);
         cl::Kernel& f = I.finish;
@@ -359,7 +376,7 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
         for (const cl::Buffer* b : {&B.socc.buffer, &B.scontrib.buffer, &B.counts.buffer})
             f.setArg(a++, *b);
         f.setArg(8, B.mrays.buffer);
-        f.setArg(9, B.radiance.buffer);
+        f.setArg(9, I.radiance);
         f.setArg(11, B.rays.buffer);
         f.setArg(12, B.slot_masks.buffer);
         f.setArg(13, B.carried.buffer);
@@ -479,11 +496,19 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     }
 
     const auto t_resolve = Clock::now();
-    // One pass: copied, and scaled in place only with several samples (x * 1 is x).
-    img.rgb.assign(B.radiance.data(), B.radiance.data() + 3 * npix);
-    if (options.spp > 1) {
-        const float inv = 1.0f / float(options.spp);
-        for (float& v : img.rgb) v *= inv;
+    // The sums are the image's memory (mapped, for a device whose buffers are not host memory),
+    // scaled in place only with several samples (x * 1 is x).
+    try {
+        void* mapped = q.enqueueMapBuffer(I.radiance, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE, 0,
+                                          img.rgb.size() * sizeof(float));
+        if (options.spp > 1) {
+            const float inv = 1.0f / float(options.spp);
+            for (float& v : img.rgb) v *= inv;
+        }
+        q.enqueueUnmapMemObject(I.radiance, mapped);
+        q.finish();
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "reading the rendered image");
     }
     if (options.aov) {
         img.depth.assign(B.aov_z.data(), B.aov_z.data() + npix);
@@ -493,7 +518,6 @@ RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_ou
     st.resolve = since(t_resolve);
     st.seconds = since(t_start);
     if (stats_out) *stats_out = st;
-    return img;
 }
 
 void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,

@@ -15,6 +15,7 @@
 #include <span>
 #include <vector>
 
+#include "bounce/aligned.hpp"
 #include "bounce/exr_io.hpp"
 #include "bounce/intersect.hpp"
 #include "bounce/render_scene.hpp"
@@ -48,7 +49,9 @@ struct RenderOptions {
 
 struct RenderImage {
     int width = 0, height = 0;
-    std::vector<float> rgb;    // 3 floats a pixel, rows top to bottom: mean radiance
+    // 3 floats a pixel, rows top to bottom: mean radiance. Page-aligned: the renderer's kernels
+    // accumulate into it in place (Renderer::render into an image).
+    aligned_vector<float> rgb;
     std::vector<float> depth;  // AOV: camera-space depth of the first hit (+inf where none)
     std::vector<float>
         normal;  // AOV: 3 floats, the first hit's unit normal facing the camera (0: none)
@@ -94,6 +97,11 @@ class Renderer {
 
     // Throws Error(Exit::bad_input) for options out of range (before any work).
     RenderImage render(const RenderOptions& options, RenderStats* stats = nullptr);
+    // The same render into `image`: its radiance is accumulated in image.rgb's own memory, which
+    // is kept when it already has the frame's size (an application that renders frame after
+    // frame into one image allocates and copies nothing a frame). Its previous content is
+    // overwritten. On an error the image's content is unspecified.
+    void render(const RenderOptions& options, RenderImage& image, RenderStats* stats = nullptr);
 
     double bvh_build_seconds() const;
 

@@ -33,15 +33,15 @@ double mrays(std::size_t rays, double seconds) {
 }
 
 // Host memory a render holds at its peak, from the renderer's buffers (src/bounce/render.cpp):
-// per pixel the radiance (12 bytes), the image (12) and the AOVs (20, twice: device buffers and
-// image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
+// per pixel the image, which the kernels accumulate into (12 bytes), and the AOVs (20, twice:
+// device buffers and image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
 // per path of a wavefront its rays, hits and paths (two of each: 64 + 32 + 32), its surface point
 // (48), a live flag (4), and per light a shadow ray, its occlusion flag and its contribution
 // (32 + 1 + 12).
 std::uint64_t render_bytes(std::uint64_t pixels, std::uint64_t lights, bool aov, bool float32) {
     const std::uint64_t chunk = std::min<std::uint64_t>(pixels, RenderOptions{}.chunk_pixels);
     const std::uint64_t channels = aov ? 9 : 4;
-    const std::uint64_t per_pixel = 12 + 12 + (aov ? 40 : 0) + channels * (float32 ? 4 : 2) + 4;
+    const std::uint64_t per_pixel = 12 + (aov ? 40 : 0) + channels * (float32 ? 4 : 2) + 4;
     return pixels * per_pixel + chunk * (180 + 45 * lights);
 }
 
