@@ -453,14 +453,18 @@ __kernel void render_shade(
         const vi lit = hit & (cos_l > 0.0f);
         // Lambert, plus Phong's highlight: the light direction mirrored about n (the reflect
         // kernel's formula), raised to the exponent against the direction to the eye.
-        vf rx, ry, rz;
-        reflect_f32_x16(-wx, -wy, -wz, s.nx, s.ny, s.nz, &rx, &ry, &rz);
-        const vf cos_r = dot3_vf(rx, ry, rz, vx, vy, vz);
-        // cos_r^e as exp2(e log2 cos_r): builtin pow is a slow library call in PoCL; the error
-        // this adds is bounded in docs/ACCURACY.md section 16.
-        const vi glint = lit & (m.hs > 0.0f) & (cos_r > 0.0f);
+        // Only where a lit lane has a highlight (not on most of a frame: a floor, a wall).
         vf spec = (vf)0.0f;
-        if (any_v(glint)) spec = select(spec, m.hs * exp2(m.he * log2(cos_r)), glint);
+        const vi shiny = lit & (m.hs > 0.0f);
+        if (any_v(shiny)) {
+            vf rx, ry, rz;
+            reflect_f32_x16(-wx, -wy, -wz, s.nx, s.ny, s.nz, &rx, &ry, &rz);
+            const vf cos_r = dot3_vf(rx, ry, rz, vx, vy, vz);
+            // cos_r^e as exp2(e log2 cos_r): builtin pow is a slow library call in PoCL; the
+            // error this adds is bounded in docs/ACCURACY.md section 16.
+            const vi glint = shiny & (cos_r > 0.0f);
+            if (any_v(glint)) spec = select(spec, m.hs * exp2(m.he * log2(cos_r)), glint);
+        }
         const vf kd = cos_l * (1.0f / RN_PI);
         const vf fr = fma(kd, ar, spec), fg = fma(kd, ag, spec), fb = fma(kd, ab, spec);
         const vf zero = (vf)0.0f;
