@@ -123,10 +123,29 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
     if (o.target_s > 0)
         frames =
             std::size_t(std::clamp(std::ceil(o.target_s / std::max(st.seconds, 1e-6)), 3.0, 100.0));
+    // The peer: after each timed frame one more (the same seed gives the same rays), each batch
+    // traced again alone, so that frames and peer see the same spells of a shared machine; the
+    // median of the rounds. The traced frame's own time is not a figure: the peer's work sits
+    // inside it.
+    Intersector ix(rt.shared_from_this(), scene.shapes);
+    TracePeer peer{ix, o.trace_repeats, {}, {}, {}};
+    RenderOptions traced = ro;
+    traced.on_trace = [&](std::span<const Ray> batch, TraceCall c) { peer.trace(batch, c); };
     std::vector<RenderStats> all(frames);
+    std::vector<double> peer_s, peer_kernel_s;
     for (auto& s : all) {
         renderer->render(ro, image, &s);
         res.frames_s.push_back(s.seconds);
+        peer.batches = peer.slots = 0;
+        peer.seconds = peer.kernel_seconds = 0;
+        RenderStats check;
+        renderer->render(traced, image, &check);
+        if (check.rays() != s.rays())
+            throw Error(Exit::device_fault, res.name + ": the traced frame has " +
+                                                std::to_string(check.rays()) +
+                                                " rays, the timed one " + std::to_string(s.rays()));
+        peer_s.push_back(peer.seconds);
+        peer_kernel_s.push_back(peer.kernel_seconds);
     }
     std::vector<std::size_t> order(all.size());
     for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
@@ -136,23 +155,10 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
     res.frame_s = median_of(res.frames_s);
     res.frame_min_s = all[order.front()].seconds;
     log << res.name << ": " << frames << " frames, median " << res.frame_s << " s\n";
-
-    // The peer: one more frame (the same seed gives the same rays), each batch traced again alone.
-    // Its own render time is not a figure: the peer's work sits inside it.
-    Intersector ix(rt.shared_from_this(), scene.shapes);
-    TracePeer peer{ix, o.trace_repeats, {}, {}, {}};
-    RenderOptions traced = ro;
-    traced.on_trace = [&](std::span<const Ray> batch, TraceCall c) { peer.trace(batch, c); };
-    RenderStats check;
-    renderer->render(traced, image, &check);
-    if (check.rays() != res.stats.rays())
-        throw Error(Exit::device_fault, res.name + ": the traced frame has " +
-                                            std::to_string(check.rays()) + " rays, the timed one " +
-                                            std::to_string(res.stats.rays()));
     res.trace_batches = peer.batches;
     res.trace_slots = peer.slots;
-    res.trace_s = peer.seconds;
-    res.trace_kernel_s = peer.kernel_seconds;
+    res.trace_s = median_of(peer_s);
+    res.trace_kernel_s = median_of(peer_kernel_s);
     log << res.name << ": intersect alone " << res.trace_s << " s (" << peer.batches
         << " batches)\n";
 }
@@ -221,13 +227,16 @@ void print_render_bench(std::ostream& out, const RenderBenchReport& rep) {
         << "image:         " << o.width << "x" << o.height << ", " << o.spp << " spp, max depth "
         << o.max_depth << ", seed " << o.seed << "\n"
         << "timing:        Renderer::render wall time of each frame after a warm-up frame (the "
-           "Renderer and its buffers kept, as an application renders frame after frame); median "
+           "Renderer, its buffers and the image kept, as an application renders frame after "
+           "frame); median "
            "and best of the frames; the stages are those of the median frame\n"
         << "peer:          intersect alone: every batch of rays that a frame hands its "
            "Intersector (camera, mirror: closest hit; shadow: occlusion flags, the any-hit "
            "query, empty slots included), "
            "copied out and traced again by an Intersector of the same scene, median of "
-        << o.trace_repeats << " calls a batch, summed\n";
+        << o.trace_repeats
+        << " calls a batch, summed, in a traced frame after each timed one; the median of those "
+           "frames\n";
     print_other_load(out, rep,
                      "a descheduled thread holds up every kernel of the wavefront; compare the "
                      "ratios only, or run again on an idle machine");
