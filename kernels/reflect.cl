@@ -236,8 +236,9 @@ BOUNCE_INLINE iv not_finite_v(fv x) { return (as_uint16(x) & 0x7f800000u) == 0x7
 BOUNCE_INLINE void reflect_f16_core_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
                                       fv* rz) {
     const fv s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx));
-    const iv bad = not_finite_v(dx) | not_finite_v(dy) | not_finite_v(dz) | not_finite_v(nx) |
-                   not_finite_v(ny) | not_finite_v(nz);
+    // A finite half is at most 65504 in magnitude, so the sum of six is finite in float (below
+    // 2^19): it is Inf or NaN exactly where an input is. Seven operations instead of seventeen.
+    const iv bad = not_finite_v(((dx + dy) + (dz + nx)) + (ny + nz));
     // The quiet NaN 0x7fc00000, not NAN (as_float(INT_MAX) = 0x7fffffff): vcvtps2ph keeps the top
     // payload bits, so NAN would store as the half 0x7fff; this one stores as 0x7e00, the half
     // ref::float_to_half gives every NaN.
@@ -273,20 +274,38 @@ BOUNCE_INLINE uv reflect_oct32_precise_v(uv ed, uv en) {
     return oct_encode_corner_v(x, y, z);
 }
 
-// Half conversions are vload_half16 / vstore_half16_rte, which PoCL lowers to the F16C instructions
-// vcvtph2ps / vcvtps2ph (IEEE, round to nearest even: the same bits as ref::half_to_float and
-// ref::float_to_half for every value but NaN, whose payload they keep: docs/ACCURACY.md §13).
-// Packed half3: 16 rays are 48 halves, loaded as three float16 in memory order and (de)interleaved
-// as floats, where a lane shuffle is one AVX-512 instruction. The halves of a result go through a
-// private array to be stored past the caches (a non-temporal store takes a value, not a conversion).
-BOUNCE_INLINE void load_h3x16(__global const half* p, size_t i, fv* x, fv* y, fv* z) {
-    BOUNCE_DEINTERLEAVE3(vload_half16(3 * i, p), vload_half16(3 * i + 1, p),
-                         vload_half16(3 * i + 2, p), x, y, z);
+// Half conversions are the F16C instructions vcvtph2ps / vcvtps2ph (IEEE, round to nearest even:
+// the same bits as ref::half_to_float and ref::float_to_half for every value but NaN, whose payload
+// they keep: docs/ACCURACY.md §13): vload_half16 / vstore_half16_rte, which PoCL lowers to them, or
+// on AVX-512 their 16-wide forms directly. Packed half3: 16 rays are 48 halves, loaded as three
+// float16 in memory order and (de)interleaved as floats, where a lane shuffle is one AVX-512
+// instruction. Results are stored past the caches (a non-temporal store takes a value, not a
+// conversion: the portable path converts into a private array first).
+#if defined(__AVX512F__) && __has_builtin(__builtin_ia32_vcvtph2ps512_mask) && \
+    __has_builtin(__builtin_ia32_vcvtps2ph512_mask)
+// On AVX-512 the 16-wide conversions are one instruction each way; PoCL's vload_half16 and
+// vstore_half16_rte take two 8-wide ones and a lane insert or extract, and the stores go 16 bytes
+// at a time.
+typedef short short16_v __attribute__((ext_vector_type(16)));
+BOUNCE_INLINE fv load_half16_v(__global const half* p, size_t i) {
+    const short16_v h = as_short16(vload16(i, (__global const ushort*)p));
+    return __builtin_ia32_vcvtph2ps512_mask(h, (fv)0.0f, (ushort)0xffff, 4);
 }
+BOUNCE_INLINE void stream_half16(fv x, __global half* p, size_t i) {
+    const short16_v h = __builtin_ia32_vcvtps2ph512_mask(x, 0, (short16_v)0, (ushort)0xffff);
+    BOUNCE_STREAM_STORE(as_ushort16(h), (__global ushort16*)p, i);
+}
+#else
+BOUNCE_INLINE fv load_half16_v(__global const half* p, size_t i) { return vload_half16(i, p); }
 BOUNCE_INLINE void stream_half16(fv x, __global half* p, size_t i) {
     ushort o[16];
     vstore_half16_rte(x, 0, (half*)o);
     BOUNCE_STREAM_STORE(vload16(0, o), (__global ushort16*)p, i);
+}
+#endif
+BOUNCE_INLINE void load_h3x16(__global const half* p, size_t i, fv* x, fv* y, fv* z) {
+    BOUNCE_DEINTERLEAVE3(load_half16_v(p, 3 * i), load_half16_v(p, 3 * i + 1),
+                         load_half16_v(p, 3 * i + 2), x, y, z);
 }
 BOUNCE_INLINE void store_h3x16(__global half* p, size_t i, fv x, fv y, fv z) {
     fv o0, o1, o2;
@@ -324,8 +343,8 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
     for (int k = 0; k < 6; ++k)  // 32 bytes a plane: every other work-item starts a line
         BOUNCE_STREAM_PREFETCH(in[k] + 16 * i);
     fv x, y, z;
-    reflect_f16_core_v(vload_half16(i, dx), vload_half16(i, dy), vload_half16(i, dz),
-                       vload_half16(i, nx), vload_half16(i, ny), vload_half16(i, nz), &x, &y, &z);
+    reflect_f16_core_v(load_half16_v(dx, i), load_half16_v(dy, i), load_half16_v(dz, i),
+                       load_half16_v(nx, i), load_half16_v(ny, i), load_half16_v(nz, i), &x, &y, &z);
     stream_half16(x, rx, i);
     stream_half16(y, ry, i);
     stream_half16(z, rz, i);
