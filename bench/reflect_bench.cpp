@@ -343,27 +343,22 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                 Reflector& reflector = *sl.reflector;
                 TimingOptions e2e = opt.timing;
                 e2e.min_repeats = 3;
-                Timing t;
-                if (layout == Layout::aos) {
-                    t = measure(
+                // One Reflector::reflect call on the layout's arrays, its wall time.
+                auto call = [&](auto&& din, auto&& nin, auto&& rout) {
+                    return measure(
                         [&] {
-                            const auto s = reflector.reflect(d, n, out);
+                            const auto s = reflector.reflect(din, nin, rout);
                             r.e2e_in_place = s.zero_copy;
                             return s.wall_seconds;
                         },
                         e2e);
-                } else {
-                    const ConstPlanes dp{plane(d, 0), plane(d, 1), plane(d, 2)};
-                    const ConstPlanes np{plane(n, 0), plane(n, 1), plane(n, 2)};
-                    const Planes op{plane(out, 0), plane(out, 1), plane(out, 2)};
-                    t = measure(
-                        [&] {
-                            const auto s = reflector.reflect(dp, np, op);
-                            r.e2e_in_place = s.zero_copy;
-                            return s.wall_seconds;
-                        },
-                        e2e);
-                }
+                };
+                const Timing t =
+                    layout == Layout::aos
+                        ? call(d, n, out)
+                        : call(ConstPlanes{plane(d, 0), plane(d, 1), plane(d, 2)},
+                               ConstPlanes{plane(n, 0), plane(n, 1), plane(n, 2)},
+                               Planes{plane(out, 0), plane(out, 1), plane(out, 2)});
                 r.end_to_end_s = t.median_s;
                 r.e2e_repeats = t.repeats;
                 char line[96];

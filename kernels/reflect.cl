@@ -29,6 +29,13 @@ BOUNCE_INLINE vec3f nan_unless_finite(vec3f d, vec3f n, vec3f r) {
     return make_vec3f(ok ? r.x : NAN, ok ? r.y : NAN, ok ? r.z : NAN);
 }
 
+// The SoA kernels' planes: D, N in; R out (float storage).
+#define BOUNCE_SOA_PLANES                                                                          \
+    __global const float *restrict dx, __global const float *restrict dy,                          \
+        __global const float *restrict dz, __global const float *restrict nx,                      \
+        __global const float *restrict ny, __global const float *restrict nz,                      \
+        __global float *restrict rx, __global float *restrict ry, __global float *restrict rz
+
 // One AoS and one SoA entry point per variant, all of the same shape.
 #define BOUNCE_REFLECT_KERNELS(NAME, FN)                                                           \
     __kernel void NAME##_aos(__global const float* restrict d, __global const float* restrict n,   \
@@ -37,11 +44,7 @@ BOUNCE_INLINE vec3f nan_unless_finite(vec3f d, vec3f n, vec3f r) {
         const vec3f dv = load_aos(d, i), nv = load_aos(n, i);                                      \
         store_aos(r, i, nan_unless_finite(dv, nv, FN(dv, nv)));                                    \
     }                                                                                              \
-    __kernel void NAME##_soa(__global const float* restrict dx, __global const float* restrict dy, \
-                             __global const float* restrict dz, __global const float* restrict nx, \
-                             __global const float* restrict ny, __global const float* restrict nz, \
-                             __global float* restrict rx, __global float* restrict ry,             \
-                             __global float* restrict rz) {                                        \
+    __kernel void NAME##_soa(BOUNCE_SOA_PLANES) {                                                  \
         const size_t i = get_global_id(0);                                                         \
         const vec3f dv = make_vec3f(dx[i], dy[i], dz[i]), nv = make_vec3f(nx[i], ny[i], nz[i]);    \
         const vec3f rv = nan_unless_finite(dv, nv, FN(dv, nv));                                    \
@@ -110,16 +113,23 @@ BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
                                         14, 31);                                                   \
     } while (0)
 
-// f32, 16 rays a work-item: reflect_f32_x16 (reflect_f32's operations lane by lane, so its bits)
-// and nan_unless_finite's policy, with all_finite6's test in lanes.
-BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
-                                 fv* rz) {
+// nan_unless_finite's policy on 16 lanes, with all_finite6's test: R is NaN where any of the six
+// inputs is Inf or NaN (0 x is NaN exactly there, and a sum of zeros and NaNs is NaN exactly where
+// one is).
+BOUNCE_INLINE void nan_unless_finite_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
+                                       fv* rz) {
     const fv z = (0.0f * dx + 0.0f * dy) + (0.0f * dz + 0.0f * nx) + (0.0f * ny + 0.0f * nz);
     const iv bad = z != z;
-    reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
     *rx = select(*rx, (fv)(NAN), bad);
     *ry = select(*ry, (fv)(NAN), bad);
     *rz = select(*rz, (fv)(NAN), bad);
+}
+// f32, 16 rays a work-item: reflect_f32_x16 (reflect_f32's operations lane by lane, so its bits)
+// and the non-finite policy.
+BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
+                                 fv* rz) {
+    reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
+    nan_unless_finite_v(dx, dy, dz, nx, ny, nz, rx, ry, rz);
 }
 // N/|N| without overflow or underflow of |N|^2, on 16 lanes: N is first scaled by a power of two
 // that brings its largest component into [1, 2) (into [2, 4) at the very top of the range, and as
@@ -142,13 +152,10 @@ BOUNCE_INLINE void normalize_f32_v(fv* nx, fv* ny, fv* nz) {
 BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx,
                                            fv* ry, fv* rz) {
     // The non-finite test on N as given, as nan_unless_finite(d, n, ...) in the one-ray kernel.
-    const fv z = (0.0f * dx + 0.0f * dy) + (0.0f * dz + 0.0f * nx) + (0.0f * ny + 0.0f * nz);
-    const iv bad = z != z;
-    normalize_f32_v(&nx, &ny, &nz);
-    reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
-    *rx = select(*rx, (fv)(NAN), bad);
-    *ry = select(*ry, (fv)(NAN), bad);
-    *rz = select(*rz, (fv)(NAN), bad);
+    fv ux = nx, uy = ny, uz = nz;
+    normalize_f32_v(&ux, &uy, &uz);
+    reflect_f32_x16(dx, dy, dz, ux, uy, uz, rx, ry, rz);
+    nan_unless_finite_v(dx, dy, dz, nx, ny, nz, rx, ry, rz);
 }
 
 // The float-storage kernels of 16 rays a work-item, streaming (the one-ray form of
@@ -173,11 +180,7 @@ BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv
         BOUNCE_STREAM_STORE(o1, rv, 1);                                                            \
         BOUNCE_STREAM_STORE(o2, rv, 2);                                                            \
     }                                                                                              \
-    __kernel void NAME##_soa(__global const float* restrict dx, __global const float* restrict dy, \
-                             __global const float* restrict dz, __global const float* restrict nx, \
-                             __global const float* restrict ny, __global const float* restrict nz, \
-                             __global float* restrict rx, __global float* restrict ry,             \
-                             __global float* restrict rz) {                                        \
+    __kernel void NAME##_soa(BOUNCE_SOA_PLANES) {                                                  \
         const size_t i = get_global_id(0);                                                         \
         __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,                \
                                     (__global const fv*)dz, (__global const fv*)nx,                \
@@ -202,12 +205,7 @@ BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv
         for (uint k = 0; k < count; ++k)                                                           \
             for (int c = 0; c < 3; ++c) r[3 * (first + k) + c] = o[c][k];                          \
     }                                                                                              \
-    __kernel void NAME##_soa_tail(                                                                 \
-        __global const float* restrict dx, __global const float* restrict dy,                      \
-        __global const float* restrict dz, __global const float* restrict nx,                      \
-        __global const float* restrict ny, __global const float* restrict nz,                      \
-        __global float* restrict rx, __global float* restrict ry, __global float* restrict rz,     \
-        uint first, uint count) {                                                                  \
+    __kernel void NAME##_soa_tail(BOUNCE_SOA_PLANES, uint first, uint count) {                     \
         float t[6][16], o[3][16];                                                                  \
         for (int k = 0; k < 16; ++k) {                                                             \
             const uint j = BOUNCE_TAIL_LANE(k);                                                    \
