@@ -158,10 +158,6 @@ struct Renderer::Impl {
     Intersector intersector;
     cl::Program program;
     cl::Kernel camera_k, shade, finish;
-    // The radiance: a buffer over the RenderImage's memory of the last render.
-    cl::Buffer radiance;
-    const float* radiance_host = nullptr;
-    std::size_t radiance_floats = 0;
     cl::Buffer materials, prim_material, lights, env;
     Buffers buf;
 
@@ -321,6 +317,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     P.aov = options.aov;
 
     Buffers& B = I.buf;
+    cl::Buffer radiance;  // over img.rgb, set below
     const std::size_t chunk16 = round16(chunk);
     try {
         B.rays.reserve(ctx, chunk16);
@@ -339,17 +336,13 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         B.aov_b.reserve(ctx, options.aov ? npix : 1);
         // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
         // radiance is the image's own memory and needs no clearing: depth 0 of sample 0 stores
-        // every pixel's first value. Its buffer is kept while the image's memory is the same.
+        // every pixel's first value. Its buffer lives for this render only: no buffer outlives
+        // the image's memory.
         img.width = W;
         img.height = H;
         img.rgb.resize(3 * npix);
-        if (I.radiance_host != img.rgb.data() || I.radiance_floats != img.rgb.size()) {
-            I.radiance = cl::Buffer();
-            I.radiance = cl::Buffer(ctx, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR,
-                                    img.rgb.size() * sizeof(float), img.rgb.data());
-            I.radiance_host = img.rgb.data();
-            I.radiance_floats = img.rgb.size();
-        }
+        radiance = cl::Buffer(ctx, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR,
+                              img.rgb.size() * sizeof(float), img.rgb.data());
     } catch (const cl::Error& e) {
         throw_cl_error(e, "allocating the render buffers");
     }
@@ -367,7 +360,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         I.intersector.set_surface_args(k, 10);
         a = 13;
         for (const cl::Buffer* b :
-             {&I.radiance, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
+             {&radiance, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
               &B.counts.buffer, &B.aov_z.buffer, &B.aov_n.buffer, &B.aov_b.buffer})
             k.setArg(a++, *b);
         cl::Kernel& f = I.finish;
@@ -376,7 +369,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         for (const cl::Buffer* b : {&B.socc.buffer, &B.scontrib.buffer, &B.counts.buffer})
             f.setArg(a++, *b);
         f.setArg(8, B.mrays.buffer);
-        f.setArg(9, I.radiance);
+        f.setArg(9, radiance);
         f.setArg(11, B.rays.buffer);
         f.setArg(12, B.slot_masks.buffer);
         f.setArg(13, B.carried.buffer);
@@ -499,13 +492,13 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     // The sums are the image's memory (mapped, for a device whose buffers are not host memory),
     // scaled in place only with several samples (x * 1 is x).
     try {
-        void* mapped = q.enqueueMapBuffer(I.radiance, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE, 0,
+        void* mapped = q.enqueueMapBuffer(radiance, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE, 0,
                                           img.rgb.size() * sizeof(float));
         if (options.spp > 1) {
             const float inv = 1.0f / float(options.spp);
             for (float& v : img.rgb) v *= inv;
         }
-        q.enqueueUnmapMemObject(I.radiance, mapped);
+        q.enqueueUnmapMemObject(radiance, mapped);
         q.finish();
     } catch (const cl::Error& e) {
         throw_cl_error(e, "reading the rendered image");
