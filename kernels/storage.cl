@@ -37,13 +37,31 @@ BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
 }
 // ref::oct_decode, on the lattice scaled by 2^16: u is read as its word shifted to the top of the
 // 32-bit lane (u 2^16, the sign in place) and v as the upper word masked in place (v 2^16), one
-// integer operation each instead of a sign extension, and snorm16's -32768 -> -32767 is one
-// 16-bit max over both words. Every value is an integer multiple of 2^16 below 2^33, so every float
-// operation is exact, any order gives the same bits, and the scale, a power of two, changes no bit
-// of what the reflection and the encoder compute from it (their roundings scale with it). In the
-// lower half (zl = min(z, 0) < 0) the folded coordinate is sign(u) (|u| + zl) = sign(u) (S - |v|),
-// a non-negative magnitude: a sign-bit copy.
+// integer operation each instead of a sign extension. Every value is an integer multiple of 2^16
+// below 2^33, so every float operation is exact, any order gives the same bits, and the scale, a
+// power of two, changes no bit of what the reflection and the encoder compute from it (their
+// roundings scale with it). In the lower half (zl = min(z, 0) < 0) the folded coordinate is
+// sign(u) (|u| + zl) = sign(u) (S - |v|), a non-negative magnitude: a sign-bit copy. snorm16's
+// -32768 -> -32767 is a clamp of the magnitudes to S.
 #define BOUNCE_OCT_SCALE_HI (BOUNCE_OCT_SCALE * 65536.0f)
+#if defined(__AVX512DQ__) && __has_builtin(__builtin_ia32_rangeps512_mask)
+// vrangeps selects the operand of smaller magnitude and sets its sign from its first operand
+// (imm 2) or clears it (imm 10): one operation for |u| clamped to S, and one for each folded
+// coordinate, sign(u) min(|u|, S - |v|), which is sign(u) (|u| + zl) with both terms exact
+// (S - |v| >= 0). The clamp of -32768 then needs no separate integer max: a clamped |u| gives the
+// same S - |u|, and min(|u|, S - |v|) is the same for |u| = 2^31 as for S. 22 operations for D
+// and N instead of 28 (the portable path below): oct32 went from 2.30-2.37x to 2.42-2.56x f32
+// (docs/BENCHMARKS.md).
+#define BOUNCE_RANGE(a, b, imm) __builtin_ia32_rangeps512_mask((a), (b), (imm), (a), (ushort)0xffff, 4)
+BOUNCE_INLINE void oct_decode_v(uv c, fv* x, fv* y, fv* z) {
+    const fv u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
+    const fv s = BOUNCE_OCT_SCALE_HI;
+    const fv su = s - BOUNCE_RANGE(u, s, 10), av = BOUNCE_RANGE(v, s, 10), sv = s - av;
+    *x = BOUNCE_RANGE(u, sv, 2);
+    *y = BOUNCE_RANGE(v, su, 2);
+    *z = su - av;
+}
+#else
 BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
     const uv c = __builtin_astype(
         __builtin_elementwise_max(__builtin_astype(e, short32), (short32)(-32767)), uv);
@@ -55,6 +73,7 @@ BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
     *y = copysign_v(av + zl, v);
     *z = zz;
 }
+#endif
 // The folded octahedral coordinates of (x, y, z) in lattice units, before quantization, as
 // ref::oct_project.
 BOUNCE_INLINE void oct_project_v(fv x, fv y, fv z, fv* u, fv* v) {
