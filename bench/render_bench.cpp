@@ -126,7 +126,8 @@ void run_scene(RenderBenchReport& rep, Runtime& rt, const RenderScene& scene,
     // The peer: after each timed frame one more (the same seed gives the same rays), each batch
     // traced again alone, so that frames and peer see the same spells of a shared machine; the
     // median of the rounds. The traced frame's own time is not a figure: the peer's work sits
-    // inside it.
+    // inside it. With on_trace set its shadow rays are batches for Intersector::occluded (a timed
+    // frame traces them in render_shade): the same rays, whose alone time the peer takes.
     Intersector ix(rt.shared_from_this(), scene.shapes);
     TracePeer peer{ix, o.trace_repeats, {}, {}, {}};
     RenderOptions traced = ro;
@@ -235,7 +236,9 @@ void print_render_bench(std::ostream& out, const RenderBenchReport& rep) {
            "query, empty slots included), "
            "copied out and traced again by an Intersector of the same scene, median of "
         << o.trace_repeats
-        << " calls a batch, summed, in a traced frame after each timed one; the median of those "
+        << " calls a batch, summed, in a traced frame after each timed one (RenderOptions::"
+           "on_trace: its shadow rays go to Intersector::occluded as batches, where a timed "
+           "frame's render_shade traces them itself, the same rays); the median of those "
            "frames\n";
     print_other_load(out, rep,
                      "a descheduled thread holds up every kernel of the wavefront; compare the "
@@ -291,7 +294,8 @@ void print_render_bench(std::ostream& out, const RenderBenchReport& rep) {
     }
     out << "  isect-*: Intersector::intersect wall time (kernel: its kernels' share, the rest "
            "wraps the batch in buffers and maps the hits); transfers: none on a CPU device, every "
-           "buffer is host memory used in place; other: the loop's own bookkeeping\n";
+           "buffer is host memory used in place; isect-shd: 0, render_shade traces the shadow "
+           "rays and its time holds theirs; other: the loop's own bookkeeping\n";
     for (const auto& s : rep.skips) out << "skipped " << s.what << ": " << s.reason << "\n";
 }
 

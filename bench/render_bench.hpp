@@ -52,9 +52,9 @@ struct RenderSceneResult {
     std::vector<double> frames_s;         // every timed frame, in order
     double frame_s = 0, frame_min_s = 0;  // their median and minimum
     RenderStats stats;  // of the median frame (the lower middle one of an even count)
-    // The peer: every batch that the median frame's render handed the intersector, traced again
-    // alone (page-aligned copies, same Intersector calls, same order) by an Intersector of the
-    // same scene.
+    // The peer: every batch of the frame's rays, traced again alone (page-aligned copies, the
+    // Intersector calls of a frame rendered with on_trace, same order: closest hits of the camera
+    // and mirror rays, occlusion flags of the shadow rays) by an Intersector of the same scene.
     std::size_t trace_batches = 0, trace_slots = 0;  // batches and rays in them (empty included)
     double trace_s = 0;                              // the sum of each batch's median
     double trace_kernel_s = 0;                       // the same, kernels' profiling time

@@ -195,21 +195,10 @@ BOUNCE_INLINE vf sel3(vf a0, vf a1, vf a2, vi m1, vi m2) {
     return select(select(a0, a1, m1), a2, m2);
 }
 
-// Loads 16 rays starting at ray `first` (lanes at or past `count` are dead) and sets up the packet.
-BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint count, Packet* p) {
-    vf c[8];
-    if (count >= 16) {
-        load_rays16(rays + 8 * first, c);
-    } else {
-        float a[8][16];
-        for (int k = 0; k < 16; ++k) {
-            const uint i = first + min((uint)k, count - 1u);
-            for (int j = 0; j < 8; ++j) a[j][k] = rays[8 * i + j];
-        }
-        c[0] = vload16(0, a[0]), c[1] = vload16(0, a[1]), c[2] = vload16(0, a[2]);
-        c[3] = vload16(0, a[3]), c[4] = vload16(0, a[4]), c[5] = vload16(0, a[5]);
-        c[6] = vload16(0, a[6]), c[7] = vload16(0, a[7]);
-    }
+// Sets up the packet of 16 rays c (origin, tmin, direction, tmax as in a Ray; lanes at or past
+// `count` are dead): the batch kernels' packet_load, and the renderer's shadow rays traced where
+// render_shade made them (kernels/render.cl).
+BOUNCE_INLINE void packet_init(const vf* c, uint count, Packet* p) {
     const vf ox = c[0], oy = c[1], oz = c[2], tmin = c[3], dx = c[4], dy = c[5], dz = c[6],
              tmax = c[7];
     const vi lane = (vi)(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
@@ -249,6 +238,24 @@ BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint coun
     p->o8 = (float8)(o1, o2, o0, o1, o2, o0, o1, o2);
     p->order =
         (hsum_vf(p->dx) < 0.0f) | (hsum_vf(p->dy) < 0.0f) << 1 | (hsum_vf(p->dz) < 0.0f) << 2;
+}
+
+// Loads 16 rays starting at ray `first` (lanes at or past `count` are dead) and sets up the packet.
+BOUNCE_INLINE void packet_load(__global const float* rays, uint first, uint count, Packet* p) {
+    vf c[8];
+    if (count >= 16) {
+        load_rays16(rays + 8 * first, c);
+    } else {
+        float a[8][16];
+        for (int k = 0; k < 16; ++k) {
+            const uint i = first + min((uint)k, count - 1u);
+            for (int j = 0; j < 8; ++j) a[j][k] = rays[8 * i + j];
+        }
+        c[0] = vload16(0, a[0]), c[1] = vload16(0, a[1]), c[2] = vload16(0, a[2]);
+        c[3] = vload16(0, a[3]), c[4] = vload16(0, a[4]), c[5] = vload16(0, a[5]);
+        c[6] = vload16(0, a[6]), c[7] = vload16(0, a[7]);
+    }
+    packet_init(c, count, p);
 }
 
 #ifdef BOUNCE_HAS_TRIANGLES

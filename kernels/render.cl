@@ -1,8 +1,14 @@
 // The renderer's own kernels: camera rays, shading and the shadow rays' light with the path
 // compaction. Host wrapper: src/bounce/render.cpp, which runs them as a wavefront around the batch
 // intersect kernels (kernels/intersect.cl through bounce::Intersector):
-//   render_camera -> intersect (closest) -> render_shade -> occluded (any hit, the shadow rays)
-//   -> render_finish -> intersect (closest, the mirror rays) -> render_shade ...
+//   render_camera -> intersect (closest) -> render_shade (the shadow rays traced in it, with
+//   intersect.cl's any-hit traversal) -> render_finish (compaction) -> intersect (closest, the
+//   mirror rays) -> render_shade ...
+// With P->shadows_inline 0 (a render with RenderOptions::on_trace) render_shade stores the shadow
+// rays instead, they go as a batch through Intersector::occluded (intersect_occluded: the same
+// packet setup and traversal), and render_finish adds their light: the same bits. Tracing them
+// where they are made saves writing and reading back 64 bytes of shadow rays, 24 of contributions
+// and the flags a path (docs/BENCHMARKS.md, "Shadow rays traced in shading").
 // The shading model and its formulas: docs/SCENES.md ("Rendering"); the scalar double-precision
 // reference that the tests compare with, formula for formula: tests/render_reference.hpp.
 //
@@ -18,6 +24,8 @@
 //   rays, hits         n16 Rays and Hits (8 and 4 floats), path k's current ray and its hit
 //   paths              n16 records: throughput rgb, pixel (as int bits); at depth 0 implicit
 //                      (throughput 1, pixel first_pixel + k) and written only where a path goes on
+// The shadow batches' buffers (shadow_rays to slot_masks) are used only where P->shadows_inline is
+// 0:
 //   shadow_rays        nl * n16 Rays, light-major: light l's ray of path k at l * n16 + k (16
 //                      consecutive shadow rays go to one light: coherent packets); empty where
 //                      the light is below the horizon
@@ -83,6 +91,11 @@ typedef struct {
     int depth;  // this wavefront's depth (0: camera rays)
     int max_depth;
     int aov;  // write the AOVs (depth 0 of sample 0)
+    // 1: render_shade traces the shadow rays itself (the any-hit traversal of intersect.cl,
+    // trace_packet, as intersect_occluded runs it) and adds their light to the pixels; 0: it
+    // stores them for Intersector::occluded and render_finish adds the light (the batches the
+    // bench's intersect-alone peer and the tests see through RenderOptions::on_trace).
+    int shadows_inline;
 } rn_params;
 
 #define RN_PI 3.14159265358979323846f
@@ -315,6 +328,48 @@ BOUNCE_INLINE void rn_scatter_add(__global float* radiance, vi pixel, vf r, vf g
     }
 }
 
+// The light of 16 paths added to their pixels: render_finish's sums, or render_shade's where it
+// traces the shadow rays itself. Depth 0 of sample 0 (`fresh`) is the first write of these pixels:
+// a store (0 + x is x for the non-negative x here), no clearing beforehand. `live` paths from
+// path `first` of the wavefront; pixel: each path's.
+BOUNCE_INLINE void rn_add_pixels16(__global float* radiance, uint first_pixel, uint first,
+                                   uint live, int depth, int fresh, vi pixel, vf sr, vf sg,
+                                   vf sb) {
+    if (depth == 0 && live == 16u) {
+        vf o[3];
+        rn_aos3(sr, sg, sb, o);
+        __global float* rp = radiance + 3 * (first_pixel + first);
+        if (fresh) {
+            rn_store_pixels16(rp, o);
+        } else {
+            vstore16(vload16(0, rp) + o[0], 0, rp);
+            vstore16(vload16(1, rp) + o[1], 1, rp);
+            vstore16(vload16(2, rp) + o[2], 2, rp);
+        }
+    } else if (fresh) {
+        float ra[16], ga[16], ba[16];
+        vstore16(sr, 0, ra), vstore16(sg, 0, ga), vstore16(sb, 0, ba);
+        for (uint k = 0; k < live; ++k) {
+            __global float* rp = radiance + 3 * (first_pixel + first + k);
+            rp[0] = ra[k], rp[1] = ga[k], rp[2] = ba[k];
+        }
+    } else {
+        const int p0 = pixel.s0;
+        if (live == 16u && all_v(pixel == (vi)p0 + RN_LANES)) {
+            // 16 consecutive pixels (whole runs of paths go on, as in the hall of mirrors):
+            // the same additions as the scatter, as three vector read-modify-writes.
+            vf o[3];
+            rn_aos3(sr, sg, sb, o);
+            __global float* rp = radiance + 3 * p0;
+            vstore16(vload16(0, rp) + o[0], 0, rp);
+            vstore16(vload16(1, rp) + o[1], 1, rp);
+            vstore16(vload16(2, rp) + o[2], 2, rp);
+        } else {
+            rn_scatter_add(radiance, pixel, sr, sg, sb, RN_LANES < (int)live);
+        }
+    }
+}
+
 // ---- shading: 16 paths a work-item. The surface point of each hit (surface16), then for a miss
 // the background times the throughput into the pixel; for a hit, one shadow ray per light with the
 // light's contribution should it be unoccluded (diffuse + the Phong highlight from the reflected
@@ -331,7 +386,9 @@ __kernel void render_shade(
     __global float* restrict radiance, __global float* restrict shadow_rays,
     __global float* restrict shadow_contrib, __global float* restrict mirror_rays,
     __global uint* restrict counts, __global float* restrict aov_z, __global float* restrict aov_n,
-    __global float* restrict aov_bounces, __global uint* restrict slot_masks) {
+    __global float* restrict aov_bounces, __global uint* restrict slot_masks,
+    __global const float* restrict nodes, __global const float* restrict trace_records, uint root,
+    uint plane_count) {
     const uint w = (uint)get_global_id(0), first = 16u * w, n16 = (n + 15u) & ~15u;
     if (first >= n) return;  // past the paths: the launch is whole work-groups
     const int nl = P->nlights, depth = P->depth;
@@ -412,13 +469,22 @@ __kernel void render_shade(
     // background here, as 0 + background, the sum render_finish would form from light 0's slot,
     // and render_finish leaves them alone (bit 31 of the counts' lane mask): no contributions
     // stored and read back, one kernel less touching the pixels.
-    const int sky_done = nl > 0 && !any_hit && fresh && full;
+    const int inline_shadows = nl > 0 && P->shadows_inline;
+    const int sky_done = nl > 0 && !inline_shadows && !any_hit && fresh && full;
+    // With inline shadows: the sum render_finish forms, light by light in the same order, from
+    // the same values (a slot's contribution, 0 where its ray is occluded).
+    vf acc_r = (vf)0.0f, acc_g = (vf)0.0f, acc_b = (vf)0.0f;
     if (sky_done) {
         vf o[3];
         rn_aos3(0.0f + br, 0.0f + bg, 0.0f + bb, o);
         rn_store_pixels16(radiance + 3 * (first_pixel + first), o);
     }
     for (int l = 0; l < nl; ++l) {
+        if (!any_hit && inline_shadows) {
+            // 16 misses: light 0's slot holds the background, behind an empty (unoccluded) ray.
+            if (l == 0) acc_r = acc_r + br, acc_g = acc_g + bg, acc_b = acc_b + bb;
+            continue;
+        }
         if (!any_hit) {
             // 16 misses (the sky): empty shadow rays, the background in light 0's slot (unless
             // stored above), the other lights' slots all 0: not stored (their mask is 0).
@@ -470,9 +536,32 @@ __kernel void render_shade(
         const vf zero = (vf)0.0f;
         // Light 0's slot of a miss holds the background (br, bg, bb are 0 at the hits).
         const vf zr = l == 0 ? br : zero, zg = l == 0 ? bg : zero, zb = l == 0 ? bb : zero;
+        const uint lit_bits = rn_bits(lit);
+        if (inline_shadows) {
+            // The shadow rays as store_rays16 below writes them, traced here: intersect_occluded's
+            // packet setup and any-hit traversal, so the same flags (tests/test_render.cpp).
+            vi occ = (vi)0;
+            if (lit_bits) {
+                const vf ray[8] = {select(zero, sox, lit), select(zero, soy, lit),
+                                   select(zero, soz, lit), select(zero, (vf)RN_SHADOW_TMIN, lit),
+                                   select(zero, wx, lit), select(zero, wy, lit),
+                                   select(zero, wz, lit), select((vf)-1.0f, tmax, lit)};
+                Packet p;
+                packet_init(ray, 16u, &p);
+                BOUNCE_WOOP_SETUP(&p);
+                trace_packet(&p, nodes, trace_records, root, planes, plane_count, 1);
+                occ = p.prim != (vi)INT_MAX;
+            }
+            const vf cr = select(zr, tr * (er * fr), lit), cg = select(zg, tg * (eg * fg), lit),
+                     cb = select(zb, tb * (eb * fb), lit);
+            acc_r = acc_r + select(cr, zero, occ);
+            acc_g = acc_g + select(cg, zero, occ);
+            acc_b = acc_b + select(cb, zero, occ);
+            shadows += __builtin_popcount(lit_bits);
+            continue;
+        }
         // The lanes whose slot may add light: where every one is 0, render_finish skips the
         // light's slots of this work-item, and they are not stored.
-        const uint lit_bits = rn_bits(lit);
         const uint slots = lit_bits | (l == 0 ? rn_bits(miss) << 16 : 0u);
         sm[(uint)l * (n16 / 16u)] = slots;
         if (slots) {
@@ -488,6 +577,10 @@ __kernel void render_shade(
                      select(zero, wy, lit), select(zero, wz, lit), select((vf)-1.0f, tmax, lit));
         shadows += __builtin_popcount(lit_bits);
     }
+
+    if (inline_shadows)
+        rn_add_pixels16(radiance, first_pixel, first, min(n - first, 16u), depth, fresh, pixel,
+                        acc_r, acc_g, acc_b);
 
     // The mirror: F = R0, or Schlick's R0 + (1 - R0)(1 - cos)^5 with cos = -d.n.
     const vi go_on = depth < P->max_depth ? hit & m.mirror : (vi)0;
@@ -507,7 +600,7 @@ __kernel void render_shade(
     }
     counts[4 * w] = __builtin_popcount(mask);
     counts[4 * w + 1] = shadows;
-    counts[4 * w + 2] = mask | (sky_done ? 0x80000000u : 0u);
+    counts[4 * w + 2] = mask | (sky_done || inline_shadows ? 0x80000000u : 0u);
 
     if (P->aov && P->sample == 0) {
         int pa[16], ha[16];
@@ -561,7 +654,8 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
     if (first >= n) return;  // past the paths: the launch is whole work-groups
     const int nl = P->nlights, depth = P->depth;
     const uint live = min(n - first, 16u);
-    // Bit 31 of the lane mask: render_shade has stored these pixels (16 misses of sample 0).
+    // Bit 31 of the lane mask: render_shade has stored these pixels (16 misses of sample 0, or
+    // every path where it traces the shadow rays itself).
     const uint lanes = counts[4 * w + 2];
     if (nl > 0 && !(lanes >> 31)) {
         vf sr = (vf)0.0f, sg = (vf)0.0f, sb = (vf)0.0f;
@@ -586,48 +680,14 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
             sg = sg + select((vf)0.0f, vload16(0, sc + n16), lit);
             sb = sb + select((vf)0.0f, vload16(0, sc + 2 * n16), lit);
         }
-        // Depth 0 of sample 0 is the first write of these pixels: a store (0 + x is x for the
-        // non-negative x here), no clearing beforehand.
-        const int fresh = depth == 0 && P->sample == 0;
-        if (depth == 0 && live == 16u) {
-            vf o[3];
-            rn_aos3(sr, sg, sb, o);
-            __global float* rp = radiance + 3 * (first_pixel + first);
-            if (fresh) {
-                rn_store_pixels16(rp, o);
-            } else {
-                vstore16(vload16(0, rp) + o[0], 0, rp);
-                vstore16(vload16(1, rp) + o[1], 1, rp);
-                vstore16(vload16(2, rp) + o[2], 2, rp);
-            }
-        } else if (fresh) {
-            float ra[16], ga[16], ba[16];
-            vstore16(sr, 0, ra), vstore16(sg, 0, ga), vstore16(sb, 0, ba);
-            for (uint k = 0; k < live; ++k) {
-                __global float* rp = radiance + 3 * (first_pixel + first + k);
-                rp[0] = ra[k], rp[1] = ga[k], rp[2] = ba[k];
-            }
-        } else {
-            vi pixel = (int)(first_pixel + first) + RN_LANES;
-            if (depth > 0) {
-                vf pa[4];
-                load_quads16(paths + 4 * first, pa);
-                pixel = as_int16(pa[3]);
-            }
-            const int p0 = pixel.s0;
-            if (live == 16u && all_v(pixel == (vi)p0 + RN_LANES)) {
-                // 16 consecutive pixels (whole runs of paths go on, as in the hall of mirrors):
-                // the same additions as the scatter, as three vector read-modify-writes.
-                vf o[3];
-                rn_aos3(sr, sg, sb, o);
-                __global float* rp = radiance + 3 * p0;
-                vstore16(vload16(0, rp) + o[0], 0, rp);
-                vstore16(vload16(1, rp) + o[1], 1, rp);
-                vstore16(vload16(2, rp) + o[2], 2, rp);
-            } else {
-                rn_scatter_add(radiance, pixel, sr, sg, sb, RN_LANES < (int)live);
-            }
+        vi pixel = (int)(first_pixel + first) + RN_LANES;
+        if (depth > 0) {
+            vf pa[4];
+            load_quads16(paths + 4 * first, pa);
+            pixel = as_int16(pa[3]);
         }
+        rn_add_pixels16(radiance, first_pixel, first, live, depth, depth == 0 && P->sample == 0,
+                        pixel, sr, sg, sb);
     }
     if (!compact) return;
     const uint mask = lanes & 0xffffu;

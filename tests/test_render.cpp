@@ -2,7 +2,8 @@
 // the double-precision reference renderer (tests/render_reference.hpp) pixel by pixel within the
 // bound of docs/ACCURACY.md section 16, the invariants of mirrors, determinism, and the files
 // written (EXR read back, PNG, the CLI); and Intersector::occluded, the shadow rays' any-hit query
-// as flags, against Query::any ray by ray (random rays and the renderer's own shadow batches).
+// as flags, against Query::any ray by ray (random rays and the renderer's own shadow batches), and
+// the shadow rays traced in shading against those batches.
 #include <OpenEXR/ImfChannelList.h>
 #include <OpenEXR/ImfFrameBuffer.h>
 #include <OpenEXR/ImfHeader.h>
@@ -692,6 +693,42 @@ TEST_CASE("The renderer's shadow batches get the any-hit query's answers from oc
             }
             CHECK(occluded > 0);  // some shadows: the flags were tested on both answers
             CHECK(occluded < slots);
+        }
+    }
+}
+
+TEST_CASE("Shadow rays traced in shading give the bits of the shadow batches through occluded",
+          "[render][occluded]") {
+    // render_shade traces its shadow rays itself (the default); with RenderOptions::on_trace set
+    // they go as batches through Intersector::occluded, and render_finish adds their light. The
+    // same rays, traversal and additions: the same bits, the same counts. Odd sizes leave partial
+    // work-items, chunks of 1000 pixels partial wavefronts, 3 samples the read-modify-write of
+    // pixels after the first.
+    for (const char* name : {"default", "hall", "glossy", "mesh", "chrome"}) {
+        DYNAMIC_SECTION(name) {
+            const auto scene = bounce::load_render_scene(kScenes / (std::string(name) + ".json"));
+            bounce::Renderer renderer(bounce::test::runtime(), scene);
+            for (const std::size_t chunk : {std::size_t(1) << 21, std::size_t(1000)}) {
+                INFO("chunk_pixels " << chunk);
+                bounce::RenderOptions opt;
+                opt.width = 67, opt.height = 29, opt.spp = 3, opt.max_depth = 4, opt.aov = true;
+                opt.chunk_pixels = chunk;
+                bounce::RenderStats in_shade, batched;
+                const auto a = renderer.render(opt, &in_shade);
+                std::size_t shadow_batches = 0;
+                opt.on_trace = [&](std::span<const bounce::Ray>, bounce::TraceCall call) {
+                    shadow_batches += call == bounce::TraceCall::occluded;
+                };
+                const auto b = renderer.render(opt, &batched);
+                CHECK(a.rgb == b.rgb);
+                CHECK(a.depth == b.depth);
+                CHECK(a.bounces == b.bounces);
+                CHECK(in_shade.shadow_rays == batched.shadow_rays);
+                CHECK(in_shade.mirror_rays == batched.mirror_rays);
+                CHECK(in_shade.shadow_intersect == 0);  // no batch of shadow rays
+                CHECK(shadow_batches > 0);
+                CHECK(batched.shadow_intersect > 0);
+            }
         }
     }
 }

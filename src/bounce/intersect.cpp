@@ -508,6 +508,14 @@ void Intersector::set_surface_args(cl::Kernel& kernel, unsigned first) const {
     kernel.setArg(first + 2, impl_->slots_buf);
 }
 
+void Intersector::set_trace_args(cl::Kernel& kernel, unsigned first) const {
+    const Impl& m = *impl_;
+    kernel.setArg(first, m.nodes_buf);
+    kernel.setArg(first + 1, m.vertex_leaves ? m.leaves_buf : m.records_buf);
+    kernel.setArg(first + 2, cl_uint(m.root));
+    kernel.setArg(first + 3, cl_uint(m.plane_count));
+}
+
 double Intersector::build_seconds() const { return impl_->bvh.stats.build_seconds; }
 const BvhStats& Intersector::bvh_stats() const { return impl_->bvh.stats; }
 std::size_t Intersector::bvh_nodes() const { return impl_->bvh.nodes.size(); }

@@ -101,6 +101,10 @@ class Intersector {
     // buffers surface16 reads (records, planes, slots) to arguments first, first + 1, first + 2.
     // The renderer's shading kernel (kernels/render.cl) uses it.
     void set_surface_args(cl::Kernel& kernel, unsigned first) const;
+    // For a kernel that also traces packets with intersect.cl's trace_packet (the renderer's
+    // shadow rays): binds the traversal's nodes, leaf records, root and plane count to arguments
+    // first to first + 3 (the planes are set_surface_args' second).
+    void set_trace_args(cl::Kernel& kernel, unsigned first) const;
 
     // The same over buffers already on the device (for the bench: no transfers timed). `rays`
     // holds `count` Rays, `hits` room for `count` Hits. Returns the kernel seconds.

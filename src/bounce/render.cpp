@@ -87,9 +87,10 @@ struct Params {
     std::int32_t depth;
     std::int32_t max_depth;
     std::int32_t aov;
+    std::int32_t shadows_inline;
 };
-static_assert(sizeof(Params) == 160 && offsetof(Params, seed_key) == 140 &&
-              offsetof(Params, aov) == 156);
+static_assert(sizeof(Params) == 164 && offsetof(Params, seed_key) == 140 &&
+              offsetof(Params, shadows_inline) == 160);
 
 constexpr std::size_t kLanes = 16;  // paths a work-item of render.cl's kernels
 constexpr std::size_t kLocal = 64;  // work-items a work-group
@@ -315,6 +316,9 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     P.nlights = int(nl);
     P.max_depth = options.max_depth;
     P.aov = options.aov;
+    // The shadow rays are traced in render_shade, unless a hook wants to see them as batches.
+    const bool inline_shadows = !options.on_trace;
+    P.shadows_inline = inline_shadows;
 
     Buffers& B = I.buf;
     cl::Buffer radiance;  // over img.rgb, set below
@@ -326,10 +330,12 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         for (auto& p : B.paths) p.reserve(ctx, chunk16);
         B.counts.reserve(ctx, chunk16 / kLanes);
         B.carried.reserve(ctx, chunk16 / kLanes);
-        B.slot_masks.reserve(ctx, chunk16 / kLanes * nl);
-        B.srays.reserve(ctx, chunk16 * nl);
-        B.socc.reserve(ctx, chunk16 * nl);
-        B.scontrib.reserve(ctx, 3 * chunk16 * nl);
+        // The shadow batches' buffers, needed only where the shadow rays go as batches.
+        const std::size_t slots = inline_shadows ? 0 : chunk16 * nl;
+        B.slot_masks.reserve(ctx, slots / kLanes);
+        B.srays.reserve(ctx, slots);
+        B.socc.reserve(ctx, slots);
+        B.scontrib.reserve(ctx, 3 * slots);
         B.params.reserve(ctx, 1);
         B.aov_z.reserve(ctx, options.aov ? npix : 1);
         B.aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
@@ -374,6 +380,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         f.setArg(12, B.slot_masks.buffer);
         f.setArg(13, B.carried.buffer);
         k.setArg(21, B.slot_masks.buffer);
+        I.intersector.set_trace_args(k, 22);
         I.camera_k.setArg(0, B.params.buffer);
         I.camera_k.setArg(1, B.rays.buffer);
     } catch (const cl::Error& e) {
@@ -437,7 +444,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
                     st.shadow_slots += n16 * nl;
                     st.scan += since(t0);
 
-                    if (nl > 0) {
+                    if (nl > 0 && !inline_shadows) {
                         const std::span<const Ray> shadow(B.srays.data(), n16 * nl);
                         if (options.on_trace) options.on_trace(shadow, TraceCall::occluded);
                         t0 = Clock::now();
@@ -451,7 +458,7 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
                     // to the front of paths[nxt] and rays (stable: in order).
                     const bool go_on = depth < options.max_depth && total > 0;
                     const int nxt = cur ^ 1;
-                    if (nl > 0 || go_on) {
+                    if ((nl > 0 && !inline_shadows) || go_on) {
                         t0 = Clock::now();
                         I.finish.setArg(1, cl_uint(n));
                         I.finish.setArg(2, cl_uint(first));

@@ -1,10 +1,12 @@
 // Host wrapper of kernels/render.cl: a wavefront renderer built from the batch kernels. Each
 // sample pass traces every pixel's camera ray (render_camera), then repeats up to max_depth times:
 // closest hits (bounce::Intersector), shading (render_shade: the surface points with
-// kernels/intersect.cl's surface16, the background for misses, one shadow ray per light, the
-// mirror's throughput and its reflected ray), the shadow rays' occlusion (Intersector::occluded),
-// and render_finish: the unoccluded lights' contributions added and the live paths with their
-// mirror rays compacted to the front. The shading model: docs/SCENES.md.
+// kernels/intersect.cl's surface16, the background for misses, one shadow ray per light traced
+// there with intersect.cl's any-hit traversal and the unoccluded lights' light added to the
+// pixels, the mirror's throughput and its reflected ray), and render_finish: the live paths with
+// their mirror rays compacted to the front. With RenderOptions::on_trace the shadow rays go as
+// batches through Intersector::occluded instead, and render_finish adds their light (the same
+// bits). The shading model: docs/SCENES.md.
 #pragma once
 
 #include <cstddef>
@@ -44,6 +46,9 @@ struct RenderOptions {
     // to (closest hits of the camera and mirror rays; occlusion flags of the shadow rays, empty
     // slots included), for a bench that traces the very same batches alone with the same calls
     // (bench/render_bench.cpp). Its time is no stage's: it counts in RenderStats::seconds only.
+    // With it set the shadow rays are stored and traced as batches through Intersector::occluded
+    // (without it render_shade traces them itself, 64 bytes a ray less to write and read back);
+    // the image has the same bits either way.
     std::function<void(std::span<const Ray> rays, TraceCall call)> on_trace;
 };
 
@@ -68,12 +73,15 @@ struct RenderStats {
     double camera = 0;            // camera rays generated
     double camera_intersect = 0;  // closest hits of the camera rays
     double mirror_intersect = 0;  // closest hits of the mirror rays
-    double shadow_intersect = 0;  // occlusion flags of the shadow rays (the any-hit query)
+    // Occlusion flags of the shadow rays (the any-hit query) as batches: 0 unless on_trace is
+    // set (render_shade traces them, and its time holds theirs).
+    double shadow_intersect = 0;
     double intersect_kernel = 0;  // of the three, the intersect kernels' profiling time
-    // render_shade: surface points, background, shadow rays and their light, mirror rays.
+    // render_shade: surface points, background, shadow rays (traced, unless on_trace is set) and
+    // their light, mirror rays.
     double shade = 0;
     double scan = 0;     // host: the live paths and shadow rays counted, the compaction's offsets
-    double finish = 0;   // render_finish: the unoccluded light added, the live paths compacted
+    double finish = 0;   // render_finish: the live paths compacted (with on_trace: the light added)
     double resolve = 0;  // the mean radiance (and the AOVs) copied out into the RenderImage
     double intersect() const { return camera_intersect + mirror_intersect + shadow_intersect; }
     // The stages' sum: seconds less this is the loop's own bookkeeping (progress, carried energy).

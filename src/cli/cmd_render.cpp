@@ -36,13 +36,13 @@ double mrays(std::size_t rays, double seconds) {
 // per pixel the image, which the kernels accumulate into (12 bytes), and the AOVs (20, twice:
 // device buffers and image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
 // per path of a wavefront its rays, hits and paths (two of each: 64 + 32 + 32), its surface point
-// (48), a live flag (4), and per light a shadow ray, its occlusion flag and its contribution
-// (32 + 1 + 12).
-std::uint64_t render_bytes(std::uint64_t pixels, std::uint64_t lights, bool aov, bool float32) {
+// (48) and a live flag (4). The shadow rays are traced where they are made, in render_shade: no
+// buffers a light.
+std::uint64_t render_bytes(std::uint64_t pixels, bool aov, bool float32) {
     const std::uint64_t chunk = std::min<std::uint64_t>(pixels, RenderOptions{}.chunk_pixels);
     const std::uint64_t channels = aov ? 9 : 4;
     const std::uint64_t per_pixel = 12 + (aov ? 40 : 0) + channels * (float32 ? 4 : 2) + 4;
-    return pixels * per_pixel + chunk * (180 + 45 * lights);
+    return pixels * per_pixel + chunk * 180;
 }
 
 // "37% (5 of 16 sample passes done, 12.5 M rays traced)": how far a render got.
@@ -76,7 +76,7 @@ int run(const RenderArgs& a) {
     check_buffer(
         "render: a " + std::to_string(W) + " x " + std::to_string(H) +
             " image with its wavefront buffers",
-        render_bytes(std::uint64_t(W) * std::uint64_t(H), scene.lights.size(), a.aov, a.float32),
+        render_bytes(std::uint64_t(W) * std::uint64_t(H), a.aov, a.float32),
         lim);
     const std::string not_written = output_note(a.output);
     Renderer renderer(Runtime::open(a.device), scene);
@@ -113,13 +113,16 @@ int run(const RenderArgs& a) {
     if (!a.png.empty()) write_render_png(a.png, image, a.exposure);
 
     // Mrays/s of each kind of ray in its intersect queries, and overall against the whole render.
+    // The shadow rays are traced inside the shading kernel, so they have no time of their own:
+    // their rate is against the shading's time, which also holds the shading itself.
     std::cout << std::fixed << std::setprecision(3) << "render "
               << (a.scene.empty() ? "(default scene)" : a.scene) << " " << image.width << "x"
               << image.height << ", " << a.spp << " spp, max depth " << a.max_depth << ": "
               << st.seconds << " s, " << std::setprecision(1) << mrays(st.rays(), st.seconds)
               << " Mrays/s overall; camera " << st.camera_rays << " rays at "
               << mrays(st.camera_rays, st.camera_intersect) << " Mrays/s, shadow " << st.shadow_rays
-              << " at " << mrays(st.shadow_rays, st.shadow_intersect) << ", mirror "
+              << " traced in shading at " << mrays(st.shadow_rays, st.shade + st.shadow_intersect)
+              << ", mirror "
               << st.mirror_rays << " at " << mrays(st.mirror_rays, st.mirror_intersect)
               << " (intersect " << std::setprecision(3) << st.intersect() << " s of " << st.seconds
               << ") -> " << a.output << (a.png.empty() ? "" : ", " + a.png) << "\n";
