@@ -393,7 +393,8 @@ __kernel void render_shade(
     if (first >= n) return;  // past the paths: the launch is whole work-groups
     const int nl = P->nlights, depth = P->depth;
     const vi valid = RN_LANES < (int)(n - first);
-    __global uint* const sm = slot_masks + w;  // light l's mask at sm[l * n16 / 16]
+    // Light l's mask at sm[l * n16 / 16] (not used, and the buffer not sized, with inline shadows).
+    __global uint* const sm = slot_masks + (P->shadows_inline ? 0u : w);
     vf c[8], h[4];
     if (depth == 0) {
         c[0] = (vf)P->cam_org[0], c[1] = (vf)P->cam_org[1], c[2] = (vf)P->cam_org[2];
@@ -430,7 +431,7 @@ __kernel void render_shade(
         bb = select(bb, tb * eb, miss);
     }
     if (nl > 0) {
-        // render_finish adds it.
+        // Added with the lights: below (inline shadows), or by render_finish.
     } else if (fresh && full) {
         vf o[3];
         rn_aos3(br, bg, bb, o);

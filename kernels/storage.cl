@@ -44,14 +44,16 @@ BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
 // sign(u) (|u| + zl) = sign(u) (S - |v|), a non-negative magnitude: a sign-bit copy. snorm16's
 // -32768 -> -32767 is a clamp of the magnitudes to S.
 #define BOUNCE_OCT_SCALE_HI (BOUNCE_OCT_SCALE * 65536.0f)
-#if defined(__AVX512DQ__) && __has_builtin(__builtin_ia32_rangeps512_mask)
+#if defined(__AVX512DQ__) && __has_builtin(__builtin_ia32_rangeps512_mask) && \
+    !defined(BOUNCE_NO_VRANGEPS)
 // vrangeps selects the operand of smaller magnitude and sets its sign from its first operand
 // (imm 2) or clears it (imm 10): one operation for |u| clamped to S, and one for each folded
 // coordinate, sign(u) min(|u|, S - |v|), which is sign(u) (|u| + zl) with both terms exact
 // (S - |v| >= 0). The clamp of -32768 then needs no separate integer max: a clamped |u| gives the
 // same S - |u|, and min(|u|, S - |v|) is the same for |u| = 2^31 as for S. 22 operations for D
-// and N instead of 28 (the portable path below): oct32 went from 2.30-2.37x to 2.42-2.56x f32
-// (docs/BENCHMARKS.md).
+// and N instead of 28 (the portable path below, which test_reflect builds with
+// BOUNCE_NO_VRANGEPS and checks on the same words): oct32/f32 went from 2.27-2.35 to 2.55-2.62 in
+// alternated runs (docs/BENCHMARKS.md, "oct32's decoder on vrangeps").
 #define BOUNCE_RANGE(a, b, imm) __builtin_ia32_rangeps512_mask((a), (b), (imm), (a), (ushort)0xffff, 4)
 BOUNCE_INLINE void oct_decode_v(uv c, fv* x, fv* y, fv* z) {
     const fv u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));

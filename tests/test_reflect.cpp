@@ -1163,6 +1163,28 @@ TEST_CASE("oct32 kernels on stored words equal the scalar definition", "[reflect
         run_stored(r, d2, n, out2);
         CHECK(out2 == out);
     }
+    SECTION("the portable decoder, built without vrangeps, gives the same words") {
+        // kernels/storage.cl decodes with AVX-512DQ's vrangeps where the kernel compiler targets
+        // it; the portable path (for other devices) is built here with BOUNCE_NO_VRANGEPS and run
+        // on the same words, so both are checked on any machine.
+        std::vector<std::uint32_t> d, n;
+        for (std::size_t i = 0; i < kStoredRays / 16 * 16; ++i)
+            d.push_back(word(i)), n.push_back(word(i + 1));
+        std::vector<std::uint32_t> out(d.size(), 0xbeefu);
+        cl::Program prog = rt->program("reflect", "-DBOUNCE_NO_VRANGEPS");
+        std::string kname = "reflect_" + name + "_aos";
+        std::replace(kname.begin(), kname.end(), '-', '_');
+        cl::Kernel k(prog, kname.c_str());
+        const std::size_t bytes = d.size() * sizeof(std::uint32_t);
+        cl::Buffer bd(rt->context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, d.data());
+        cl::Buffer bn(rt->context(), CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR, bytes, n.data());
+        cl::Buffer br(rt->context(), CL_MEM_WRITE_ONLY, bytes);
+        k.setArg(0, bd), k.setArg(1, bn), k.setArg(2, br);
+        auto& q = rt->queue(0);
+        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(d.size() / 16), cl::NullRange);
+        q.enqueueReadBuffer(br, CL_TRUE, 0, bytes, out.data());
+        CHECK(mismatches(d, n, out) == 0);
+    }
     SECTION("tails and chunk edges") {
         Reflector small(rt, name, ReflectOptions{kSmallChunk, 256});
         const std::size_t chunk = small.options().chunk_rays;

@@ -704,9 +704,13 @@ TEST_CASE("Shadow rays traced in shading give the bits of the shadow batches thr
     // same rays, traversal and additions: the same bits, the same counts. Odd sizes leave partial
     // work-items, chunks of 1000 pixels partial wavefronts, 3 samples the read-modify-write of
     // pixels after the first.
-    for (const char* name : {"default", "hall", "glossy", "mesh", "chrome"}) {
+    for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            const auto scene = bounce::load_render_scene(kScenes / (std::string(name) + ".json"));
+            if (name == "chrome" && bounce::test::shared_dir().empty()) {
+                WARN("chrome skipped: its environment map comes from ../shared, which is absent");
+                continue;
+            }
+            const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Renderer renderer(bounce::test::runtime(), scene);
             for (const std::size_t chunk : {std::size_t(1) << 21, std::size_t(1000)}) {
                 INFO("chunk_pixels " << chunk);

@@ -83,11 +83,14 @@ struct RenderStats {
     double scan = 0;     // host: the live paths and shadow rays counted, the compaction's offsets
     double finish = 0;   // render_finish: the live paths compacted (with on_trace: the light added)
     double resolve = 0;  // the mean radiance (and the AOVs) copied out into the RenderImage
+    // The Intersector calls' time; the shadow rays traced in render_shade are in `shade`.
     double intersect() const { return camera_intersect + mirror_intersect + shadow_intersect; }
     // The stages' sum: seconds less this is the loop's own bookkeeping (progress, carried energy).
     double stages() const { return setup + camera + intersect() + shade + scan + finish + resolve; }
     std::size_t camera_rays = 0, shadow_rays = 0, mirror_rays = 0;  // rays traced (non-empty)
-    std::size_t shadow_slots = 0;  // shadow rays handed to the any-hit query, empty ones included
+    // Shadow ray slots, one a path and light, empty ones included: with on_trace every one goes
+    // to the any-hit query; traced in shading, packets without a lit lane are skipped.
+    std::size_t shadow_slots = 0;
     // The energy each bounce carries: the sum over the paths that trace a ray at depth k of their
     // throughput (mean of R, G, B); [0] is the number of camera rays. Summed by render_finish,
     // one partial sum a work-item, which the host adds in order.
