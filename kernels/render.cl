@@ -538,27 +538,29 @@ __kernel void render_shade(
         // Light 0's slot of a miss holds the background (br, bg, bb are 0 at the hits).
         const vf zr = l == 0 ? br : zero, zg = l == 0 ? bg : zero, zb = l == 0 ? bb : zero;
         const uint lit_bits = rn_bits(lit);
+        shadows += __builtin_popcount(lit_bits);
+        // The light's shadow rays, empty where it is below the horizon, and what each slot adds
+        // unless its ray is occluded.
+        const vf ray[8] = {select(zero, sox, lit), select(zero, soy, lit),
+                           select(zero, soz, lit), select(zero, (vf)RN_SHADOW_TMIN, lit),
+                           select(zero, wx, lit), select(zero, wy, lit),
+                           select(zero, wz, lit), select((vf)-1.0f, tmax, lit)};
+        const vf cr = select(zr, tr * (er * fr), lit), cg = select(zg, tg * (eg * fg), lit),
+                 cb = select(zb, tb * (eb * fb), lit);
         if (inline_shadows) {
-            // The shadow rays as store_rays16 below writes them, traced here: intersect_occluded's
-            // packet setup and any-hit traversal, so the same flags (tests/test_render.cpp).
+            // The rays traced here: intersect_occluded's packet setup and any-hit traversal on
+            // what the batch path stores, so the same flags (tests/test_render.cpp).
             vi occ = (vi)0;
             if (lit_bits) {
-                const vf ray[8] = {select(zero, sox, lit), select(zero, soy, lit),
-                                   select(zero, soz, lit), select(zero, (vf)RN_SHADOW_TMIN, lit),
-                                   select(zero, wx, lit), select(zero, wy, lit),
-                                   select(zero, wz, lit), select((vf)-1.0f, tmax, lit)};
                 Packet p;
                 packet_init(ray, 16u, &p);
                 BOUNCE_WOOP_SETUP(&p);
                 trace_packet(&p, nodes, trace_records, root, planes, plane_count, 1);
                 occ = p.prim != (vi)INT_MAX;
             }
-            const vf cr = select(zr, tr * (er * fr), lit), cg = select(zg, tg * (eg * fg), lit),
-                     cb = select(zb, tb * (eb * fb), lit);
             acc_r = acc_r + select(cr, zero, occ);
             acc_g = acc_g + select(cg, zero, occ);
             acc_b = acc_b + select(cb, zero, occ);
-            shadows += __builtin_popcount(lit_bits);
             continue;
         }
         // The lanes whose slot may add light: where every one is 0, render_finish skips the
@@ -567,16 +569,12 @@ __kernel void render_shade(
         sm[(uint)l * (n16 / 16u)] = slots;
         if (slots) {
             __global float* sc = shadow_contrib + 3 * (uint)l * n16 + first;
-            __builtin_nontemporal_store(select(zr, tr * (er * fr), lit), (__global vf*)sc);
-            __builtin_nontemporal_store(select(zg, tg * (eg * fg), lit), (__global vf*)(sc + n16));
-            __builtin_nontemporal_store(select(zb, tb * (eb * fb), lit),
-                                        (__global vf*)(sc + 2 * n16));
+            __builtin_nontemporal_store(cr, (__global vf*)sc);
+            __builtin_nontemporal_store(cg, (__global vf*)(sc + n16));
+            __builtin_nontemporal_store(cb, (__global vf*)(sc + 2 * n16));
         }
-        store_rays16(shadow_rays + 8 * ((uint)l * n16 + first), select(zero, sox, lit),
-                     select(zero, soy, lit), select(zero, soz, lit),
-                     select(zero, (vf)RN_SHADOW_TMIN, lit), select(zero, wx, lit),
-                     select(zero, wy, lit), select(zero, wz, lit), select((vf)-1.0f, tmax, lit));
-        shadows += __builtin_popcount(lit_bits);
+        store_rays16(shadow_rays + 8 * ((uint)l * n16 + first), ray[0], ray[1], ray[2], ray[3],
+                     ray[4], ray[5], ray[6], ray[7]);
     }
 
     if (inline_shadows)

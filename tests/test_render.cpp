@@ -55,6 +55,14 @@ std::string parse_error(const json& doc, const fs::path& file = kScenes / "test.
     return "";
 }
 
+// True, with the reason printed, for scenes/chrome.json where ../shared is absent: its environment
+// map comes from there, and bounce does not ship it.
+bool skip_without_map(const std::string& scene) {
+    if (scene != "chrome" || !bounce::test::shared_dir().empty()) return false;
+    WARN("chrome skipped: its environment map comes from ../shared, which is absent");
+    return true;
+}
+
 // docs/ACCURACY.md section 16: the relative bound of a pixel's float32 value against the double
 // reference, from the highlight's exponent and the path length, in units of u = 2^-24.
 double relative_bound(const bounce::RenderScene& s, int max_depth) {
@@ -269,12 +277,7 @@ TEST_CASE("Every scene in scenes/ matches the reference renderer pixel by pixel"
             try {
                 scene = bounce::load_render_scene(entry.path());
             } catch (const bounce::Error& e) {
-                if (name == "chrome.json" && bounce::test::shared_dir().empty()) {
-                    WARN(
-                        "chrome.json skipped: its environment map comes from ../shared, which is "
-                        "absent");
-                    continue;
-                }
+                if (skip_without_map(entry.path().stem().string())) continue;
                 FAIL(e.what());
             }
             const int depth = name == "hall.json" ? 8 : 4;
@@ -632,10 +635,7 @@ TEST_CASE("Intersector::occluded flags exactly the rays the any-hit query hits",
     std::mt19937_64 rng(bounce::test::seed());
     for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            if (name == "chrome" && bounce::test::shared_dir().empty()) {
-                WARN("chrome skipped: its environment map comes from ../shared, which is absent");
-                continue;
-            }
+            if (skip_without_map(name)) continue;
             const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Intersector ix(bounce::test::runtime(), scene.shapes);
             const auto rays = random_rays(scene, 20000, rng);
@@ -706,10 +706,7 @@ TEST_CASE("Shadow rays traced in shading give the bits of the shadow batches thr
     // pixels after the first.
     for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            if (name == "chrome" && bounce::test::shared_dir().empty()) {
-                WARN("chrome skipped: its environment map comes from ../shared, which is absent");
-                continue;
-            }
+            if (skip_without_map(name)) continue;
             const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Renderer renderer(bounce::test::runtime(), scene);
             for (const std::size_t chunk : {std::size_t(1) << 21, std::size_t(1000)}) {
