@@ -35,27 +35,27 @@ add_custom_command(
   VERBATIM)
 
 add_library(bounce
-  src/bounce/kernel_source.cpp
-  src/bounce/runtime.cpp
-  src/bounce/reflect.cpp
-  src/bounce/accuracy.cpp
-  src/bounce/check.cpp
-  src/bounce/atomic_file.cpp
-  src/bounce/npy.cpp
-  src/bounce/exr_io.cpp
-  src/bounce/scene.cpp
-  src/bounce/scene_gen.cpp
-  src/bounce/bvh.cpp
-  src/bounce/intersect.cpp
-  src/bounce/render_scene.cpp
-  src/bounce/render.cpp
+  src/bounce/core/kernel_source.cpp
+  src/bounce/core/runtime.cpp
+  src/bounce/reflect/reflect.cpp
+  src/bounce/accuracy/accuracy.cpp
+  src/bounce/accuracy/check.cpp
+  src/bounce/io/atomic_file.cpp
+  src/bounce/io/npy.cpp
+  src/bounce/io/exr_io.cpp
+  src/bounce/geometry/scene.cpp
+  src/bounce/geometry/scene_gen.cpp
+  src/bounce/geometry/bvh.cpp
+  src/bounce/geometry/intersect.cpp
+  src/bounce/render/render_scene.cpp
+  src/bounce/render/render.cpp
   "${embedded}")
 target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR OpenEXR::OpenEXRCore
                              nlohmann_json::nlohmann_json PRIVATE tinyobjloader::tinyobjloader)
-# OpenMP: the host codecs of the compact reflect variants (src/bounce/reflect.cpp).
+# OpenMP: the host codecs of the compact reflect variants (src/bounce/reflect/reflect.cpp).
 target_link_libraries(bounce PRIVATE OpenMP::OpenMP_CXX)
-# libpng: the sRGB preview of `bounce render` (src/bounce/render.cpp).
+# libpng: the sRGB preview of `bounce render` (src/bounce/render/render.cpp).
 target_link_libraries(bounce PRIVATE PNG::PNG)
 target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 

@@ -14,7 +14,7 @@
 #include <limits>
 #include <vector>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce::bench {
 

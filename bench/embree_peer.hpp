@@ -14,9 +14,9 @@
 #include <span>
 #include <string>
 
-#include "bounce/error.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/scene.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce::bench {
 

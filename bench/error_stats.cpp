@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce::bench {
 

@@ -10,8 +10,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/accuracy.hpp"
-#include "bounce/reflect.hpp"
+#include "bounce/accuracy/accuracy.hpp"
+#include "bounce/reflect/reflect.hpp"
 
 namespace bounce::bench {
 

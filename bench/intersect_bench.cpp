@@ -7,8 +7,8 @@
 #include <limits>
 #include <memory>
 
-#include "bounce/cl.hpp"
-#include "bounce/error.hpp"
+#include "bounce/core/cl.hpp"
+#include "bounce/core/error.hpp"
 #include "embree_peer.hpp"
 
 namespace bounce::bench {

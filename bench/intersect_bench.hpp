@@ -1,5 +1,5 @@
 // `bounce bench intersect`: primary camera rays (in 4x4-pixel tiles) and their mirror-reflected
-// secondary rays traced by bounce::Intersector on the bench scenes of bounce/scene_gen.hpp, beside
+// secondary rays traced by bounce::Intersector on the bench scenes of bounce/geometry/scene_gen.hpp, beside
 // Embree 3 tracing the same rays in the same run with 16-wide packets and with single rays; the
 // BVH build times of both; and every ray whose hit disagrees with Embree's, classified.
 // docs/BENCHMARKS.md ("Batch intersect") describes every figure.
@@ -14,11 +14,11 @@
 #include <string>
 #include <vector>
 
-#include "bounce/aligned.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/runtime.hpp"
-#include "bounce/scene.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/core/runtime.hpp"
+#include "bounce/geometry/scene.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "report.hpp"
 #include "timing.hpp"
 
@@ -33,7 +33,7 @@ namespace bounce::bench {
 // tile (a coherent packet). Tiles cut by the image's right or bottom border hold fewer pixels; the
 // rays stay in the same order. Ray i's pixel is camera_ray_pixel(i, width, height).
 // Page-aligned, as a caller who wants Intersector to run on its memory in place allocates
-// (bounce/aligned.hpp; unaligned rays are copied through device buffers).
+// (bounce/core/aligned.hpp; unaligned rays are copied through device buffers).
 aligned_vector<Ray> camera_rays(const gen::Camera& camera, int width, int height);
 struct Pixel {
     int x = 0, y = 0;

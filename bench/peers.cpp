@@ -8,7 +8,7 @@
 #include <random>
 #include <stdexcept>
 
-#include "bounce/reference.hpp"
+#include "bounce/reference/reference.hpp"
 
 namespace bounce::bench {
 

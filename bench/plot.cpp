@@ -6,7 +6,7 @@
 #include <numeric>
 #include <sstream>
 
-#include "bounce/atomic_file.hpp"
+#include "bounce/io/atomic_file.hpp"
 
 namespace bounce::bench {
 

@@ -9,10 +9,10 @@
 #include <memory>
 #include <tuple>
 
-#include "bounce/aligned.hpp"
-#include "bounce/check.hpp"
-#include "bounce/error.hpp"
-#include "bounce/unit_vectors.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/accuracy/check.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/reflect/unit_vectors.hpp"
 #include "numpy_peer.hpp"
 
 namespace bounce::bench {

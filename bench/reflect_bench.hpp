@@ -15,8 +15,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/reflect.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/core/runtime.hpp"
 #include "error_stats.hpp"
 #include "peers.hpp"
 #include "report.hpp"

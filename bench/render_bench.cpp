@@ -5,10 +5,10 @@
 #include <cstdio>
 #include <span>
 
-#include "bounce/aligned.hpp"
-#include "bounce/error.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/render_scene.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/render/render_scene.hpp"
 #include "timing.hpp"
 
 #ifndef BOUNCE_SCENE_DIR

@@ -13,8 +13,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/render.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/render/render.hpp"
+#include "bounce/core/runtime.hpp"
 #include "report.hpp"
 
 namespace bounce::bench {

@@ -12,7 +12,7 @@
 #include <span>
 #include <sstream>
 
-#include "bounce/atomic_file.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "peers.hpp"
 
 namespace bounce::bench {

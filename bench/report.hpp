@@ -9,8 +9,8 @@
 #include <string>
 #include <string_view>
 
-#include "bounce/cl.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/core/cl.hpp"
+#include "bounce/core/runtime.hpp"
 
 namespace bounce::bench {
 

@@ -1,6 +1,6 @@
 // Shared helpers for bounce's kernel families. Pure OpenCL C 1.2.
 //
-// Operation order is part of the contract: the host's scalar reference (src/bounce/reference.hpp)
+// Operation order is part of the contract: the host's scalar reference (src/bounce/reference/reference.hpp)
 // performs the same roundings, so tests can compare bit for bit. Contraction is therefore off, and every
 // fused multiply-add is written out as fma().
 //

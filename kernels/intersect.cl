@@ -1,9 +1,9 @@
 // Batch ray intersection: closest-hit and any-hit queries against spheres, infinite planes and
 // watertight triangles through a BVH, the surface point of each hit, and mirror-reflected secondary
-// rays spawned robustly from it. Host wrapper: src/bounce/intersect.cpp; the BVH layout:
-// src/bounce/bvh.hpp; the formulas, letter for letter, and their error bounds: docs/ACCURACY.md
+// rays spawned robustly from it. Host wrapper: src/bounce/geometry/intersect.cpp; the BVH layout:
+// src/bounce/geometry/bvh.hpp; the formulas, letter for letter, and their error bounds: docs/ACCURACY.md
 // (sections "Ray/sphere", "Ray/plane", "Ray/triangle", "Surface points and secondary rays"); the
-// scalar references: src/bounce/reference.hpp.
+// scalar references: src/bounce/reference/reference.hpp.
 //
 // Program options (one program per scene, so that a sphere-only scene carries no triangle code):
 //   BOUNCE_HAS_SPHERES, BOUNCE_HAS_TRIANGLES  primitive types inside the BVH
@@ -20,7 +20,7 @@
 //
 // Data (all float arrays; ints stored as their bits):
 //   nodes     32 floats a 4-wide node: child boxes 0..3 (lo xyz, hi xyz each), child refs 0..3,
-//             the visit orders of the 8 direction octants (2 words), 0, 0 (src/bounce/bvh.hpp
+//             the visit orders of the 8 direction octants (2 words), 0, 0 (src/bounce/geometry/bvh.hpp
 //             Bvh4Node)
 //   records   BOUNCE_RECORD_FLOATS a BVH primitive slot, in leaf order:
 //               triangle: v0 xyz, v1 xyz, v2 xyz, prim, type = 1, 0
@@ -29,7 +29,7 @@
 //             no type word), so that a 4-triangle leaf takes 160 bytes instead of 192: the
 //             leaf's first record load was the traversal's largest wait on the 2M-triangle mesh
 //   leaves    what the intersect kernels read in place of the records in triangle-only programs
-//             (BOUNCE_LEAF_VERTICES; src/bounce/intersect.cpp shared_vertex_leaves), one block
+//             (BOUNCE_LEAF_VERTICES; src/bounce/geometry/intersect.cpp shared_vertex_leaves), one block
 //             per leaf, 4-float aligned, which the leaf references name (first = the block's
 //             offset in units of 4 floats): m, the number of distinct vertices (equal bits); per
 //             triangle a word with its vertices' offsets 3 i into the vertex list in bytes 0, 1, 2
@@ -51,12 +51,12 @@ typedef uint16 vu;
 #define BOUNCE_LEAF_SHIFT 27
 #define BOUNCE_LEAF_FIRST_MASK 0x07ffffffu
 // The traversal stack: 3 entries a level of the 4-wide tree, whose depth is at most the binary
-// tree's (<= 64, checked by the builder): src/bounce/bvh.hpp kBvh4MaxStack.
+// tree's (<= 64, checked by the builder): src/bounce/geometry/bvh.hpp kBvh4MaxStack.
 #define BOUNCE_STACK 193
 #define BOUNCE_PLANE_BIT 0x80000000u
 #define BOUNCE_TYPE_SPHERE 0
 #define BOUNCE_TYPE_TRIANGLE 1
-// Floats a record (src/bounce/intersect.cpp passes the same count) and its type test.
+// Floats a record (src/bounce/geometry/intersect.cpp passes the same count) and its type test.
 #ifdef BOUNCE_HAS_SPHERES
 #define BOUNCE_RECORD 12
 #define BOUNCE_IS_SPHERE(r) (as_int((r)[10]) == BOUNCE_TYPE_SPHERE)
@@ -685,7 +685,7 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
 #endif
             if (any_hit && !any_v(p->tmin <= p->tlim)) break;
         } else {
-            // A 4-wide node (src/bounce/bvh.hpp Bvh4Node): child boxes at 6 c, references at
+            // A 4-wide node (src/bounce/geometry/bvh.hpp Bvh4Node): child boxes at 6 c, references at
             // 24 + c, the visit orders at 28 and 29. All four boxes are tested (an unused slot's
             // box is empty), then the children hit are pushed in reverse visit order, and the
             // first is popped.
@@ -908,7 +908,7 @@ __kernel void intersect_occluded(__global const float* restrict rays,
 // The hit point, the geometric unit normal facing against the ray, and pbrt-v4's per-axis bound on
 // the point's rounding error (docs/ACCURACY.md, "Surface points and secondary rays"), for 16 hits
 // in float16 lanes as the traversal holds its rays: every lane performs the scalar formulas'
-// operations in their order (src/bounce/reference.hpp), so the vector code gives their bits. The
+// operations in their order (src/bounce/reference/reference.hpp), so the vector code gives their bits. The
 // surface and spawn_reflected kernels below and the renderer's shading kernel (kernels/render.cl
 // includes this file) all compute their surface points with surface16.
 typedef struct {

@@ -1,7 +1,7 @@
-// Batch mirror reflection, R = D - 2(D.N)N. Host wrapper: src/bounce/reflect.cpp. Derivations of
+// Batch mirror reflection, R = D - 2(D.N)N. Host wrapper: src/bounce/reflect/reflect.cpp. Derivations of
 // every bound: docs/ACCURACY.md.
 //
-// Variants (the table in src/bounce/reflect.cpp names them):
+// Variants (the table in src/bounce/reflect/reflect.cpp names them):
 //   f32            float32, the formula with fixed fma order and a range guard for huge D; 16 rays
 //                  a work-item, streaming, with a _tail kernel for the last rays of a batch
 //   f32-normalize  as f32, after normalizing N (for normals that are not unit length); as f32, 16

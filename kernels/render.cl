@@ -1,5 +1,5 @@
 // The renderer's own kernels: camera rays, shading and the shadow rays' light with the path
-// compaction. Host wrapper: src/bounce/render.cpp, which runs them as a wavefront around the batch
+// compaction. Host wrapper: src/bounce/render/render.cpp, which runs them as a wavefront around the batch
 // intersect kernels (kernels/intersect.cl through bounce::Intersector):
 //   render_camera -> intersect (closest) -> render_shade (the shadow rays traced in it, with
 //   intersect.cl's any-hit traversal) -> render_finish (compaction) -> intersect (closest, the

@@ -1,6 +1,6 @@
 // Compact storage for the reflect kernels: IEEE half (f16) and 32-bit octahedral unit vectors
 // (oct32). The scalar definitions, which these reproduce bit for bit, are in
-// src/bounce/reference.hpp.
+// src/bounce/reference/reference.hpp.
 //
 // These kernels are written 16 rays to a work-item with explicit vector types. PoCL's work-item
 // vectorizer is defeated here: its pipeline runs LLVM's SLP vectorizer on the work-group function

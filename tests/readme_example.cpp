@@ -1,4 +1,4 @@
-#include <bounce/reflect.hpp>
+#include <bounce/reflect/reflect.hpp>
 #include <vector>
 
 int main() {

@@ -19,7 +19,7 @@
 #include <limits>
 #include <vector>
 
-#include "bounce/render_scene.hpp"
+#include "bounce/render/render_scene.hpp"
 
 namespace bounce::refrender {
 

@@ -17,7 +17,7 @@
 #include <system_error>
 #include <vector>
 
-#include "bounce/runtime.hpp"
+#include "bounce/core/runtime.hpp"
 
 namespace bounce::test {
 

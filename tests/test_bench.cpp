@@ -14,10 +14,10 @@
 #include <nlohmann/json.hpp>
 #include <sstream>
 
-#include "bounce/accuracy.hpp"
-#include "bounce/error.hpp"
-#include "bounce/reflect.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/accuracy/accuracy.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "embree_peer.hpp"
 #include "intersect_bench.hpp"
 #include "numpy_peer.hpp"

@@ -1,4 +1,4 @@
-// The host BVH (src/bounce/bvh.hpp): structural invariants on random, degenerate and tiny inputs.
+// The host BVH (src/bounce/geometry/bvh.hpp): structural invariants on random, degenerate and tiny inputs.
 // The traversal over it is checked against brute force in tests/test_intersect.cpp.
 #include <cmath>
 #include <cstdint>
@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/bvh.hpp"
-#include "bounce/error.hpp"
+#include "bounce/geometry/bvh.hpp"
+#include "bounce/core/error.hpp"
 #include "support.hpp"
 
 using namespace bounce;

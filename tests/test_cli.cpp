@@ -10,10 +10,10 @@
 #include <sstream>
 #include <string>
 
-#include "bounce/exr_io.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/npy.hpp"
-#include "bounce/reference.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/io/npy.hpp"
+#include "bounce/reference/reference.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;

@@ -25,8 +25,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;

@@ -20,11 +20,11 @@
 #include <string>
 #include <vector>
 
-#include "bounce/error.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/reference.hpp"
-#include "bounce/scene.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/reference/reference.hpp"
+#include "bounce/geometry/scene.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "support.hpp"
 
 using namespace bounce;
@@ -582,7 +582,7 @@ TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
 TEST_CASE("triangle leaves of every size give the reference's hits bit for bit",
           "[intersect][kernel][triangle][leaves]") {
     // Triangle-only scenes trace leaf blocks in which each distinct vertex (equal bits) is moved
-    // into the ray's frame once (src/bounce/intersect.cpp shared_vertex_leaves): a height field,
+    // into the ray's frame once (src/bounce/geometry/intersect.cpp shared_vertex_leaves): a height field,
     // whose leaves share vertices, and a soup of separate triangles that share no vertex index (3
     // distinct vertices a triangle: 45 in a leaf of 15), a third of whose vertices repeat another
     // one's coordinates, exact zeros of both signs among them; at leaf sizes 1 to 15. Rays: aimed

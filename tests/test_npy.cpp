@@ -15,9 +15,9 @@
 #include <string>
 #include <vector>
 
-#include "bounce/atomic_file.hpp"
-#include "bounce/error.hpp"
-#include "bounce/npy.hpp"
+#include "bounce/io/atomic_file.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/npy.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;

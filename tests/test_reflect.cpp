@@ -1,7 +1,7 @@
 // The reflect kernels (kernels/reflect.cl through Reflector), every variant in every layout it
 // supports: bit for bit against the scalar formula in the same precision and order (for the compact
 // variants f16 and oct32, the whole float-API round trip: encode, kernel, decode), and against the
-// exact reflection within the bounds derived in docs/ACCURACY.md (src/bounce/accuracy.hpp), on
+// exact reflection within the bounds derived in docs/ACCURACY.md (src/bounce/accuracy/accuracy.hpp), on
 // seeded random rays and on the hard-case families; the compact codecs and the stored-data
 // overloads against their scalar definitions. Every failure prints the seed, the ray and its
 // inputs as hex floats.
@@ -21,10 +21,10 @@
 #include <string>
 #include <vector>
 
-#include "bounce/accuracy.hpp"
-#include "bounce/check.hpp"
-#include "bounce/error.hpp"
-#include "bounce/reflect.hpp"
+#include "bounce/accuracy/accuracy.hpp"
+#include "bounce/accuracy/check.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/reflect/reflect.hpp"
 #include "support.hpp"
 
 using namespace bounce;

@@ -4,8 +4,8 @@
 #include <cstring>
 #include <random>
 
-#include "bounce/aligned.hpp"
-#include "bounce/reflect.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/reflect/reflect.hpp"
 #include "support.hpp"
 
 namespace {

@@ -18,11 +18,11 @@
 #include <span>
 #include <sstream>
 
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/render.hpp"
-#include "bounce/render_scene.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/render/render.hpp"
+#include "bounce/render/render_scene.hpp"
 #include "render_reference.hpp"
 #include "support.hpp"
 

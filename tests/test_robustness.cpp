@@ -20,16 +20,16 @@
 #include <thread>
 #include <vector>
 
-#include "bounce/aligned.hpp"
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/limits.hpp"
-#include "bounce/npy.hpp"
-#include "bounce/reflect.hpp"
-#include "bounce/render.hpp"
-#include "bounce/scene.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/core/limits.hpp"
+#include "bounce/io/npy.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/render/render.hpp"
+#include "bounce/geometry/scene.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "support.hpp"
 
 extern char** environ;

@@ -14,9 +14,9 @@
 #include <string>
 #include <vector>
 
-#include "bounce/error.hpp"
-#include "bounce/scene.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/scene.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "support.hpp"
 
 using bounce::Error;

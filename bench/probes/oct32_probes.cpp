@@ -11,9 +11,9 @@
 //       exp_copy12_stream_aos:16:16 exp_mul2_aos:16:16
 // (f32 is 16 rays a work-item since session 4; before, reflect_f32_aos:1:256. Names with "f16" get
 // half buffers, names starting reflect_f32 or exp_f32 float buffers, the rest octahedral words.)
-#include <bounce/runtime.hpp>
-#include <bounce/reflect.hpp>
-#include <bounce/reference.hpp>
+#include <bounce/core/runtime.hpp>
+#include <bounce/reflect/reflect.hpp>
+#include <bounce/reference/reference.hpp>
 #include <cstdlib>
 #include <algorithm>
 #include <cstdio>

@@ -10,8 +10,8 @@
 //       -o /tmp/render_ab &&
 //   mkdir -p /tmp/kb && cp kernels/*.cl /tmp/kb/ && (edit /tmp/kb/render.cl) &&
 //   AB_DIR=/tmp/kb /tmp/render_ab 20
-#include <bounce/render.hpp>
-#include <bounce/render_scene.hpp>
+#include <bounce/render/render.hpp>
+#include <bounce/render/render_scene.hpp>
 
 #include <algorithm>
 #include <cstdio>

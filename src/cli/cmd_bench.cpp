@@ -3,9 +3,9 @@
 // device.
 #include <iostream>
 
-#include "bounce/error.hpp"
-#include "bounce/reflect.hpp"
-#include "bounce/scene_gen.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "commands.hpp"
 #include "intersect_bench.hpp"
 #include "plot.hpp"

@@ -2,8 +2,8 @@
 // error beside the bound docs/ACCURACY.md derives; exit code 1 on any violation.
 #include <iostream>
 
-#include "bounce/check.hpp"
-#include "bounce/error.hpp"
+#include "bounce/accuracy/check.hpp"
+#include "bounce/core/error.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {

@@ -9,11 +9,11 @@
 #include <limits>
 #include <optional>
 
-#include "bounce/aligned.hpp"
-#include "bounce/error.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/npy.hpp"
-#include "bounce/scene.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/io/npy.hpp"
+#include "bounce/geometry/scene.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {

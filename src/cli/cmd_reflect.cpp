@@ -9,15 +9,15 @@
 #include <iostream>
 #include <optional>
 
-#include "bounce/accuracy.hpp"
-#include "bounce/aligned.hpp"
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
-#include "bounce/limits.hpp"
-#include "bounce/npy.hpp"
-#include "bounce/reference.hpp"
-#include "bounce/reflect.hpp"
-#include "bounce/unit_vectors.hpp"
+#include "bounce/accuracy/accuracy.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/core/limits.hpp"
+#include "bounce/io/npy.hpp"
+#include "bounce/reference/reference.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/reflect/unit_vectors.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {

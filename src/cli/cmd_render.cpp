@@ -9,10 +9,10 @@
 #include <iostream>
 #include <sstream>
 
-#include "bounce/error.hpp"
-#include "bounce/limits.hpp"
-#include "bounce/render.hpp"
-#include "bounce/render_scene.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/core/limits.hpp"
+#include "bounce/render/render.hpp"
+#include "bounce/render/render_scene.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {
@@ -32,7 +32,7 @@ double mrays(std::size_t rays, double seconds) {
     return seconds > 0 ? double(rays) / seconds / 1e6 : 0;
 }
 
-// Host memory a render holds at its peak, from the renderer's buffers (src/bounce/render.cpp):
+// Host memory a render holds at its peak, from the renderer's buffers (src/bounce/render/render.cpp):
 // per pixel the image, which the kernels accumulate into (12 bytes), and the AOVs (20, twice:
 // device buffers and image), and the EXR writer's planes (4 or 9 channels of 2 or 4 bytes, and the alpha plane);
 // per path of a wavefront its rays, hits and paths (two of each: 64 + 32 + 32), its surface point

@@ -7,7 +7,7 @@
 #include <functional>
 #include <string>
 
-#include "bounce/limits.hpp"
+#include "bounce/core/limits.hpp"
 
 namespace bounce::cli {
 

@@ -11,8 +11,8 @@
 #include <iostream>
 #include <map>
 
-#include "bounce/error.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/core/runtime.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {

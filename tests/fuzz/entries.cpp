@@ -11,11 +11,11 @@
 #include <stdexcept>
 #include <system_error>
 
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
-#include "bounce/npy.hpp"
-#include "bounce/render_scene.hpp"
-#include "bounce/scene.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/io/npy.hpp"
+#include "bounce/render/render_scene.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce::fuzz {
 

@@ -9,9 +9,9 @@
 #include <span>
 #include <string>
 
-#include "bounce/bvh.hpp"
-#include "bounce/runtime.hpp"
-#include "bounce/scene.hpp"
+#include "bounce/geometry/bvh.hpp"
+#include "bounce/core/runtime.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce {
 

@@ -16,7 +16,7 @@
 
 #include <nlohmann/json_fwd.hpp>
 
-#include "bounce/limits.hpp"
+#include "bounce/core/limits.hpp"
 
 namespace bounce {
 
@@ -82,7 +82,7 @@ struct SceneOptions {
     std::vector<std::string> extra_top_keys, extra_shape_keys;
 };
 
-// The scene readers' share of the command's limits (src/bounce/limits.hpp): the JSON and OBJ text
+// The scene readers' share of the command's limits (src/bounce/core/limits.hpp): the JSON and OBJ text
 // held in memory under the buffer limit, and the triangle limit.
 inline SceneOptions scene_options(const ResourceLimits& limits) {
     SceneOptions o;

@@ -1,6 +1,6 @@
 // Scenes: the builders that number primitives, the JSON scene reader and the OBJ reader.
 // The format is documented key by key in docs/SCENES.md; the limits below are listed there too.
-#include "bounce/scene.hpp"
+#include "bounce/geometry/scene.hpp"
 
 #include <tiny_obj_loader.h>
 
@@ -20,8 +20,8 @@
 #include <string_view>
 #include <system_error>
 
-#include "bounce/error.hpp"
-#include "bounce/limits.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/core/limits.hpp"
 
 namespace bounce {
 

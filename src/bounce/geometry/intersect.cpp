@@ -1,4 +1,4 @@
-#include "bounce/intersect.hpp"
+#include "bounce/geometry/intersect.hpp"
 
 #include <algorithm>
 #include <array>
@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 

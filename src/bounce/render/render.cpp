@@ -1,4 +1,4 @@
-#include "bounce/render.hpp"
+#include "bounce/render/render.hpp"
 
 #include <Imath/half.h>
 #include <OpenEXR/ImfChannelList.h>
@@ -18,10 +18,10 @@
 #include <new>
 #include <string>
 
-#include "bounce/aligned.hpp"
-#include "bounce/atomic_file.hpp"
-#include "bounce/error.hpp"
-#include "bounce/intersect.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/io/atomic_file.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/geometry/intersect.hpp"
 
 namespace bounce {
 

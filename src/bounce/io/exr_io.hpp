@@ -10,7 +10,7 @@
 #include <string_view>
 #include <vector>
 
-#include "bounce/limits.hpp"
+#include "bounce/core/limits.hpp"
 
 namespace bounce {
 

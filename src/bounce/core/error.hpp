@@ -1,6 +1,6 @@
 // bounce's one error type. Every failure that reaches a user is a bounce::Error carrying the exit
 // code the CLI returns; OpenCL failures are translated into one at the seam
-// (src/bounce/runtime.cpp).
+// (src/bounce/core/runtime.cpp).
 #pragma once
 
 #include <stdexcept>

@@ -1,10 +1,10 @@
-#include "bounce/kernel_source.hpp"
+#include "bounce/core/kernel_source.hpp"
 
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 

@@ -1,4 +1,4 @@
-#include "bounce/accuracy.hpp"
+#include "bounce/accuracy/accuracy.hpp"
 
 #include <algorithm>
 #include <bit>

@@ -14,8 +14,8 @@
 #include <type_traits>
 #include <utility>
 
-#include "bounce/intersect.hpp"
-#include "bounce/scene.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce::ref {
 

@@ -1,4 +1,4 @@
-#include "bounce/bvh.hpp"
+#include "bounce/geometry/bvh.hpp"
 
 #include <algorithm>
 #include <array>
@@ -10,7 +10,7 @@
 #include <limits>
 #include <string>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 

@@ -1,4 +1,4 @@
-#include "bounce/runtime.hpp"
+#include "bounce/core/runtime.hpp"
 
 #include <algorithm>
 #include <cctype>
@@ -8,8 +8,8 @@
 #include <sstream>
 #include <thread>
 
-#include "bounce/error.hpp"
-#include "bounce/kernel_source.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/core/kernel_source.hpp"
 
 namespace bounce {
 

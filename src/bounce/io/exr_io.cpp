@@ -1,4 +1,4 @@
-#include "bounce/exr_io.hpp"
+#include "bounce/io/exr_io.hpp"
 
 #include <Imath/half.h>
 #include <OpenEXR/ImfChannelList.h>
@@ -20,8 +20,8 @@
 #include <fstream>
 #include <stdexcept>
 
-#include "bounce/atomic_file.hpp"
-#include "bounce/error.hpp"
+#include "bounce/io/atomic_file.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 

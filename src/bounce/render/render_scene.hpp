@@ -12,7 +12,7 @@
 #include <string_view>
 #include <vector>
 
-#include "bounce/scene.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce {
 
@@ -84,7 +84,7 @@ struct RenderScene {
 
 // Reads a scene file (shapes and render keys). Errors throw Error(Exit::bad_input) naming the file
 // and the JSON path: "scene.json: lights[1].intensity must be 3 numbers >= 0".
-// Under `limits` (src/bounce/limits.hpp): the scene file's size, the triangles, the environment
+// Under `limits` (src/bounce/core/limits.hpp): the scene file's size, the triangles, the environment
 // map's pixels and bytes.
 RenderScene load_render_scene(const std::filesystem::path& file, const ResourceLimits& limits = {});
 // The same from a parsed document; `file` names it in messages and anchors relative paths (OBJ

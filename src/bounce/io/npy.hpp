@@ -11,7 +11,7 @@
 #include <string_view>
 #include <vector>
 
-#include "bounce/atomic_file.hpp"
+#include "bounce/io/atomic_file.hpp"
 
 namespace bounce {
 

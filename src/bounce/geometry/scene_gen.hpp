@@ -12,7 +12,7 @@
 #include <string_view>
 #include <vector>
 
-#include "bounce/scene.hpp"
+#include "bounce/geometry/scene.hpp"
 
 namespace bounce::gen {
 

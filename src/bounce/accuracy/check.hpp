@@ -1,6 +1,6 @@
 // `bounce check`: every reflect variant, in every layout it supports, run through Reflector on
 // seeded random rays and the hard-case families, and measured against the bounds of
-// docs/ACCURACY.md (src/bounce/accuracy.hpp).
+// docs/ACCURACY.md (src/bounce/accuracy/accuracy.hpp).
 #pragma once
 
 #include <cstddef>
@@ -10,9 +10,9 @@
 #include <string>
 #include <vector>
 
-#include "bounce/accuracy.hpp"
-#include "bounce/reflect.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/accuracy/accuracy.hpp"
+#include "bounce/reflect/reflect.hpp"
+#include "bounce/core/runtime.hpp"
 
 namespace bounce {
 

@@ -17,11 +17,11 @@
 #include <span>
 #include <vector>
 
-#include "bounce/aligned.hpp"
-#include "bounce/exr_io.hpp"
-#include "bounce/intersect.hpp"
-#include "bounce/render_scene.hpp"
-#include "bounce/runtime.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/io/exr_io.hpp"
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/render/render_scene.hpp"
+#include "bounce/core/runtime.hpp"
 
 namespace bounce {
 

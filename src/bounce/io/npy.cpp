@@ -1,4 +1,4 @@
-#include "bounce/npy.hpp"
+#include "bounce/io/npy.hpp"
 
 #include <fcntl.h>
 #include <sys/mman.h>
@@ -13,7 +13,7 @@
 #include <optional>
 #include <stdexcept>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 

@@ -12,7 +12,7 @@
 #include <utility>
 #include <vector>
 
-#include "bounce/cl.hpp"
+#include "bounce/core/cl.hpp"
 
 namespace bounce {
 

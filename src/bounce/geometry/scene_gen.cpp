@@ -1,7 +1,7 @@
 // Generated scenes (scene_gen.hpp). Positions are computed in double on the unit shape, placed in
 // double and rounded to float once, so that the same mesh at another scale differs only by that
 // rounding; random scenes draw from SplitMix64, whose output is the same everywhere.
-#include "bounce/scene_gen.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -10,7 +10,7 @@
 #include <numeric>
 #include <utility>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce::gen {
 

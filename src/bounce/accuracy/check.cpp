@@ -1,4 +1,4 @@
-#include "bounce/check.hpp"
+#include "bounce/accuracy/check.hpp"
 
 #include <cinttypes>
 #include <cstdio>
@@ -6,7 +6,7 @@
 #include <ostream>
 #include <string>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 
@@ -120,7 +120,7 @@ CheckReport run_check(Runtime& runtime, const CheckOptions& options) {
         const auto model = model_for(variant.name);
         std::string skip;
         if (!model)
-            skip = "no accuracy model derived for this variant (src/bounce/accuracy.hpp)";
+            skip = "no accuracy model derived for this variant (src/bounce/accuracy/accuracy.hpp)";
         else if (variant.needs_fp64 && !runtime.info().fp64)
             skip = "needs double precision (cl_khr_fp64), which " + runtime.info().name + " lacks";
         if (!skip.empty()) {

@@ -11,7 +11,7 @@
 #include <string>
 #include <string_view>
 
-#include "bounce/error.hpp"
+#include "bounce/core/error.hpp"
 
 namespace bounce {
 
@@ -37,7 +37,7 @@ struct ResourceLimits {
     std::uint64_t max_obj_bytes() const { return max_buffer_bytes / 2; }
 };
 
-// The renderer's own ceiling on an image (src/bounce/render.cpp checks it too).
+// The renderer's own ceiling on an image (src/bounce/render/render.cpp checks it too).
 inline constexpr std::uint64_t kMaxRenderPixels = std::uint64_t(1) << 26;
 
 // What every limit error ends with: the option that raises it.

@@ -1,12 +1,12 @@
-#include "bounce/render_scene.hpp"
+#include "bounce/render/render_scene.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <initializer_list>
 #include <nlohmann/json.hpp>
 
-#include "bounce/error.hpp"
-#include "bounce/exr_io.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/io/exr_io.hpp"
 
 namespace bounce {
 

@@ -1,4 +1,4 @@
-#include "bounce/reflect.hpp"
+#include "bounce/reflect/reflect.hpp"
 
 #include <algorithm>
 #include <array>
@@ -11,9 +11,9 @@
 #include <string>
 #include <vector>
 
-#include "bounce/aligned.hpp"
-#include "bounce/error.hpp"
-#include "bounce/reference.hpp"
+#include "bounce/core/aligned.hpp"
+#include "bounce/core/error.hpp"
+#include "bounce/reference/reference.hpp"
 
 namespace bounce {
 

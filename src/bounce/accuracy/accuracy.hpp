@@ -1,7 +1,7 @@
 // The accuracy model of the reflect kernels: the bounds derived in docs/ACCURACY.md as named
 // values, the exact reference each variant is measured against, a bit-exact model of each kernel,
 // the measurement of one ray against both, and the seeded ray generator with its hard-case
-// families. Used by tests/test_reflect.cpp and by `bounce check` (src/bounce/check.hpp).
+// families. Used by tests/test_reflect.cpp and by `bounce check` (src/bounce/accuracy/check.hpp).
 //
 // Units: "ulp" is ulp(|D|) = ref::ulp_f32(|D|), |D| the length of the float input D taken in long
 // double (docs/ACCURACY.md §1); for f16 it is the half ulp ulp_h(|D|) (§13), for oct32 ulp(1) =
@@ -18,7 +18,7 @@
 #include <string_view>
 #include <vector>
 
-#include "bounce/reference.hpp"
+#include "bounce/reference/reference.hpp"
 
 namespace bounce::accuracy {
 
