@@ -28,8 +28,8 @@ namespace bounce::bench {
 // The variant's storage: the one place the bench learns how many bytes a variant moves and what its
 // resident buffers hold.
 
-// Bytes of one stored vector (D, N or R). 12 (float32 xyz) for every variant until ReflectVariant
-// carries its storage; then this returns that field.
+// Bytes of one stored vector (D, N or R) in the variant's storage: 12 for float32 xyz, 6 for f16,
+// 4 for oct32.
 std::size_t stored_vector_bytes(const ReflectVariant& variant);
 // Bytes one ray moves through memory, counted as STREAM counts: D and N read, R written, each in
 // the variant's storage.

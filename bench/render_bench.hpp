@@ -1,7 +1,7 @@
 // `bounce bench render`: seconds a frame and Mrays/s of bounce::Renderer on the scenes of scenes/
 // at 1920x1080, the time of each stage of its wavefront (RenderStats), and, as the peer measured
 // in the same run, the same batches of rays traced alone through bounce::Intersector: the ratio of
-// the two is what the pipeline around the intersections costs (the target: 1.5 at most).
+// the two is what the pipeline around the intersections costs (the goal: 1.5 at most).
 // docs/BENCHMARKS.md ("Render") describes every figure.
 #pragma once
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# CI's hardening stage (issue 6): the whole test suite under AddressSanitizer and
+# CI's hardening stage: the whole test suite under AddressSanitizer and
 # UndefinedBehaviorSanitizer (build-asan, cmake/sanitizers.cmake), then every libFuzzer target for a
 # bounded time (scripts/fuzz.sh, build-fuzz). Needs no network: the compilers and libraries come from
 # scripts/install-deps.sh. Exit status: non-zero on any failing test, sanitizer report or fuzz finding.

@@ -36,7 +36,7 @@ namespace {
 
 constexpr float kInf = std::numeric_limits<float>::infinity();
 constexpr long double kInfL = std::numeric_limits<long double>::infinity();
-// Rays from inside each closed mesh (issue 4: no misses at all over 1M rays), and spawned rays per
+// Rays from inside each closed mesh (no misses at all over 1M rays), and spawned rays per
 // scene scale (pbrt's Reintersect test: 1M).
 constexpr std::size_t kInsideRays = std::size_t(1) << 20;
 constexpr std::size_t kSpawnRays = std::size_t(1) << 20;
@@ -646,7 +646,7 @@ TEST_CASE("triangle leaves of every size give the reference's hits bit for bit",
 }
 
 TEST_CASE("rays from inside closed meshes never miss", "[intersect][kernel][watertight]") {
-    // Issue 4: no misses at all over 1M rays (Embree's verifier allows 0.002%). The first
+    // No misses at all over 1M rays (Embree's verifier allows 0.002%). The first
     // kJudgedRays rays of the small meshes are also judged against the exact answer, and 256 of
     // the 100k mesh's against the brute-force float reference bit for bit.
     struct Case {

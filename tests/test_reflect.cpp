@@ -1208,7 +1208,7 @@ TEST_CASE("oct32 kernels on stored words equal the scalar definition", "[reflect
 
 TEST_CASE("oct32 exceeds 0.01 degrees on some rays, within its derived bound",
           "[reflect][oct32][target]") {
-    // The issue asks for at most 0.01 degrees. The derived worst case (docs/ACCURACY.md §14,
+    // The target is at most 0.01 degrees (kOct32TargetDeg). The derived worst case (docs/ACCURACY.md §14,
     // kOct32AngleDeg) is above it, and this ray, found by a search over the bit-exact scalar model,
     // reaches 0.0105 degrees: N's and R's octahedral cells both near their worst points, the errors
     // aligned. Should this test start failing because the angle dropped below 0.01, the encoding
