@@ -58,7 +58,7 @@ __kernel void exp_oct32_x2(__global const uint* restrict d, __global const uint*
     ((__global uv*)r)[i] = reflect_oct32_v(((__global const uv*)d)[i], ((__global const uv*)n)[i]);
     ((__global uv*)r)[i + 1] = reflect_oct32_v(((__global const uv*)d)[i + 1], ((__global const uv*)n)[i + 1]);
 }
-// Session 4 (streaming kernels): the current codec without the prefetch and with plain stores;
+// The streaming kernels' probes: the current codec without the prefetch and with plain stores;
 // the 12-byte copy with them (the memory ceiling of a streaming oct32); the current encoder with
 // its division replaced by a multiply (wrong, timing only).
 __kernel void exp_nostream(__global const uint* restrict d, __global const uint* restrict n,

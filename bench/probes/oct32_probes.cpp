@@ -9,7 +9,7 @@
 //   BOUNCE_KERNEL_DIR=/tmp/probes /tmp/probes/run reflect_f32_aos:16:16 reflect_oct32_aos:16:16 \
 //       reflect_oct32_precise_aos:16:16 exp_nostream:16:16 exp_copy12:16:16 \
 //       exp_copy12_stream_aos:16:16 exp_mul2_aos:16:16
-// (f32 is 16 rays a work-item since session 4; before, reflect_f32_aos:1:256. Names with "f16" get
+// (f32 takes 16 rays a work-item: reflect_f32_aos:16:16. Names with "f16" get
 // half buffers, names starting reflect_f32 or exp_f32 float buffers, the rest octahedral words.)
 #include <bounce/core/runtime.hpp>
 #include <bounce/reflect/reflect.hpp>
