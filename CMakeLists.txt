@@ -37,6 +37,8 @@ add_custom_command(
 add_library(bounce
   src/bounce/core/kernel_source.cpp
   src/bounce/core/runtime.cpp
+  src/bounce/core/launch.cpp
+  src/bounce/core/stream.cpp
   src/bounce/reflect/reflect.cpp
   src/bounce/accuracy/accuracy.cpp
   src/bounce/accuracy/check.cpp

@@ -12,6 +12,8 @@
 #include <vector>
 
 #include "bounce/core/error.hpp"
+#include "bounce/core/launch.hpp"
+#include "bounce/core/stream.hpp"
 
 namespace bounce {
 
@@ -125,156 +127,75 @@ struct Intersector::Impl {
         return b;
     }
 
-    std::size_t items_global(std::size_t items) const {
-        const std::size_t local = options.local_size;
-        return (items + local - 1) / local * local;
+    // The buffers kernels/intersect.cl's surface16 reads, and trace_packet's (the planes are in
+    // both: the traversal's kernels take them between the root and the plane count).
+    SurfaceArgs surface_args() const { return arg_group(records_buf, planes_buf, slots_buf); }
+    TraceArgs trace_args() const {
+        return arg_group(nodes_buf, vertex_leaves ? leaves_buf : records_buf, cl_uint(root),
+                         cl_uint(plane_count));
     }
 
-    // Launches `kernel` (intersect_closest, intersect_any or intersect_occluded: the same
-    // arguments, with one flag byte a ray in `out` for the last) over `count` rays of resident
-    // buffers on queue q; returns its event.
-    cl::Event launch_traversal(cl::CommandQueue& q, const char* kernel, const cl::Buffer& rays,
-                               const cl::Buffer& out, std::size_t count) {
+    // Work-items (16 rays each) of `count` rays in work-groups of options.local_size; every
+    // kernel of intersect.cl tests its bounds.
+    std::vector<cl::Event> enqueue(cl::CommandQueue& q, const cl::Kernel& k, std::size_t count) {
+        return enqueue_items(q, k, (count + kRaysPerItem - 1) / kRaysPerItem, options.local_size,
+                             Bounds::tested);
+    }
+
+    // `kernel` (intersect_closest, intersect_any or intersect_occluded: the same arguments, with
+    // one flag byte a ray in `out` for the last) over `count` rays of device buffers on queue q.
+    std::vector<cl::Event> launch_traversal(cl::CommandQueue& q, const char* kernel,
+                                            const cl::Buffer& rays, const cl::Buffer& out,
+                                            std::size_t count) {
         cl::Kernel k(program, kernel);
-        k.setArg(0, rays);
-        k.setArg(1, out);
-        k.setArg(2, cl_uint(count));
-        k.setArg(3, nodes_buf);
-        k.setArg(4, vertex_leaves ? leaves_buf : records_buf);
-        k.setArg(5, cl_uint(root));
-        k.setArg(6, planes_buf);
-        k.setArg(7, cl_uint(plane_count));
-        k.setArg(8, slots_buf);
-        const std::size_t items = (count + kRaysPerItem - 1) / kRaysPerItem;
-        cl::Event e;
-        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(items_global(items)),
-                               cl::NDRange(options.local_size), nullptr, &e);
-        return e;
+        bind_args(k, rays, out, cl_uint(count), nodes_buf, vertex_leaves ? leaves_buf : records_buf,
+                  cl_uint(root), planes_buf, cl_uint(plane_count), slots_buf);
+        return enqueue(q, k, count);
     }
-    cl::Event launch_intersect(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& hits,
-                               std::size_t count, Query query) {
-        return launch_traversal(q, query == Query::closest ? "intersect_closest" : "intersect_any",
-                                rays, hits, count);
-    }
-    cl::Event launch_occluded(cl::CommandQueue& q, const cl::Buffer& rays, const cl::Buffer& flags,
-                              std::size_t count) {
-        return launch_traversal(q, "intersect_occluded", rays, flags, count);
+    static const char* traversal_kernel(Query query) {
+        return query == Query::closest ? "intersect_closest" : "intersect_any";
     }
 
-    cl::Event launch_per_ray(cl::CommandQueue& q, const char* name, const cl::Buffer& rays,
-                             const cl::Buffer& hits, std::size_t count, const cl::Buffer& out) {
+    // `name` (surface or spawn_reflected: 16 hits a work-item with surface16) over `count` rays
+    // and hits of device buffers on queue q.
+    std::vector<cl::Event> launch_per_ray(cl::CommandQueue& q, const char* name,
+                                          const cl::Buffer& rays, const cl::Buffer& hits,
+                                          const cl::Buffer& out, std::size_t count) {
         cl::Kernel k(program, name);
-        k.setArg(0, rays);
-        k.setArg(1, hits);
-        k.setArg(2, cl_uint(count));
-        k.setArg(3, records_buf);
-        k.setArg(4, planes_buf);
-        k.setArg(5, slots_buf);
-        k.setArg(6, out);
-        // 16 hits a work-item (kernels/intersect.cl surface16).
-        const std::size_t local = 8, items = (count + kRaysPerItem - 1) / kRaysPerItem;
-        cl::Event e;
-        q.enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange((items + local - 1) / local * local),
-                               cl::NDRange(local), nullptr, &e);
-        return e;
+        bind_args(k, rays, hits, cl_uint(count), surface_args(), out);
+        return enqueue(q, k, count);
     }
 
-    // Streams `count` rays through chunks: `in` holds the per-ray inputs (pointer, bytes a ray),
-    // `out` the output; `run` enqueues the kernel of one chunk. Uses the caller's memory in place
-    // on a CPU device when every chunk starts aligned, else copies through device buffers. A
-    // device out of memory makes the rays not yet done run again in chunks half as large (whole
-    // packets of 16 rays, so every packet holds the same rays and the hits are the same bit for
-    // bit), down to kMinChunkRays; below it the failure is an Error(Exit::device_fault).
-    template <class Run>
-    IntersectStats stream(std::vector<std::pair<const void*, std::size_t>> in,
-                          std::pair<void*, std::size_t> out, std::size_t count, Run run) {
+    // Streams `count` rays through the streaming driver (src/bounce/core/stream.hpp): `launch`
+    // enqueues one chunk's kernel over its buffers (the in planes, then the out plane). Chunks
+    // are halved in whole packets of 16 rays, so that every packet holds the same rays and the
+    // hits are the same bit for bit, down to kMinChunkRays.
+    template <class Launch>
+    IntersectStats stream(StreamPlanes planes, std::size_t count, Launch launch) {
         const auto t0 = std::chrono::steady_clock::now();
         IntersectStats stats;
         stats.rays = count;
-        if (count == 0) return stats;
-        std::size_t chunk = std::min(count, options.chunk_rays);
-        const std::size_t floor = std::min(chunk, kMinChunkRays);
-        std::size_t done = 0;  // rays [0, done) are traced
-        auto& q = runtime->queue(0);
-        for (;;) {
-            try {
-                stream_chunks(in, out, count, chunk, done, stats, run);
-                break;
-            } catch (const cl::Error& e) {
-                try {
-                    q.finish();  // no transfer may still write into the caller's memory
-                } catch (const cl::Error&) {
-                }
-                if (is_out_of_memory(e.err()) && chunk > floor) {
-                    chunk = std::max(floor, chunk / 2 / kRaysPerItem * kRaysPerItem);
-                    ++stats.retries;
-                    continue;
-                }
-                if (is_out_of_memory(e.err()))
-                    throw_out_of_memory(*runtime, e,
-                                        "intersecting " + std::to_string(count) +
-                                            " rays in chunks of " + std::to_string(chunk) + " rays",
-                                        stats.retries);
-                throw_cl_error(e, "running kernels/intersect.cl");
-            }
-        }
-        stats.chunk_rays = chunk;
+        StreamOptions so;
+        so.chunk_rays = options.chunk_rays;
+        so.min_chunk_rays = kMinChunkRays;
+        so.granule = kRaysPerItem;
+        StreamCalls calls;
+        calls.launch = [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+            return launch(q, b, n);
+        };
+        calls.describe = [&](std::size_t chunk, bool out_of_memory) {
+            return out_of_memory ? "intersecting " + std::to_string(count) + " rays in chunks of " +
+                                       std::to_string(chunk) + " rays"
+                                 : std::string("running kernels/intersect.cl");
+        };
+        const StreamStats st = stream_batch(*runtime, planes, count, so, calls);
+        stats.chunks = st.chunks;
+        stats.retries = st.retries;
+        stats.chunk_rays = st.chunk_rays;
+        stats.kernel_seconds = st.kernel_seconds;
         stats.wall_seconds =
             std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         return stats;
-    }
-
-    // One attempt of stream(): the rays from `done` on in chunks of `chunk`, `done` advanced past
-    // each chunk whose hits are in the caller's memory.
-    template <class Run>
-    void stream_chunks(const std::vector<std::pair<const void*, std::size_t>>& in,
-                       std::pair<void*, std::size_t> out, std::size_t count, std::size_t chunk,
-                       std::size_t& done, IntersectStats& stats, Run& run) {
-        const auto& info = runtime->info();
-        const std::size_t align = info.base_align_bytes;
-        auto aligned = [&](const void* p, std::size_t width) {
-            return (reinterpret_cast<std::uintptr_t>(p) + done * width) % align == 0 &&
-                   (count - done <= chunk || chunk * width % align == 0);
-        };
-        bool in_place = info.host_unified_memory && aligned(out.first, out.second);
-        for (auto& [p, w] : in) in_place = in_place && aligned(p, w);
-        auto& q = runtime->queue(0);
-        std::vector<cl::Buffer> staged;
-        if (!in_place) {
-            for (auto& [p, w] : in) staged.push_back(runtime->buffer(CL_MEM_READ_ONLY, chunk * w));
-            staged.push_back(runtime->buffer(CL_MEM_WRITE_ONLY, chunk * out.second));
-        }
-        for (std::size_t first = done; first < count; first += chunk) {
-            const std::size_t n = std::min(chunk, count - first);
-            std::vector<cl::Buffer> bufs;
-            if (in_place) {
-                for (auto& [p, w] : in)
-                    bufs.push_back(runtime->buffer(
-                        CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR, n * w,
-                        const_cast<char*>(static_cast<const char*>(p) + first * w)));
-                bufs.push_back(runtime->buffer(CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR,
-                                               n * out.second,
-                                               static_cast<char*>(out.first) + first * out.second));
-            } else {
-                bufs = staged;
-                for (std::size_t i = 0; i < in.size(); ++i)
-                    q.enqueueWriteBuffer(
-                        bufs[i], CL_FALSE, 0, n * in[i].second,
-                        static_cast<const char*>(in[i].first) + first * in[i].second);
-            }
-            cl::Event e = run(q, bufs, n);
-            if (in_place) {
-                void* m = q.enqueueMapBuffer(bufs.back(), CL_TRUE, CL_MAP_READ, 0, n * out.second);
-                q.enqueueUnmapMemObject(bufs.back(), m);
-            } else {
-                q.enqueueReadBuffer(bufs.back(), CL_FALSE, 0, n * out.second,
-                                    static_cast<char*>(out.first) + first * out.second);
-            }
-            q.finish();
-            stats.kernel_seconds += event_seconds(e);
-            ++stats.chunks;
-            done = first + n;
-        }
     }
 };
 
@@ -428,9 +349,9 @@ IntersectStats Intersector::intersect(std::span<const Ray> rays, std::span<Hit> 
                   std::to_string(hits.size()) + " hits");
     Impl& m = *impl_;
     IntersectStats stats =
-        m.stream({{rays.data(), sizeof(Ray)}}, {hits.data(), sizeof(Hit)}, rays.size(),
-                 [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
-                     return m.launch_intersect(q, b[0], b[1], n, query);
+        m.stream({{{rays.data(), sizeof(Ray)}}, {{hits.data(), sizeof(Hit)}}}, rays.size(),
+                 [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                     return m.launch_traversal(q, Impl::traversal_kernel(query), b[0], b[1], n);
                  });
     for (const Hit& h : hits) stats.hits += h.prim >= 0;
     return stats;
@@ -442,9 +363,9 @@ IntersectStats Intersector::occluded(std::span<const Ray> rays, std::span<std::u
                   std::to_string(occluded.size()) + " flags");
     Impl& m = *impl_;
     IntersectStats stats =
-        m.stream({{rays.data(), sizeof(Ray)}}, {occluded.data(), 1}, rays.size(),
-                 [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
-                     return m.launch_occluded(q, b[0], b[1], n);
+        m.stream({{{rays.data(), sizeof(Ray)}}, {{occluded.data(), 1}}}, rays.size(),
+                 [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                     return m.launch_traversal(q, "intersect_occluded", b[0], b[1], n);
                  });
     for (const std::uint8_t f : occluded) stats.hits += f;
     return stats;
@@ -455,9 +376,10 @@ double Intersector::intersect_resident(const cl::Buffer& rays, const cl::Buffer&
     if (count == 0) return 0;
     try {
         auto& q = impl_->runtime->queue(0);
-        cl::Event e = impl_->launch_intersect(q, rays, hits, count, query);
+        const auto events =
+            impl_->launch_traversal(q, Impl::traversal_kernel(query), rays, hits, count);
         q.finish();
-        return event_seconds(e);
+        return event_seconds(events.at(0));
     } catch (const cl::Error& e) {
         throw_cl_error(e, "running intersect on resident buffers");
     }
@@ -483,10 +405,11 @@ void Intersector::surface(std::span<const Ray> rays, std::span<const Hit> hits,
         bad_input("surface: rays, hits and output must be of one length");
     Impl& m = *impl_;
     check_hits(hits, m.slots, "surface");
-    m.stream({{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}},
-             {out.data(), sizeof(SurfacePoint)}, rays.size(),
-             [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
-                 return m.launch_per_ray(q, "surface", b[0], b[1], n, b[2]);
+    m.stream({{{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}},
+              {{out.data(), sizeof(SurfacePoint)}}},
+             rays.size(),
+             [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                 return m.launch_per_ray(q, "surface", b[0], b[1], b[2], n);
              });
 }
 
@@ -496,24 +419,22 @@ void Intersector::spawn_reflected(std::span<const Ray> rays, std::span<const Hit
         bad_input("spawn_reflected: rays, hits and output must be of one length");
     Impl& m = *impl_;
     check_hits(hits, m.slots, "spawn_reflected");
-    m.stream({{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}}, {out.data(), sizeof(Ray)},
-             rays.size(), [&](cl::CommandQueue& q, std::vector<cl::Buffer>& b, std::size_t n) {
-                 return m.launch_per_ray(q, "spawn_reflected", b[0], b[1], n, b[2]);
-             });
+    m.stream(
+        {{{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}}, {{out.data(), sizeof(Ray)}}},
+        rays.size(), [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+            return m.launch_per_ray(q, "spawn_reflected", b[0], b[1], b[2], n);
+        });
 }
 
+Intersector::SurfaceArgs Intersector::surface_args() const { return impl_->surface_args(); }
+Intersector::TraceArgs Intersector::trace_args() const { return impl_->trace_args(); }
+
 void Intersector::set_surface_args(cl::Kernel& kernel, unsigned first) const {
-    kernel.setArg(first, impl_->records_buf);
-    kernel.setArg(first + 1, impl_->planes_buf);
-    kernel.setArg(first + 2, impl_->slots_buf);
+    bind_args_at(kernel, first, surface_args());
 }
 
 void Intersector::set_trace_args(cl::Kernel& kernel, unsigned first) const {
-    const Impl& m = *impl_;
-    kernel.setArg(first, m.nodes_buf);
-    kernel.setArg(first + 1, m.vertex_leaves ? m.leaves_buf : m.records_buf);
-    kernel.setArg(first + 2, cl_uint(m.root));
-    kernel.setArg(first + 3, cl_uint(m.plane_count));
+    bind_args_at(kernel, first, trace_args());
 }
 
 double Intersector::build_seconds() const { return impl_->bvh.stats.build_seconds; }

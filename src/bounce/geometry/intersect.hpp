@@ -10,6 +10,7 @@
 #include <string>
 
 #include "bounce/geometry/bvh.hpp"
+#include "bounce/core/kernel_args.hpp"
 #include "bounce/core/runtime.hpp"
 #include "bounce/geometry/scene.hpp"
 
@@ -50,14 +51,15 @@ static_assert(sizeof(SurfacePoint) == 48);
 enum class Query { closest, any };
 
 struct IntersectOptions {
-    // Rays per device chunk (streaming). A device out of memory halves it, down to 1024 rays,
-    // and runs the rays not yet done again (IntersectStats::retries).
+    // Rays per device chunk, two chunks in flight (src/bounce/core/stream.hpp). A device out of
+    // memory halves it, down to 1024 rays, and runs the rays not yet done again
+    // (IntersectStats::retries).
     std::size_t chunk_rays = std::size_t(1) << 20;
     // Most primitives per BVH leaf. 8: with the triangle leaves' shared vertices
     // (kernels/intersect.cl BOUNCE_LEAF_VERTICES) larger leaves pay, 0-10% faster than 4 on the
     // bench's triangle scenes (measured), within 3% either way on its sphere scenes.
     std::size_t leaf_size = 8;
-    std::size_t local_size = 8;  // work-items (16 rays each) per work-group
+    std::size_t local_size = 8;  // work-items (16 rays each) a work-group, in every kernel
 };
 
 struct IntersectStats {
@@ -97,13 +99,19 @@ class Intersector {
     void spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits, std::span<Ray> out);
 
     // For a kernel that computes surface points with kernels/intersect.cl's surface16 (its program
-    // built from a source including intersect.cl, with program_options()): binds the scene
-    // buffers surface16 reads (records, planes, slots) to arguments first, first + 1, first + 2.
-    // The renderer's shading kernel (kernels/render.cl) uses it.
-    void set_surface_args(cl::Kernel& kernel, unsigned first) const;
+    // built from a source including intersect.cl, with program_options()): the scene buffers
+    // surface16 reads (records, planes, slots), as a group that bind_args
+    // (src/bounce/core/kernel_args.hpp) sets where it stands in the kernel's arguments. The
+    // renderer's shading kernel (kernels/render.cl) uses it.
+    using SurfaceArgs = ArgGroup<cl::Buffer, cl::Buffer, cl::Buffer>;
+    SurfaceArgs surface_args() const;
     // For a kernel that also traces packets with intersect.cl's trace_packet (the renderer's
-    // shadow rays): binds the traversal's nodes, leaf records, root and plane count to arguments
-    // first to first + 3 (the planes are set_surface_args' second).
+    // shadow rays): the traversal's nodes, leaf records, root and plane count (the planes are
+    // surface_args()' second).
+    using TraceArgs = ArgGroup<cl::Buffer, cl::Buffer, cl_uint, cl_uint>;
+    TraceArgs trace_args() const;
+    // The same groups bound to arguments first, first + 1, ... of `kernel`.
+    void set_surface_args(cl::Kernel& kernel, unsigned first) const;
     void set_trace_args(cl::Kernel& kernel, unsigned first) const;
 
     // The same over buffers already on the device (for the bench: no transfers timed). `rays`

@@ -13,6 +13,9 @@
 
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/core/kernel_args.hpp"
+#include "bounce/core/launch.hpp"
+#include "bounce/core/stream.hpp"
 #include "bounce/reference/reference.hpp"
 
 namespace bounce {
@@ -194,41 +197,25 @@ Reflector::Reflector(std::shared_ptr<Runtime> runtime, std::string_view variant,
     program_ = runtime_->program("reflect");
 }
 
-Reflector::Kernels Reflector::make_kernels(Layout layout, const std::vector<cl::Buffer>& buffers) {
+Reflector::Kernels Reflector::make_kernels(Layout layout) {
     const std::string name = std::string(variant_->kernel) + "_" + std::string(layout_name(layout));
     Kernels k;
     k.main = cl::Kernel(program_, name.c_str());
     if (variant_->rays_per_item > 1) k.tail = cl::Kernel(program_, (name + "_tail").c_str());
-    for (std::size_t i = 0; i < buffers.size(); ++i) {
-        k.main.setArg(cl_uint(i), buffers[i]);
-        if (k.tail()) k.tail.setArg(cl_uint(i), buffers[i]);
-    }
     return k;
 }
 
-std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, Kernels& k, std::size_t rays) {
-    std::vector<cl::Event> events;
+std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, Kernels& k,
+                                         const std::vector<cl::Buffer>& buffers, std::size_t rays) {
+    // An exact launch with no bounds test in the kernel: whole work-items of rays_per_item rays.
     const std::size_t per_item = variant_->rays_per_item;
     const std::size_t items = rays / per_item;
-    // An exact launch with no bounds test in the kernel: full work-groups, then the remaining items
-    // as one work-group at an offset (OpenCL C 1.2 has no non-uniform work-groups).
-    if (items) {
-        const std::size_t local = std::min(std::max<std::size_t>(1, options_.local_size / per_item), items);
-        const std::size_t main = items / local * local;
-        events.emplace_back();
-        q.enqueueNDRangeKernel(k.main, cl::NullRange, cl::NDRange(main), cl::NDRange(local), nullptr,
-                               &events.back());
-        if (const std::size_t rest = items - main) {
-            events.emplace_back();
-            q.enqueueNDRangeKernel(k.main, cl::NDRange(main), cl::NDRange(rest), cl::NDRange(rest),
-                                   nullptr, &events.back());
-        }
-    }
+    bind_args(k.main, buffers);
+    std::vector<cl::Event> events = enqueue_items(
+        q, k.main, items, std::max<std::size_t>(1, options_.local_size / per_item), Bounds::exact);
     // Several rays a work-item: the last rays % per_item go to the tail kernel, one work-item.
     if (const std::size_t rest = rays - items * per_item) {
-        const cl_uint nargs = k.tail.getInfo<CL_KERNEL_NUM_ARGS>();
-        k.tail.setArg(nargs - 2, cl_uint(items * per_item));
-        k.tail.setArg(nargs - 1, cl_uint(rest));
+        bind_args(k.tail, buffers, cl_uint(items * per_item), cl_uint(rest));
         events.emplace_back();
         q.enqueueNDRangeKernel(k.tail, cl::NullRange, cl::NDRange(1), cl::NDRange(1), nullptr,
                                &events.back());
@@ -245,9 +232,9 @@ double Reflector::run_resident(Layout layout, const std::vector<cl::Buffer>& buf
     if (buffers.size() != want) bad_input("run_resident: wrong number of buffers for the layout");
     if (rays == 0) return 0;
     try {
-        Kernels k = make_kernels(layout, buffers);
+        Kernels k = make_kernels(layout);
         auto& q = runtime_->queue(0);
-        auto events = launch(q, k, rays);
+        auto events = launch(q, k, buffers, rays);
         q.finish();
         double t = 0;
         for (auto& e : events) t += event_seconds(e);
@@ -384,166 +371,50 @@ ReflectStats Reflector::reflect(std::span<const std::uint32_t> dirs, std::span<c
     return reflect_stored(dirs.data(), normals.data(), out.data(), dirs.size());
 }
 
-bool Reflector::can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const {
-    const auto& info = runtime_->info();
-    if (!options_.zero_copy || !info.host_unified_memory) return false;
-    const std::size_t align = info.base_align_bytes;
-    // Every chunk's first ray must be aligned in every plane: the base, and the chunk stride when
-    // there is more than one chunk.
-    auto aligned = [&](const void* p) {
-        return reinterpret_cast<std::uintptr_t>(p) % align == 0 &&
-               (rays <= chunk || chunk * s.width % align == 0);
-    };
-    for (auto* p : s.in)
-        if (!aligned(p)) return false;
-    for (auto* p : s.out)
-        if (!aligned(p)) return false;
-    return true;
-}
-
-void Reflector::drain() noexcept {
-    for (int i = 0; i < 2; ++i) {
-        try {
-            runtime_->queue(i).finish();  // no transfer may still write into the caller's memory
-        } catch (const cl::Error&) {
-        }
-    }
-}
-
 ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays, std::size_t base,
                                std::size_t total) {
     const auto t0 = std::chrono::steady_clock::now();
     ReflectStats stats;
     stats.rays = rays;
     if (rays == 0) return stats;
+    StreamPlanes planes;
+    for (auto* p : s.in) planes.in.emplace_back(p, s.width);
+    for (auto* p : s.out) planes.out.emplace_back(p, s.width);
+    StreamOptions so;
     // No plane's chunk larger than the device allocates in one buffer.
     const std::size_t max_alloc_rays =
         std::max<std::size_t>(1, std::size_t(runtime_->info().max_alloc_bytes / s.width));
-    std::size_t chunk = std::min({options_.chunk_rays, rays, max_alloc_rays});
-    const std::size_t floor = std::min({options_.min_chunk_rays, chunk});
-    std::size_t done = 0;  // rays [0, done) are reflected and counted
-    for (;;) {
-        try {
-            stream_chunks(layout, s, rays, chunk, done, stats, base, total);
-            break;
-        } catch (const cl::Error& e) {
-            drain();
-            // A full device: the rays not yet done again, in chunks half as large (their
-            // buffers are gone with the attempt), down to the floor. Each ray's result depends
-            // on that ray alone, so the output is the same bit for bit.
-            if (is_out_of_memory(e.err()) && chunk > floor) {
-                chunk = std::max(floor, chunk / 2);
-                ++stats.retries;
-                continue;
-            }
-            std::ostringstream what;
-            what << "reflecting " << rays << " rays with " << variant_->kernel << "_"
-                 << layout_name(layout) << " in chunks of " << chunk;
-            if (is_out_of_memory(e.err())) {
-                std::ostringstream doing;
-                doing << what.str() << " rays (" << s.in.size() + s.out.size() << " buffers of "
-                      << chunk * s.width << " bytes a chunk, two chunks in flight)";
-                throw_out_of_memory(*runtime_, e, doing.str(), stats.retries);
-            }
-            throw_cl_error(e, what.str());
-        } catch (...) {
-            drain();  // a cancelled run (progress threw): nothing may still be in flight
-            throw;
-        }
-    }
-    stats.chunk_rays = chunk;
+    so.chunk_rays = std::min(options_.chunk_rays, max_alloc_rays);
+    so.min_chunk_rays = options_.min_chunk_rays;
+    so.zero_copy = options_.zero_copy;
+    StreamCalls calls;
+    calls.launch = [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& buffers,
+                       std::size_t count) {
+        Kernels k = make_kernels(layout);
+        return launch(q, k, buffers, count);
+    };
+    calls.retired = [&](std::size_t first, std::size_t count) {
+        stats.non_finite += count_non_finite(variant_->storage, layout, s.out, first, count);
+        if (options_.progress) options_.progress(base + first + count, total);
+    };
+    calls.describe = [&](std::size_t chunk, bool out_of_memory) {
+        std::ostringstream what;
+        what << "reflecting " << rays << " rays with " << variant_->kernel << "_"
+             << layout_name(layout) << " in chunks of " << chunk;
+        if (out_of_memory)
+            what << " rays (" << s.in.size() + s.out.size() << " buffers of " << chunk * s.width
+                 << " bytes a chunk, two chunks in flight)";
+        return what.str();
+    };
+    const StreamStats st = stream_batch(*runtime_, planes, rays, so, calls);
+    stats.chunks = st.chunks;
+    stats.retries = st.retries;
+    stats.chunk_rays = st.chunk_rays;
+    stats.zero_copy = st.zero_copy;
+    stats.kernel_seconds = st.kernel_seconds;
     stats.wall_seconds =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     return stats;
-}
-
-void Reflector::stream_chunks(Layout layout, const Stream& s, std::size_t rays, std::size_t chunk,
-                              std::size_t& done, ReflectStats& stats, std::size_t base,
-                              std::size_t total) {
-    const std::size_t left = rays - done;
-    const std::size_t bytes = std::min(chunk, left) * s.width;  // of each plane's chunk
-
-    // Two slots, each with its own queue, buffers and kernels: while one slot's chunk computes, the
-    // other's is being written or read back.
-    struct Slot {
-        std::vector<cl::Buffer> buffers;  // inputs, then outputs
-        Kernels kernels;
-        std::vector<cl::Event> kernel_events;
-        cl::Event done;
-        std::size_t first = 0, count = 0;
-        bool busy = false;
-    };
-    std::array<Slot, 2> slots;
-    // The chunks of this attempt start at `done`: aligned when `done` is a multiple of the chunk.
-    const bool in_place =
-        can_run_in_place(s, rays, chunk) && (done == 0 || can_run_in_place(s, rays, done));
-    stats.zero_copy = in_place;
-    const std::size_t nslots = left > chunk ? 2 : 1;
-    for (std::size_t si = 0; si < nslots && !in_place; ++si) {
-        Slot& slot = slots[si];
-        for (std::size_t i = 0; i < s.in.size(); ++i)
-            slot.buffers.push_back(runtime_->buffer(CL_MEM_READ_ONLY, bytes));
-        for (std::size_t i = 0; i < s.out.size(); ++i)
-            slot.buffers.push_back(runtime_->buffer(CL_MEM_WRITE_ONLY, bytes));
-        slot.kernels = make_kernels(layout, slot.buffers);
-    }
-    // Chunks retire in order (each slot's before its next use, the older slot first at the end),
-    // so `done` always ends a run of finished chunks.
-    auto retire = [&](Slot& slot) {
-        if (!slot.busy) return;
-        slot.done.wait();
-        for (auto& e : slot.kernel_events) stats.kernel_seconds += event_seconds(e);
-        stats.non_finite +=
-            count_non_finite(variant_->storage, layout, s.out, slot.first, slot.count);
-        slot.busy = false;
-        slot.buffers.resize(in_place ? 0 : slot.buffers.size());  // in place: one chunk's wraps
-        ++stats.chunks;
-        done = slot.first + slot.count;
-        if (options_.progress) options_.progress(base + done, total);
-    };
-    for (std::size_t first = done, c = 0; first < rays; first += chunk, ++c) {
-        Slot& slot = slots[c % nslots];
-        // In place there is no transfer to overlap: one queue, so that kernels do not split the
-        // cores between them (and their profiled times do not overlap).
-        auto& q = runtime_->queue(in_place ? 0 : int(c % 2));
-        retire(slot);
-        slot.first = first;
-        slot.count = std::min(chunk, rays - first);
-        const std::size_t offset = first * s.width, size = slot.count * s.width;
-        if (in_place) {
-            // The caller's memory wrapped as buffers: no copies; mapping the outputs afterwards is
-            // the synchronisation point OpenCL requires before the host reads them.
-            slot.buffers.clear();
-            for (auto* p : s.in)
-                slot.buffers.push_back(runtime_->buffer(CL_MEM_READ_ONLY | CL_MEM_USE_HOST_PTR,
-                                                        size, const_cast<std::byte*>(p + offset)));
-            for (auto* p : s.out)
-                slot.buffers.push_back(
-                    runtime_->buffer(CL_MEM_WRITE_ONLY | CL_MEM_USE_HOST_PTR, size, p + offset));
-            slot.kernels = make_kernels(layout, slot.buffers);
-            slot.kernel_events = launch(q, slot.kernels, slot.count);
-            for (std::size_t i = 0; i < s.out.size(); ++i) {
-                cl::Buffer& buf = slot.buffers[s.in.size() + i];
-                void* mapped = q.enqueueMapBuffer(buf, CL_FALSE, CL_MAP_READ, 0, size);
-                const bool last = i + 1 == s.out.size();
-                q.enqueueUnmapMemObject(buf, mapped, nullptr, last ? &slot.done : nullptr);
-            }
-        } else {
-            for (std::size_t i = 0; i < s.in.size(); ++i)
-                q.enqueueWriteBuffer(slot.buffers[i], CL_FALSE, 0, size, s.in[i] + offset);
-            slot.kernel_events = launch(q, slot.kernels, slot.count);
-            for (std::size_t i = 0; i < s.out.size(); ++i) {
-                const bool last = i + 1 == s.out.size();
-                q.enqueueReadBuffer(slot.buffers[s.in.size() + i], CL_FALSE, 0, size,
-                                    s.out[i] + offset, nullptr, last ? &slot.done : nullptr);
-            }
-        }
-        q.flush();
-        slot.busy = true;
-    }
-    Slot& older = slots[0].first <= slots[1].first ? slots[0] : slots[1];
-    retire(older);
-    retire(&older == &slots[0] ? slots[1] : slots[0]);
 }
 
 }  // namespace bounce

@@ -132,19 +132,17 @@ class Reflector {
     struct Kernels {
         cl::Kernel main, tail;  // tail: only for variants of several rays a work-item
     };
-    // Rays [0, rays) of `s`; progress reports base + rays done out of `total`.
+    // Rays [0, rays) of `s` through the streaming driver (src/bounce/core/stream.hpp); progress
+    // reports base + rays done out of `total`.
     ReflectStats stream(Layout layout, const Stream& s, std::size_t rays, std::size_t base,
                         std::size_t total);
-    // One attempt at chunks of `chunk` rays from `done` on; advances `done` as chunks finish.
-    void stream_chunks(Layout layout, const Stream& s, std::size_t rays, std::size_t chunk,
-                       std::size_t& done, ReflectStats& stats, std::size_t base, std::size_t total);
-    void drain() noexcept;  // waits for both queues, ignoring their errors
     ReflectStats reflect_floats(Layout layout, const std::vector<const float*>& in,
                                 const std::vector<float*>& out, std::size_t rays);
     ReflectStats reflect_stored(const void* d, const void* n, void* r, std::size_t rays);
-    bool can_run_in_place(const Stream& s, std::size_t rays, std::size_t chunk) const;
-    Kernels make_kernels(Layout layout, const std::vector<cl::Buffer>& buffers);
-    std::vector<cl::Event> launch(cl::CommandQueue& q, Kernels& k, std::size_t rays);
+    Kernels make_kernels(Layout layout);
+    // Binds `buffers` (the planes in, then out) and enqueues the kernels over `rays` rays.
+    std::vector<cl::Event> launch(cl::CommandQueue& q, Kernels& k,
+                                  const std::vector<cl::Buffer>& buffers, std::size_t rays);
 
     std::shared_ptr<Runtime> runtime_;
     const ReflectVariant* variant_;
