@@ -21,6 +21,8 @@
 #include "bounce/core/aligned.hpp"
 #include "bounce/io/atomic_file.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/core/kernel_args.hpp"
+#include "bounce/core/launch.hpp"
 #include "bounce/geometry/intersect.hpp"
 
 namespace bounce {
@@ -158,7 +160,7 @@ struct Renderer::Impl {
     RenderBackground background;  // without its texels, which live in `env`
     Intersector intersector;
     cl::Program program;
-    cl::Kernel camera_k, shade, finish;
+    cl::Kernel camera_kernel, shade_kernel, finish_kernel;
     cl::Buffer materials, prim_material, lights, env;
     Buffers buf;
 
@@ -178,9 +180,9 @@ struct Renderer::Impl {
         background.env_width = s.background.env_width;
         background.env_height = s.background.env_height;
         try {
-            camera_k = cl::Kernel(program, "render_camera");
-            shade = cl::Kernel(program, "render_shade");
-            finish = cl::Kernel(program, "render_finish");
+            camera_kernel = cl::Kernel(program, "render_camera");
+            shade_kernel = cl::Kernel(program, "render_shade");
+            finish_kernel = cl::Kernel(program, "render_finish");
             const auto& ctx = runtime->context();
             constexpr cl_mem_flags ro = CL_MEM_READ_ONLY | CL_MEM_COPY_HOST_PTR;
             std::vector<GpuMaterial> mats;
@@ -221,36 +223,78 @@ struct Renderer::Impl {
         }
     }
 
-    // n work-items as whole work-groups of kLocal, one enqueue: the kernels return at once past
-    // their paths (their bounds test). OpenCL 1.2 has no non-uniform work-groups; launching the
-    // rest as work-groups of kLocal / 2, ..., 1 took up to six enqueues a kernel, each with
-    // PoCL's fixed cost, at every depth.
-    void launch(cl::Kernel& k, std::size_t n) {
-        const std::size_t global = (n + kLocal - 1) / kLocal * kLocal;
-        if (global)
-            runtime->queue(0).enqueueNDRangeKernel(k, cl::NullRange, cl::NDRange(global),
-                                                   cl::NDRange(kLocal));
+    // Everything one render carries from stage to stage: the frame, the parameters its kernels
+    // read (P), and the stages' timings.
+    struct Frame {
+        explicit Frame(const RenderOptions& o) : options(o) {}
+        const RenderOptions& options;
+        int width = 0, height = 0;
+        std::size_t pixels = 0, chunk = 0;  // the image's, and a wavefront's at most
+        // The shadow rays are traced in render_shade, unless a hook wants to see them as batches.
+        bool inline_shadows = true;
+        Params params{};
+        cl::Buffer radiance;  // over the image's rgb, for this render only
+        RenderStats stats;
+        double steps = 0, total_steps = 0;  // progress: wavefront depths done, of the estimate
+    };
+
+    // The frame and its parameters: camera, background, sampling (before any device work).
+    Frame begin_frame(const RenderOptions& options, int width, int height) const;
+    // The wavefront's buffers for the frame's chunk, and the image's memory.
+    void allocate(Frame& f, RenderImage& img);
+
+    // The stages of one wavefront, in the order trace_paths runs them.
+    void generate_camera_rays(Frame& f, int sample, std::size_t first, std::size_t count);
+    void trace_closest(Frame& f, std::size_t n, int depth);
+    void shade(Frame& f, std::size_t n, std::size_t first, int depth, const cl::Buffer& paths);
+    std::size_t count_live(Frame& f, std::size_t n);
+    void trace_shadow_rays(Frame& f, std::size_t n);
+    void finish(Frame& f, std::size_t n, std::size_t first, bool compact, const cl::Buffer& paths,
+                const cl::Buffer& out_paths);
+    double carried_energy(std::size_t n) const;
+    // One sample of pixels [first, first + count): the stages from the camera rays until every
+    // path has ended or taken max_depth mirror bounces.
+    void trace_paths(Frame& f, int sample, std::size_t first, std::size_t count);
+    void report_progress(const Frame& f) const {
+        if (f.options.progress)
+            f.options.progress(std::min(1.0, f.steps / f.total_steps), f.stats.rays());
+    }
+    // The mean radiance (and the AOVs) into the image.
+    void resolve(Frame& f, RenderImage& img);
+
+    // Each kernel's arguments in its declaration order (kernels/render.cl).
+    void bind_camera(std::size_t first, std::size_t count) {
+        bind_args(camera_kernel, buf.params.buffer, buf.rays.buffer, cl_uint(first),
+                  cl_uint(count));
+    }
+    void bind_shade(const Frame& f, std::size_t n, std::size_t first, const cl::Buffer& paths) {
+        const Buffers& B = buf;
+        bind_args(shade_kernel, B.params.buffer, cl_uint(n), cl_uint(first), B.rays.buffer,
+                  B.hits.buffer, paths, materials, prim_material, lights, env,
+                  intersector.surface_args(), f.radiance, B.srays.buffer, B.scontrib.buffer,
+                  B.mrays.buffer, B.counts.buffer, B.aov_z.buffer, B.aov_n.buffer, B.aov_b.buffer,
+                  B.slot_masks.buffer, intersector.trace_args());
+    }
+    void bind_finish(const Frame& f, std::size_t n, std::size_t first, bool compact,
+                     const cl::Buffer& paths, const cl::Buffer& out_paths) {
+        const Buffers& B = buf;
+        bind_args(finish_kernel, B.params.buffer, cl_uint(n), cl_uint(first), cl_int(compact),
+                  B.socc.buffer, B.scontrib.buffer, B.counts.buffer, paths, B.mrays.buffer,
+                  f.radiance, out_paths, B.rays.buffer, B.slot_masks.buffer, B.carried.buffer);
+    }
+
+    // `items` work-items of `k` in work-groups of kLocal (whole ones: the kernels return at once
+    // past their paths), one enqueue, on queue 0; waits for it.
+    void run(cl::Kernel& k, std::size_t items) {
+        enqueue_items(runtime->queue(0), k, items, kLocal, Bounds::tested);
+        runtime->queue(0).finish();
     }
 };
 
-Renderer::Renderer(std::shared_ptr<Runtime> runtime, const RenderScene& scene)
-    : impl_(std::make_unique<Impl>(std::move(runtime), scene)) {}
+namespace {
 
-Renderer::~Renderer() = default;
-
-double Renderer::bvh_build_seconds() const { return impl_->intersector.build_seconds(); }
-
-RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_out) {
-    RenderImage img;
-    render(options, img, stats_out);
-    return img;
-}
-
-void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStats* stats_out) {
-    Impl& I = *impl_;
-    const RenderCamera& cam = I.camera;
-    const int W = options.width > 0 ? options.width : cam.width;
-    const int H = options.height > 0 ? options.height : cam.height;
+// Throws Error(Exit::bad_input) for options out of range.
+void check_options(const RenderOptions& options, int W, int H) {
     if (options.width < 0 || options.height < 0 || W > 16384 || H > 16384)
         bad_input("render: width and height must be in [1, 16384]");
     if (std::uint64_t(W) * std::uint64_t(H) > (std::uint64_t(1) << 26))
@@ -262,18 +306,11 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         bad_input("render: max depth must be in [0, 1000]");
     if (options.chunk_pixels < 1 || options.chunk_pixels > (std::size_t(1) << 26))
         bad_input("render: the chunk must be in [1, 2^26] pixels");
+}
 
-    const auto t_start = Clock::now();
-    RenderStats st;
-    const std::size_t npix = std::size_t(W) * std::size_t(H);
-    const std::size_t nl = I.nlights;
-    const std::size_t chunk = std::min(npix, options.chunk_pixels);
-    const auto& ctx = I.runtime->context();
-    auto& q = I.runtime->queue(0);
-    const bool fp64 = I.runtime->info().fp64;  // render_finish's partial sums are doubles
-
-    // The camera frame in double, rounded once to float: pixel (x, y)'s image point is
-    // corner + x du + y dv (docs/SCENES.md).
+// The camera frame in double, rounded once to float: pixel (x, y)'s image point is
+// corner + x du + y dv (docs/SCENES.md).
+void set_camera(Params& P, const RenderCamera& cam, int W, int H) {
     double f[3], r[3], u[3];
     for (int i = 0; i < 3; ++i) f[i] = double(cam.look_at[i]) - double(cam.position[i]);
     auto normalize = [](double* v) {
@@ -289,8 +326,6 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     u[2] = r[0] * f[1] - r[1] * f[0];
     const double th = std::tan(double(cam.vfov_deg) * M_PI / 360.0);
     const double tw = th * double(W) / double(H);
-
-    Params P{};
     copy3(P.cam_org, cam.position);
     for (int i = 0; i < 3; ++i) {
         P.cam_corner[i] = float(f[i] - tw * r[i] + th * u[i]);
@@ -300,10 +335,9 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     }
     P.width = W;
     P.height = H;
-    P.strata = int(std::floor(std::sqrt(double(options.spp))));
-    while ((P.strata + 1) * (P.strata + 1) <= options.spp) ++P.strata;
-    while (P.strata * P.strata > options.spp) --P.strata;
-    const RenderBackground& bg = I.background;
+}
+
+void set_background(Params& P, const RenderBackground& bg) {
     P.bg_type = bg.type == BackgroundType::constant ? 0 : bg.type == BackgroundType::sky ? 1 : 2;
     copy3(P.bg_color, bg.color);
     copy3(P.bg_zenith, bg.zenith);
@@ -312,17 +346,37 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
     P.env_width = bg.env_width;
     P.env_height = bg.env_height;
     P.env_scale = bg.scale;
+}
+
+}  // namespace
+
+Renderer::Impl::Frame Renderer::Impl::begin_frame(const RenderOptions& options, int width,
+                                                  int height) const {
+    Frame f(options);
+    f.width = width;
+    f.height = height;
+    f.pixels = std::size_t(width) * std::size_t(height);
+    f.chunk = std::min(f.pixels, options.chunk_pixels);
+    f.inline_shadows = !options.on_trace;
+    Params& P = f.params;
+    set_camera(P, camera, width, height);
+    P.strata = int(std::floor(std::sqrt(double(options.spp))));
+    while ((P.strata + 1) * (P.strata + 1) <= options.spp) ++P.strata;
+    while (P.strata * P.strata > options.spp) --P.strata;
+    set_background(P, background);
     P.seed_key = pcg(std::uint32_t(options.seed) ^ pcg(std::uint32_t(options.seed >> 32)));
-    P.nlights = int(nl);
+    P.nlights = int(nlights);
     P.max_depth = options.max_depth;
     P.aov = options.aov;
-    // The shadow rays are traced in render_shade, unless a hook wants to see them as batches.
-    const bool inline_shadows = !options.on_trace;
-    P.shadows_inline = inline_shadows;
+    P.shadows_inline = f.inline_shadows;
+    return f;
+}
 
-    Buffers& B = I.buf;
-    cl::Buffer radiance;  // over img.rgb, set below
-    const std::size_t chunk16 = round16(chunk);
+void Renderer::Impl::allocate(Frame& f, RenderImage& img) {
+    Buffers& B = buf;
+    const auto& ctx = runtime->context();
+    const std::size_t chunk16 = round16(f.chunk), npix = f.pixels;
+    const bool aov = f.options.aov;
     try {
         B.rays.reserve(ctx, chunk16);
         B.mrays.reserve(ctx, chunk16);
@@ -331,193 +385,216 @@ void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStat
         B.counts.reserve(ctx, chunk16 / kLanes);
         B.carried.reserve(ctx, chunk16 / kLanes);
         // The shadow batches' buffers, needed only where the shadow rays go as batches.
-        const std::size_t slots = inline_shadows ? 0 : chunk16 * nl;
+        const std::size_t slots = f.inline_shadows ? 0 : chunk16 * nlights;
         B.slot_masks.reserve(ctx, slots / kLanes);
         B.srays.reserve(ctx, slots);
         B.socc.reserve(ctx, slots);
         B.scontrib.reserve(ctx, 3 * slots);
         B.params.reserve(ctx, 1);
-        B.aov_z.reserve(ctx, options.aov ? npix : 1);
-        B.aov_n.reserve(ctx, options.aov ? 3 * npix : 1);
-        B.aov_b.reserve(ctx, options.aov ? npix : 1);
+        B.aov_z.reserve(ctx, aov ? npix : 1);
+        B.aov_n.reserve(ctx, aov ? 3 * npix : 1);
+        B.aov_b.reserve(ctx, aov ? npix : 1);
         // The kernels index the full image by pixel: radiance and AOVs cover all of it. The
         // radiance is the image's own memory and needs no clearing: depth 0 of sample 0 stores
         // every pixel's first value. Its buffer lives for this render only: no buffer outlives
         // the image's memory.
-        img.width = W;
-        img.height = H;
+        img.width = f.width;
+        img.height = f.height;
         img.rgb.resize(3 * npix);
-        radiance = cl::Buffer(ctx, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR,
-                              img.rgb.size() * sizeof(float), img.rgb.data());
+        f.radiance = cl::Buffer(ctx, CL_MEM_READ_WRITE | CL_MEM_USE_HOST_PTR,
+                                img.rgb.size() * sizeof(float), img.rgb.data());
     } catch (const cl::Error& e) {
         throw_cl_error(e, "allocating the render buffers");
     }
-    st.setup = since(t_start);
+}
 
-    // render_shade's arguments that stay for the whole render (the rest: set per wavefront).
-    try {
-        cl::Kernel& k = I.shade;
-        k.setArg(0, B.params.buffer);
-        k.setArg(3, B.rays.buffer);
-        k.setArg(4, B.hits.buffer);
-        int a = 6;
-        for (const cl::Buffer* b : {&I.materials, &I.prim_material, &I.lights, &I.env})
-            k.setArg(a++, *b);
-        I.intersector.set_surface_args(k, 10);
-        a = 13;
-        for (const cl::Buffer* b :
-             {&radiance, &B.srays.buffer, &B.scontrib.buffer, &B.mrays.buffer,
-              &B.counts.buffer, &B.aov_z.buffer, &B.aov_n.buffer, &B.aov_b.buffer})
-            k.setArg(a++, *b);
-        cl::Kernel& f = I.finish;
-        f.setArg(0, B.params.buffer);
-        a = 4;
-        for (const cl::Buffer* b : {&B.socc.buffer, &B.scontrib.buffer, &B.counts.buffer})
-            f.setArg(a++, *b);
-        f.setArg(8, B.mrays.buffer);
-        f.setArg(9, radiance);
-        f.setArg(11, B.rays.buffer);
-        f.setArg(12, B.slot_masks.buffer);
-        f.setArg(13, B.carried.buffer);
-        k.setArg(21, B.slot_masks.buffer);
-        I.intersector.set_trace_args(k, 22);
-        I.camera_k.setArg(0, B.params.buffer);
-        I.camera_k.setArg(1, B.rays.buffer);
-    } catch (const cl::Error& e) {
-        throw_cl_error(e, "setting the render kernels' arguments");
+// The camera rays of pixels [first, first + count) for `sample` (render_camera).
+void Renderer::Impl::generate_camera_rays(Frame& f, int sample, std::size_t first,
+                                          std::size_t count) {
+    const auto t0 = Clock::now();
+    f.params.sample = sample;
+    f.params.depth = 0;
+    buf.params[0] = f.params;
+    bind_camera(first, count);
+    run(camera_kernel, round16(count) / kLanes);
+    f.stats.camera += since(t0);
+    f.stats.camera_rays += count;
+    f.stats.carried[0] += double(count);
+}
+
+// The closest hits of the wavefront's n rays: the camera rays at depth 0, then the mirror rays.
+void Renderer::Impl::trace_closest(Frame& f, std::size_t n, int depth) {
+    const std::span<const Ray> rays(buf.rays.data(), n);
+    if (f.options.on_trace) f.options.on_trace(rays, TraceCall::closest);
+    const auto t0 = Clock::now();
+    f.stats.intersect_kernel +=
+        intersector.intersect(rays, std::span<Hit>(buf.hits.data(), n), Query::closest)
+            .kernel_seconds;
+    (depth == 0 ? f.stats.camera_intersect : f.stats.mirror_intersect) += since(t0);
+}
+
+// render_shade over the n paths whose state is `paths`: surface points, the background for
+// misses, each light's shadow ray (traced there unless they go as batches) and light, the
+// mirror's throughput and reflected ray, and each work-item's counts.
+void Renderer::Impl::shade(Frame& f, std::size_t n, std::size_t first, int depth,
+                           const cl::Buffer& paths) {
+    const auto t0 = Clock::now();
+    f.params.depth = depth;
+    buf.params[0] = f.params;
+    bind_shade(f, n, first, paths);
+    run(shade_kernel, round16(n) / kLanes);
+    f.stats.shade += since(t0);
+}
+
+// The live paths and shadow rays of each work-item, summed on the host into the compaction's
+// offsets; returns the paths that go on.
+std::size_t Renderer::Impl::count_live(Frame& f, std::size_t n) {
+    const auto t0 = Clock::now();
+    const std::size_t n16 = round16(n), items = n16 / kLanes;
+    std::uint32_t total = 0;
+    std::size_t traced = 0;
+    for (std::size_t w = 0; w < items; ++w) {
+        ItemCounts& ic = buf.counts[w];
+        ic.offset = total;
+        total += ic.live;
+        traced += ic.shadows;
     }
+    f.stats.shadow_rays += traced;
+    f.stats.shadow_slots += n16 * nlights;
+    f.stats.scan += since(t0);
+    return total;
+}
 
-    const std::size_t chunks = (npix + chunk - 1) / chunk;
-    const double total_steps = double(options.spp) * double(chunks) * double(options.max_depth + 1);
-    double steps = 0;
-    st.carried.resize(std::size_t(options.max_depth) + 1, 0.0);
+// With RenderOptions::on_trace: the shadow rays of the n paths, one slot a path and light, as a
+// batch of occlusion queries.
+void Renderer::Impl::trace_shadow_rays(Frame& f, std::size_t n) {
+    const std::size_t slots = round16(n) * nlights;
+    const std::span<const Ray> shadow(buf.srays.data(), slots);
+    if (f.options.on_trace) f.options.on_trace(shadow, TraceCall::occluded);
+    const auto t0 = Clock::now();
+    f.stats.intersect_kernel +=
+        intersector.occluded(shadow, std::span<std::uint8_t>(buf.socc.data(), slots))
+            .kernel_seconds;
+    f.stats.shadow_intersect += since(t0);
+}
+
+// render_finish: the batched shadow rays' light added, and with `compact` the live paths with
+// their mirror rays moved to the front of out_paths and the rays (stable: in order).
+void Renderer::Impl::finish(Frame& f, std::size_t n, std::size_t first, bool compact,
+                            const cl::Buffer& paths, const cl::Buffer& out_paths) {
+    const auto t0 = Clock::now();
+    bind_finish(f, n, first, compact, paths, out_paths);
+    run(finish_kernel, round16(n) / kLanes);
+    f.stats.finish += since(t0);
+}
+
+// The energy the n paths carry on: render_finish's sums, one a work-item, added in order.
+double Renderer::Impl::carried_energy(std::size_t n) const {
+    const bool fp64 = runtime->info().fp64;  // render_finish's partial sums are doubles
+    double carried = 0;
+    for (std::size_t w = 0; w < round16(n) / kLanes; ++w) {
+        float f;
+        std::memcpy(&f, &buf.carried.host[w], sizeof f);
+        carried += fp64 ? buf.carried.host[w] : double(f);
+    }
+    return carried;
+}
+
+void Renderer::Impl::trace_paths(Frame& f, int sample, std::size_t first, std::size_t count) {
+    const int max_depth = f.options.max_depth;
+    const bool batched_shadows = nlights > 0 && !f.inline_shadows;
+    generate_camera_rays(f, sample, first, count);
+    std::size_t n = count;  // the wavefront's paths
+    int cur = 0;            // buf.paths[cur]: their state (from depth 1 on)
+    for (int depth = 0; depth <= max_depth && n > 0; ++depth) {
+        trace_closest(f, n, depth);
+        shade(f, n, first, depth, buf.paths[cur].buffer);
+        const std::size_t live = count_live(f, n);
+        if (batched_shadows) trace_shadow_rays(f, n);
+        const bool go_on = depth < max_depth && live > 0;
+        if (batched_shadows || go_on)
+            finish(f, n, first, go_on, buf.paths[cur].buffer, buf.paths[cur ^ 1].buffer);
+        f.steps += 1;
+        if (!go_on) break;
+        // buf.rays holds the mirror rays, buf.paths[cur] their paths: go on.
+        f.stats.mirror_rays += live;
+        f.stats.carried[std::size_t(depth) + 1] += carried_energy(n);
+        n = live;
+        cur ^= 1;
+        report_progress(f);
+    }
+}
+
+void Renderer::Impl::resolve(Frame& f, RenderImage& img) {
+    const auto t0 = Clock::now();
+    auto& q = runtime->queue(0);
+    // The sums are the image's memory (mapped, for a device whose buffers are not host memory),
+    // scaled in place only with several samples (x * 1 is x).
+    try {
+        void* mapped = q.enqueueMapBuffer(f.radiance, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE, 0,
+                                          img.rgb.size() * sizeof(float));
+        if (f.options.spp > 1) {
+            const float inv = 1.0f / float(f.options.spp);
+            for (float& v : img.rgb) v *= inv;
+        }
+        q.enqueueUnmapMemObject(f.radiance, mapped);
+        q.finish();
+    } catch (const cl::Error& e) {
+        throw_cl_error(e, "reading the rendered image");
+    }
+    if (f.options.aov) {
+        const std::size_t npix = f.pixels;
+        img.depth.assign(buf.aov_z.data(), buf.aov_z.data() + npix);
+        img.normal.assign(buf.aov_n.data(), buf.aov_n.data() + 3 * npix);
+        img.bounces.assign(buf.aov_b.data(), buf.aov_b.data() + npix);
+    }
+    f.stats.resolve = since(t0);
+}
+
+Renderer::Renderer(std::shared_ptr<Runtime> runtime, const RenderScene& scene)
+    : impl_(std::make_unique<Impl>(std::move(runtime), scene)) {}
+
+Renderer::~Renderer() = default;
+
+double Renderer::bvh_build_seconds() const { return impl_->intersector.build_seconds(); }
+
+RenderImage Renderer::render(const RenderOptions& options, RenderStats* stats_out) {
+    RenderImage img;
+    render(options, img, stats_out);
+    return img;
+}
+
+// The wavefront renderer: every sample pass runs each chunk of pixels' paths through the stages
+// (Impl::trace_paths), then the sums are resolved into the image.
+void Renderer::render(const RenderOptions& options, RenderImage& img, RenderStats* stats_out) {
+    Impl& I = *impl_;
+    const int W = options.width > 0 ? options.width : I.camera.width;
+    const int H = options.height > 0 ? options.height : I.camera.height;
+    check_options(options, W, H);
+
+    const auto t_start = Clock::now();
+    Impl::Frame f = I.begin_frame(options, W, H);
+    I.allocate(f, img);
+    f.stats.setup = since(t_start);
+
+    const std::size_t chunks = (f.pixels + f.chunk - 1) / f.chunk;
+    f.total_steps = double(options.spp) * double(chunks) * double(options.max_depth + 1);
+    f.stats.carried.resize(std::size_t(options.max_depth) + 1, 0.0);
     try {
         for (int s = 0; s < options.spp; ++s) {
             for (std::size_t c = 0; c < chunks; ++c) {
-                const std::size_t first = c * chunk;
-                const std::size_t count = std::min(chunk, npix - first);
-                P.sample = s;
-                P.depth = 0;
-                auto t0 = Clock::now();
-                B.params[0] = P;
-                I.camera_k.setArg(2, cl_uint(first));
-                I.camera_k.setArg(3, cl_uint(count));
-                I.launch(I.camera_k, round16(count) / kLanes);
-                q.finish();
-                st.camera += since(t0);
-                st.camera_rays += count;
-                std::size_t n = count;
-                int cur = 0;  // paths[cur]: the paths of the wavefront (from depth 1 on)
-                st.carried[0] += double(count);
-                for (int depth = 0; depth <= options.max_depth && n > 0; ++depth) {
-                    const std::size_t n16 = round16(n), items = n16 / kLanes;
-                    const std::span<const Ray> rs(B.rays.data(), n);
-                    if (options.on_trace) options.on_trace(rs, TraceCall::closest);
-                    t0 = Clock::now();
-                    st.intersect_kernel +=
-                        I.intersector
-                            .intersect(rs, std::span<Hit>(B.hits.data(), n), Query::closest)
-                            .kernel_seconds;
-                    (depth == 0 ? st.camera_intersect : st.mirror_intersect) += since(t0);
-
-                    t0 = Clock::now();
-                    P.depth = depth;
-                    B.params[0] = P;
-                    I.shade.setArg(1, cl_uint(n));
-                    I.shade.setArg(2, cl_uint(first));
-                    I.shade.setArg(5, B.paths[cur].buffer);
-                    I.launch(I.shade, items);
-                    q.finish();
-                    st.shade += since(t0);
-
-                    // The live paths and shadow rays of each work-item; the compaction's offsets.
-                    t0 = Clock::now();
-                    std::uint32_t total = 0;
-                    std::size_t traced = 0;
-                    for (std::size_t w = 0; w < items; ++w) {
-                        ItemCounts& ic = B.counts[w];
-                        ic.offset = total;
-                        total += ic.live;
-                        traced += ic.shadows;
-                    }
-                    st.shadow_rays += traced;
-                    st.shadow_slots += n16 * nl;
-                    st.scan += since(t0);
-
-                    if (nl > 0 && !inline_shadows) {
-                        const std::span<const Ray> shadow(B.srays.data(), n16 * nl);
-                        if (options.on_trace) options.on_trace(shadow, TraceCall::occluded);
-                        t0 = Clock::now();
-                        st.intersect_kernel +=
-                            I.intersector
-                                .occluded(shadow, std::span<std::uint8_t>(B.socc.data(), n16 * nl))
-                                .kernel_seconds;
-                        st.shadow_intersect += since(t0);
-                    }
-                    // The lights' contributions, and the live paths with their mirror rays moved
-                    // to the front of paths[nxt] and rays (stable: in order).
-                    const bool go_on = depth < options.max_depth && total > 0;
-                    const int nxt = cur ^ 1;
-                    if ((nl > 0 && !inline_shadows) || go_on) {
-                        t0 = Clock::now();
-                        I.finish.setArg(1, cl_uint(n));
-                        I.finish.setArg(2, cl_uint(first));
-                        I.finish.setArg(3, cl_int(go_on));
-                        I.finish.setArg(7, B.paths[cur].buffer);
-                        I.finish.setArg(10, B.paths[nxt].buffer);
-                        I.launch(I.finish, items);
-                        q.finish();
-                        st.finish += since(t0);
-                    }
-                    steps += 1;
-                    if (!go_on) break;
-                    n = total;
-                    cur = nxt;
-                    st.mirror_rays += n;
-                    // The energy carried on: render_finish's sums, one a work-item, in order.
-                    double carried = 0;
-                    for (std::size_t w = 0; w < items; ++w) {
-                        float f;
-                        std::memcpy(&f, &B.carried[w], sizeof f);
-                        carried += fp64 ? B.carried[w] : double(f);
-                    }
-                    st.carried[std::size_t(depth) + 1] += carried;
-                    // rays holds the mirror rays, paths[cur] their paths: go on.
-                    if (options.progress)
-                        options.progress(std::min(1.0, steps / total_steps), st.rays());
-                }
-                steps = double(s * chunks + c + 1) * double(options.max_depth + 1);
-                if (options.progress)
-                    options.progress(std::min(1.0, steps / total_steps), st.rays());
+                const std::size_t first = c * f.chunk;
+                I.trace_paths(f, s, first, std::min(f.chunk, f.pixels - first));
+                f.steps = double(s * chunks + c + 1) * double(options.max_depth + 1);
+                I.report_progress(f);
             }
         }
     } catch (const cl::Error& e) {
         throw_cl_error(e, "rendering");
     }
-
-    const auto t_resolve = Clock::now();
-    // The sums are the image's memory (mapped, for a device whose buffers are not host memory),
-    // scaled in place only with several samples (x * 1 is x).
-    try {
-        void* mapped = q.enqueueMapBuffer(radiance, CL_TRUE, CL_MAP_READ | CL_MAP_WRITE, 0,
-                                          img.rgb.size() * sizeof(float));
-        if (options.spp > 1) {
-            const float inv = 1.0f / float(options.spp);
-            for (float& v : img.rgb) v *= inv;
-        }
-        q.enqueueUnmapMemObject(radiance, mapped);
-        q.finish();
-    } catch (const cl::Error& e) {
-        throw_cl_error(e, "reading the rendered image");
-    }
-    if (options.aov) {
-        img.depth.assign(B.aov_z.data(), B.aov_z.data() + npix);
-        img.normal.assign(B.aov_n.data(), B.aov_n.data() + 3 * npix);
-        img.bounces.assign(B.aov_b.data(), B.aov_b.data() + npix);
-    }
-    st.resolve = since(t_resolve);
-    st.seconds = since(t_start);
-    if (stats_out) *stats_out = st;
+    I.resolve(f, img);
+    f.stats.seconds = since(t_start);
+    if (stats_out) *stats_out = f.stats;
 }
 
 void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,
