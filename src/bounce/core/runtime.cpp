@@ -5,6 +5,7 @@
 #include <charconv>
 #include <chrono>
 #include <cstdlib>
+#include <filesystem>
 #include <sstream>
 #include <thread>
 
@@ -23,6 +24,24 @@ std::string lower(std::string s) {
 const char* kNoOpenCl =
     "no OpenCL platform or device found: install PoCL's CPU device with "
     "`apt-get install pocl-opencl-icd` (or run scripts/install-deps.sh), then check `clinfo`";
+
+// PoCL's kernel cache directory, chosen as PoCL chooses it; "" for another implementation or with
+// the cache off.
+std::string pocl_kernel_cache_dir(const DeviceInfo& info) {
+    // "Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian ..."
+    if (lower(info.platform_name + " " + info.platform_version).find("pocl") == std::string::npos)
+        return {};
+    if (const char* off = std::getenv("POCL_KERNEL_CACHE"); off) {
+        const std::string v = lower(off);
+        if (v == "0" || v == "false" || v == "no" || v == "off") return {};
+    }
+    if (const char* dir = std::getenv("POCL_CACHE_DIR"); dir && *dir) return dir;
+    if (const char* xdg = std::getenv("XDG_CACHE_HOME"); xdg && *xdg)
+        return std::string(xdg) + "/pocl/kcache";
+    if (const char* home = std::getenv("HOME"); home && *home)
+        return std::string(home) + "/.cache/pocl/kcache";
+    return {};
+}
 
 std::string device_list_text(const std::vector<DeviceInfo>& devices) {
     std::ostringstream out;
@@ -234,6 +253,7 @@ std::shared_ptr<Runtime> Runtime::open(std::string_view selector) {
 
 Runtime::Runtime(DeviceInfo info) : info_(std::move(info)) {
     device_max_alloc_bytes_ = info_.max_alloc_bytes;
+    kernel_cache_dir_ = pocl_kernel_cache_dir(info_);
     if (const char* env = std::getenv("BOUNCE_MAX_ALLOC_BYTES"); env && *env) {
         std::uint64_t bytes = 0;
         const std::string_view text(env);
@@ -315,6 +335,9 @@ cl::Program Runtime::program(std::string_view family, std::string_view extra_opt
     if (auto it = programs_.find(key); it != programs_.end()) return it->second;
 
     cl::Program program;
+    ProgramBuild record{src.family, options, 0, KernelCache::unknown};
+    const std::size_t cached_before = kernel_cache_files();
+    const auto start = std::chrono::steady_clock::now();
     try {
         program = cl::Program(context_, src.text);
         program.build(std::vector<cl::Device>{info_.device}, options.c_str());
@@ -334,8 +357,34 @@ cl::Program Runtime::program(std::string_view family, std::string_view extra_opt
         }
         throw_cl_error(e, "building " + src.origin + " with options " + options);
     }
+    record.seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (!kernel_cache_dir_.empty())
+        record.cache = kernel_cache_files() > cached_before ? KernelCache::miss : KernelCache::hit;
+    builds_.push_back(std::move(record));
     programs_.emplace(std::move(key), program);
     return program;
+}
+
+std::vector<ProgramBuild> Runtime::builds() const {
+    std::lock_guard lock(mutex_);
+    return builds_;
+}
+
+std::size_t Runtime::kernel_cache_files() const {
+    if (kernel_cache_dir_.empty()) return 0;
+    namespace fs = std::filesystem;
+    // Other processes add and remove entries meanwhile (PoCL's temporary files): errors skip them.
+    std::error_code ec;
+    std::size_t n = 0;
+    for (fs::recursive_directory_iterator
+             it(kernel_cache_dir_, fs::directory_options::skip_permission_denied, ec),
+         end;
+         !ec && it != end; it.increment(ec)) {
+        const fs::path& p = it->path();
+        if (p.filename() == "program.bc" || p.extension() == ".so") ++n;
+    }
+    return n;
 }
 
 }  // namespace bounce

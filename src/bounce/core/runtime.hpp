@@ -3,6 +3,7 @@
 #pragma once
 
 #include <atomic>
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <memory>
@@ -52,6 +53,18 @@ inline bool is_out_of_memory(cl_int err) {
            err == CL_OUT_OF_HOST_MEMORY;
 }
 
+// Whether the OpenCL implementation's own cache of compiled kernels, kept on disk across processes,
+// served a build: known where bounce knows that cache (PoCL's), else unknown.
+enum class KernelCache { unknown, hit, miss };
+
+// One program built by Runtime::program (not one served from the runtime's own map).
+struct ProgramBuild {
+    std::string family;   // "render": kernels/render.cl
+    std::string options;  // the whole option string it was built with
+    double seconds = 0;   // wall clock of the build
+    KernelCache cache = KernelCache::unknown;
+};
+
 class Runtime : public std::enable_shared_from_this<Runtime> {
   public:
     // The runtime of the selected device, shared per device within the process.
@@ -68,6 +81,19 @@ class Runtime : public std::enable_shared_from_this<Runtime> {
     // kernels/<family>.cl built with build_options(extra), cached per (source, options). A build
     // failure throws Error(Exit::device_fault) with the file, the options and the whole build log.
     cl::Program program(std::string_view family, std::string_view extra_options = {});
+    // The builds program() made, in order: how long each took and whether the kernel cache served
+    // it. On PoCL a cold build of reflect.cl takes about 2.5 s, a cached one 0.1 s.
+    std::vector<ProgramBuild> builds() const;
+
+    // The directory where PoCL keeps compiled kernels across processes: $POCL_CACHE_DIR, else
+    // $XDG_CACHE_HOME/pocl/kcache or ~/.cache/pocl/kcache. Empty where the device is not PoCL's or
+    // its cache is off (POCL_KERNEL_CACHE=0).
+    const std::string& kernel_cache_dir() const { return kernel_cache_dir_; }
+    // The compiled programs (program.bc) and work-group functions (*.so) in it now, 0 without it.
+    // PoCL writes them on a cache miss only: at a build, and at a kernel's first launch with a
+    // new work-group size (or offset), where it compiles the work-group function. What grows
+    // across a step is what the step compiled.
+    std::size_t kernel_cache_files() const;
 
     // A buffer of this context. Under an allocation budget it fails as a device out of memory
     // does (cl::Error CL_MEM_OBJECT_ALLOCATION_FAILURE from clCreateBuffer) when `bytes` is over
@@ -92,8 +118,10 @@ class Runtime : public std::enable_shared_from_this<Runtime> {
         std::make_shared<std::atomic<std::uint64_t>>(0);
     cl::Context context_;
     cl::CommandQueue queues_[2];
-    std::mutex mutex_;
+    mutable std::mutex mutex_;
     std::map<std::pair<std::string, std::string>, cl::Program> programs_;
+    std::vector<ProgramBuild> builds_;
+    std::string kernel_cache_dir_;
 };
 
 // Turns an OpenCL exception into a bounce::Error naming the call and the error's symbolic name.
