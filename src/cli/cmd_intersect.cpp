@@ -15,6 +15,7 @@
 #include "bounce/io/npy.hpp"
 #include "bounce/geometry/scene.hpp"
 #include "commands.hpp"
+#include "first_run.hpp"
 
 namespace bounce::cli {
 
@@ -50,7 +51,16 @@ int run(const IntersectArgs& a) {
     Scene scene = load_scene(a.scene, scene_options(a.limits));
     IntersectOptions opt;
     opt.chunk_rays = a.chunk;
-    Intersector tracer(Runtime::open(a.device), scene, opt);
+    const auto runtime = Runtime::open(a.device);
+    // The kernel built, and launched once on one packet of rays, before the timed queries.
+    KernelBuildStep build(*runtime, "intersect.cl");
+    Intersector tracer(runtime, scene, opt);
+    {
+        aligned_vector<Ray> first(16, Ray{{0, 0, 0}, 0, {0, 0, 1}, 1});
+        aligned_vector<Hit> first_hits(first.size());
+        tracer.intersect(first, first_hits, a.any_hit ? Query::any : Query::closest);
+    }
+    build.done(tracer.build_seconds());
 
     std::optional<NpyWriter> out;
     if (!a.output.empty()) out.emplace(a.output, kHitDescr, n, sizeof(Hit));

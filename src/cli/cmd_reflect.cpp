@@ -19,6 +19,7 @@
 #include "bounce/reflect/reflect.hpp"
 #include "bounce/reflect/unit_vectors.hpp"
 #include "commands.hpp"
+#include "first_run.hpp"
 
 namespace bounce::cli {
 
@@ -143,19 +144,43 @@ void print_error(const ErrorSummary& e) {
               << e.bound_angle_deg << ")" << std::defaultfloat << "\n";
 }
 
+// The reflect program built, and the variant's kernel of this layout launched once on a work-group
+// of rays, before the timed work. Through a Reflector of its own without the progress callback:
+// the progress lines and the cancel check are the work's.
+void build_kernels(const std::shared_ptr<Runtime>& runtime, const ReflectArgs& a,
+                   ReflectOptions opt, bool soa) {
+    KernelBuildStep build(*runtime, "reflect.cl");
+    opt.progress = {};
+    Reflector first(runtime, a.variant, opt);
+    const std::size_t rays = opt.local_size;
+    aligned_vector<float> d(3 * rays), n(3 * rays), r(3 * rays);
+    fill_unit_vectors(d, rays, soa ? 1 : 3, soa ? rays : 1, 0);
+    fill_unit_vectors(n, rays, soa ? 1 : 3, soa ? rays : 1, 1);
+    if (soa)
+        first.reflect(
+            ConstPlanes{{d.data(), rays}, {d.data() + rays, rays}, {d.data() + 2 * rays, rays}},
+            ConstPlanes{{n.data(), rays}, {n.data() + rays, rays}, {n.data() + 2 * rays, rays}},
+            Planes{{r.data(), rays}, {r.data() + rays, rays}, {r.data() + 2 * rays, rays}});
+    else
+        first.reflect(d, n, r);
+    build.done();
+}
+
 int run_generated(const ReflectArgs& a, ReflectOptions opt) {
     if (!(a.rays >= 1 && a.rays <= 1e9)) bad_input("--rays must be between 1 and 1e9");
     const std::size_t rays = std::size_t(a.rays);
     // D, N and R, and for SoA their planes too.
     check_buffer("reflect: " + std::to_string(rays) + " generated rays (" + a.layout + ")",
                  std::uint64_t(rays) * 36 * (a.layout == "aos" ? 1 : 2), a.limits);
-    Reflector reflector(Runtime::open(a.device), a.variant, opt);
+    const auto runtime = Runtime::open(a.device);
+    build_kernels(runtime, a, opt, a.layout == "soa");
+    Reflector reflector(runtime, a.variant, opt);
     aligned_vector<float> d(3 * rays), n(3 * rays), r(3 * rays);
     fill_unit_vectors(d, rays, 3, 1, 2 * a.seed);  // uniform unit D and N alike
     fill_unit_vectors(n, rays, 3, 1, 2 * a.seed + 1);
     ReflectStats s;
     if (a.layout == "aos") {
-        reflector.reflect(d, n, r);  // warm-up: builds the kernel, faults the pages in
+        reflector.reflect(d, n, r);  // warm-up: faults the pages in
         s = reflector.reflect(d, n, r);
     } else {
         // The same rays as planes: x of every ray, then y, then z.
@@ -312,7 +337,9 @@ Command add_reflect(CLI::App& app) {
                     "reflect: --dirs, --normals and -o must be of one format (all .npy or all "
                     ".exr)");
             progress->output = a->output;
-            Reflector reflector(Runtime::open(a->device), a->variant, opt);
+            const auto runtime = Runtime::open(a->device);
+            build_kernels(runtime, *a, opt, false);
+            Reflector reflector(runtime, a->variant, opt);
             return fd == Format::npy ? run_npy(*a, reflector, *progress) : run_exr(*a, reflector);
         }};
 }

@@ -14,6 +14,7 @@
 #include "bounce/render/render.hpp"
 #include "bounce/render/render_scene.hpp"
 #include "commands.hpp"
+#include "first_run.hpp"
 
 namespace bounce::cli {
 
@@ -79,9 +80,7 @@ int run(const RenderArgs& a) {
         render_bytes(std::uint64_t(W) * std::uint64_t(H), a.aov, a.float32),
         lim);
     const std::string not_written = output_note(a.output);
-    Renderer renderer(Runtime::open(a.device), scene);
-    check_interrupt("render", "before it started" + not_written);
-
+    const auto runtime = Runtime::open(a.device);
     RenderOptions opt;
     opt.width = a.width;
     opt.height = a.height;
@@ -89,6 +88,15 @@ int run(const RenderArgs& a) {
     opt.max_depth = a.max_depth;
     opt.seed = a.seed;
     opt.aov = a.aov;
+
+    // The kernels built, and each launched once by a render of one pixel, before the timed render.
+    KernelBuildStep build(*runtime, "intersect.cl, render.cl");
+    Renderer renderer(runtime, scene);
+    RenderOptions first = opt;
+    first.width = first.height = first.spp = 1;
+    renderer.render(first);
+    build.done(renderer.bvh_build_seconds());
+    check_interrupt("render", "before it started" + not_written);
     const bool show = progress_wanted();
     const auto t0 = std::chrono::steady_clock::now();
     // Installed always: it is where an interrupt stops the renderer, between two stages (the
