@@ -2,6 +2,7 @@
 // expected, and no output file left behind by a failed run.
 
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -14,6 +15,7 @@
 #include "bounce/geometry/intersect.hpp"
 #include "bounce/io/npy.hpp"
 #include "bounce/reference/reference.hpp"
+#include "bounce/reflect/reflect.hpp"
 #include "support.hpp"
 
 namespace fs = std::filesystem;
@@ -390,4 +392,66 @@ TEST_CASE("bounce intersect refuses bad rays and scenes and leaves no output",
     CHECK(std::string((std::istreambuf_iterator<char>(keep)), {}) == "previous output");
     CHECK(dir.entries() ==
           std::vector<std::string>{"bad.json", "keep.npy", "r3.npy", "r6.npy", "scene.json"});
+}
+
+namespace {
+
+// The number printed right after `label` in `text`, or -1 when `label` is not there.
+double number_after(const std::string& text, const std::string& label) {
+    const std::size_t at = text.find(label);
+    return at == std::string::npos ? -1 : std::strtod(text.c_str() + at + label.size(), nullptr);
+}
+
+}  // namespace
+
+TEST_CASE("on a cold kernel cache reflect and render say they build kernels, apart from the work",
+          "[cli][first-run]") {
+    const auto rt = bounce::test::runtime();
+    if (rt->kernel_cache_dir().empty()) {
+        WARN("skipped: the device is not PoCL's, whose kernel cache bounce knows");
+        return;
+    }
+    // Every build of this process is on the record, with its time and what the cache did.
+    bounce::Reflector reflector(rt, "f32");
+    bool recorded = false;
+    for (const auto& b : rt->builds())
+        if (b.family == "reflect")
+            recorded = b.seconds > 0 && b.cache != bounce::KernelCache::unknown &&
+                       b.options.find("-cl-std=CL1.2") != std::string::npos;
+    CHECK(recorded);
+
+    TempDir cache;  // an empty PoCL cache: a new machine
+    const std::string env = "POCL_CACHE_DIR=" + cache.path.string();
+    const std::string says = "building kernels (reflect.cl) ... ";
+    auto cold = run("reflect --rays 1000", env);
+    INFO(cold.output);
+    REQUIRE(cold.code == 0);
+    const double build = number_after(cold.output, says);
+    CHECK(build > 0);
+    CHECK(cold.output.find("PoCL caches them in " + cache.path.string() +
+                           ": later runs skip this") != std::string::npos);
+    const double work = number_after(cold.output, "  time ");
+    CHECK(work >= 0);
+    CHECK(work < build);
+    auto warm = run("reflect --rays 1000", env);
+    INFO(warm.output);
+    CHECK(warm.code == 0);
+    CHECK(warm.output.find("building kernels") == std::string::npos);
+
+    // render.cl cold takes seconds: one tiny frame.
+    TempDir out;
+    const std::string frame = "render -o " + out / "f.exr" + " --width 8 --height 4";
+    auto render_cold = run(frame, env);
+    INFO(render_cold.output);
+    REQUIRE(render_cold.code == 0);
+    const double render_build =
+        number_after(render_cold.output, "building kernels (intersect.cl, render.cl) ... ");
+    const double frame_seconds = number_after(render_cold.output, "max depth 4: ");
+    CHECK(render_build > 0);
+    CHECK(frame_seconds >= 0);
+    CHECK(frame_seconds < render_build);
+    auto render_warm = run(frame, env);
+    INFO(render_warm.output);
+    CHECK(render_warm.code == 0);
+    CHECK(render_warm.output.find("building kernels") == std::string::npos);
 }
