@@ -22,9 +22,10 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(tinyobjloader REQUIRED)
 find_package(PNG REQUIRED)
 
-# Kernels: every kernels/*.cl becomes a raw string in a generated source (cmake/embed_kernels.cmake).
-set(BOUNCE_KERNELS common.cl storage.cl reflect.cl intersect.cl render.cl)
-list(TRANSFORM BOUNCE_KERNELS PREPEND "${CMAKE_CURRENT_SOURCE_DIR}/kernels/" OUTPUT_VARIABLE kernel_paths)
+# Kernels: each family (reflect.cl, intersect.cl, render.cl) becomes a raw string in a generated
+# source, with the files it includes inlined (cmake/embed_kernels.cmake); any file under kernels/
+# rebuilds it. kernels/shared/ holds the layouts the host includes too.
+file(GLOB_RECURSE kernel_paths CONFIGURE_DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/kernels/*")
 set(embedded "${CMAKE_CURRENT_BINARY_DIR}/generated/embedded_kernels.cpp")
 add_custom_command(
   OUTPUT "${embedded}"
@@ -50,7 +51,8 @@ add_library(bounce
   src/bounce/render/render_scene.cpp
   src/bounce/render/render.cpp
   "${embedded}")
-target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
+# kernels/: the host includes "shared/<layout>.h", the headers the kernels compile too.
+target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR}/kernels)
 target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR OpenEXR::OpenEXRCore
                              nlohmann_json::nlohmann_json PRIVATE tinyobjloader::tinyobjloader)
 # OpenMP: the host codecs of the compact reflect variants (src/bounce/reflect/reflect.cpp).

@@ -553,8 +553,7 @@ TEST_CASE("a failed run leaves every previous output byte for byte and no tempor
     write_bytes(dir / "scene.json",
                 R"({"shapes": [{"type": "sphere", "center": [0, 0, 5], "radius": 1}]})");
     fs::create_directory(dir / "kernels");
-    for (const auto& e : fs::directory_iterator(BOUNCE_SOURCE_DIR "/kernels"))
-        fs::copy_file(e.path(), dir.path / "kernels" / e.path().filename());
+    fs::copy(BOUNCE_SOURCE_DIR "/kernels", dir.path / "kernels", fs::copy_options::recursive);
     // A syntax error in the render kernels only: the other families still build.
     std::ofstream(dir / "kernels/render.cl", std::ios::app) << "\n__kernel void oops( {\n";
     const std::string previous = "previous output: must survive";
@@ -889,8 +888,7 @@ TEST_CASE("a broken intersect kernel: exit 4 naming intersect.cl, the previous h
           "[robustness][device][cli]") {
     TempDir dir;
     fs::create_directory(dir / "kernels");
-    for (const auto& e : fs::directory_iterator(BOUNCE_SOURCE_DIR "/kernels"))
-        fs::copy_file(e.path(), dir.path / "kernels" / e.path().filename());
+    fs::copy(BOUNCE_SOURCE_DIR "/kernels", dir.path / "kernels", fs::copy_options::recursive);
     std::ofstream(dir / "kernels/intersect.cl", std::ios::app) << "\nthis is not OpenCL C;\n";
     bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
     write_bytes(dir / "s.json",
