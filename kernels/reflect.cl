@@ -13,8 +13,6 @@
 // components.
 #include "common.cl"
 
-// reflect_f32, the f32 formula, lives in common.cl: kernels/intersect.cl reflects with it too.
-
 #ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 BOUNCE_INLINE vec3f reflect_f64(vec3f d, vec3f n) {
@@ -57,8 +55,9 @@ BOUNCE_INLINE vec3f nan_unless_finite(vec3f d, vec3f n, vec3f r) {
 BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
 #endif
 
-// ---- compact storage: 16 rays a work-item (kernels/storage.cl says why)
-// ------------------------------
+// ---- 16 rays a work-item (BOUNCE_LANES; lib/lanes.cl and kernels/storage.cl say why) ---------
+#include "lib/aos.cl"
+#include "lib/reflect16.cl"
 #include "storage.cl"
 
 // Streaming: each work-item prefetches the D and N lines BOUNCE_PREFETCH_BYTES past its own and
@@ -80,54 +79,18 @@ BOUNCE_REFLECT_KERNELS(reflect_f64, reflect_f64)
 #define BOUNCE_STREAM_STORE(v, p, i) ((p)[i] = (v))
 #endif
 
-// Packed float3, 16 vectors: 48 floats loaded as three float16 in memory order and
-// (de)interleaved, where a lane shuffle is one AVX-512 instruction; the same for f16's halves.
-#define BOUNCE_DEINTERLEAVE3(a, b, c, x, y, z)                                                     \
-    do {                                                                                           \
-        const fv ax_ = __builtin_shufflevector(a, b, 0, 3, 6, 9, 12, 15, 18, 21, 24, 27, 30, 0, 0, \
-                                               0, 0, 0);                                           \
-        const fv ay_ = __builtin_shufflevector(a, b, 1, 4, 7, 10, 13, 16, 19, 22, 25, 28, 31, 0,  \
-                                               0, 0, 0, 0);                                        \
-        const fv az_ = __builtin_shufflevector(a, b, 2, 5, 8, 11, 14, 17, 20, 23, 26, 29, 0, 0,   \
-                                               0, 0, 0, 0);                                        \
-        *(x) = __builtin_shufflevector(ax_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 17, 20, 23, 26,  \
-                                       29);                                                        \
-        *(y) = __builtin_shufflevector(ay_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 18, 21, 24, 27,  \
-                                       30);                                                        \
-        *(z) = __builtin_shufflevector(az_, c, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 16, 19, 22, 25, 28,  \
-                                       31);                                                        \
-    } while (0)
-#define BOUNCE_INTERLEAVE3(x, y, z, o0, o1, o2)                                                    \
-    do {                                                                                           \
-        const fv a_ =                                                                              \
-            __builtin_shufflevector(x, y, 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5);    \
-        const fv b_ =                                                                              \
-            __builtin_shufflevector(x, y, 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26);  \
-        const fv c_ =                                                                              \
-            __builtin_shufflevector(x, y, 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0); \
-        *(o0) = __builtin_shufflevector(a_, z, 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13,   \
-                                        20, 15);                                                   \
-        *(o1) = __builtin_shufflevector(b_, z, 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25,   \
-                                        14, 15);                                                   \
-        *(o2) = __builtin_shufflevector(c_, z, 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13,  \
-                                        14, 31);                                                   \
-    } while (0)
-
-// nan_unless_finite's policy on 16 lanes, with all_finite6's test: R is NaN where any of the six
-// inputs is Inf or NaN (0 x is NaN exactly there, and a sum of zeros and NaNs is NaN exactly where
-// one is).
-BOUNCE_INLINE void nan_unless_finite_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
-                                       fv* rz) {
-    const fv z = (0.0f * dx + 0.0f * dy) + (0.0f * dz + 0.0f * nx) + (0.0f * ny + 0.0f * nz);
-    const iv bad = z != z;
-    *rx = select(*rx, (fv)(NAN), bad);
-    *ry = select(*ry, (fv)(NAN), bad);
-    *rz = select(*rz, (fv)(NAN), bad);
+// nan_unless_finite's policy on 16 lanes, with the same test: R is NaN where any of the six inputs
+// is Inf or NaN.
+BOUNCE_INLINE void nan_unless_finite_v(vf dx, vf dy, vf dz, vf nx, vf ny, vf nz, vf* rx, vf* ry,
+                                       vf* rz) {
+    const vi bad = not_finite6_vf(dx, dy, dz, nx, ny, nz);
+    *rx = select(*rx, (vf)(NAN), bad);
+    *ry = select(*ry, (vf)(NAN), bad);
+    *rz = select(*rz, (vf)(NAN), bad);
 }
-// f32, 16 rays a work-item: reflect_f32_x16 (reflect_f32's operations lane by lane, so its bits)
-// and the non-finite policy.
-BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
-                                 fv* rz) {
+// f32, 16 rays a work-item: reflect_f32_x16 (lib/reflect16.cl) and the non-finite policy.
+BOUNCE_INLINE void reflect_f32_v(vf dx, vf dy, vf dz, vf nx, vf ny, vf nz, vf* rx, vf* ry,
+                                 vf* rz) {
     reflect_f32_x16(dx, dy, dz, nx, ny, nz, rx, ry, rz);
     nan_unless_finite_v(dx, dy, dz, nx, ny, nz, rx, ry, rz);
 }
@@ -136,23 +99,23 @@ BOUNCE_INLINE void reflect_f32_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* r
 // far up as a normal float factor reaches for subnormal N), which is exact and changes neither the
 // rounding of sqrt nor the quotient; then 1/sqrt(n.n), both correctly rounded, as
 // ref::normalize. A zero N gives 0 * Inf = NaN: there is no mirror without a normal.
-BOUNCE_INLINE void normalize_f32_v(fv* nx, fv* ny, fv* nz) {
-    const uv m = (uv)0x7fffffffu;
-    const uv ax = as_uint16(*nx) & m, ay = as_uint16(*ny) & m, az = as_uint16(*nz) & m;
-    const uv axy = select(ax, ay, ax < ay);
-    const iv e = as_int16(select(axy, az, axy < az) >> 23);  // biased exponent; 0 for subnormal
-    iv se = (iv)254 - e;
-    se = select(se, (iv)1, se < 1);
-    se = select(se, (iv)254, se > 254);
-    const fv k = as_float16(se << 23);
+BOUNCE_INLINE void normalize_f32_v(vf* nx, vf* ny, vf* nz) {
+    const vu m = (vu)0x7fffffffu;
+    const vu ax = as_uint16(*nx) & m, ay = as_uint16(*ny) & m, az = as_uint16(*nz) & m;
+    const vu axy = select(ax, ay, ax < ay);
+    const vi e = as_int16(select(axy, az, axy < az) >> 23);  // biased exponent; 0 for subnormal
+    vi se = (vi)254 - e;
+    se = select(se, (vi)1, se < 1);
+    se = select(se, (vi)254, se > 254);
+    const vf k = as_float16(se << 23);
     *nx = k * *nx, *ny = k * *ny, *nz = k * *nz;
-    const fv inv = 1.0f / sqrt(fma(*nz, *nz, fma(*ny, *ny, *nx * *nx)));
+    const vf inv = 1.0f / sqrt(fma(*nz, *nz, fma(*ny, *ny, *nx * *nx)));
     *nx = inv * *nx, *ny = inv * *ny, *nz = inv * *nz;
 }
-BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx,
-                                           fv* ry, fv* rz) {
+BOUNCE_INLINE void reflect_f32_normalize_v(vf dx, vf dy, vf dz, vf nx, vf ny, vf nz, vf* rx,
+                                           vf* ry, vf* rz) {
     // The non-finite test on N as given, as nan_unless_finite(d, n, ...) in the one-ray kernel.
-    fv ux = nx, uy = ny, uz = nz;
+    vf ux = nx, uy = ny, uz = nz;
     normalize_f32_v(&ux, &uy, &uz);
     reflect_f32_x16(dx, dy, dz, ux, uy, uz, rx, ry, rz);
     nan_unless_finite_v(dx, dy, dz, nx, ny, nz, rx, ry, rz);
@@ -165,32 +128,32 @@ BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv
     __kernel void NAME##_aos(__global const float* restrict d, __global const float* restrict n,   \
                              __global float* restrict r) {                                         \
         const size_t i = get_global_id(0);                                                         \
-        __global const fv *dv = (__global const fv*)d + 3 * i, *nv = (__global const fv*)n + 3 * i; \
+        __global const vf *dv = (__global const vf*)d + 3 * i, *nv = (__global const vf*)n + 3 * i; \
         for (int k = 0; k < 3; ++k) {                                                              \
             BOUNCE_STREAM_PREFETCH(dv + k);                                                        \
             BOUNCE_STREAM_PREFETCH(nv + k);                                                        \
         }                                                                                          \
-        fv dx, dy, dz, nx, ny, nz, rx, ry, rz, o0, o1, o2;                                         \
-        BOUNCE_DEINTERLEAVE3(dv[0], dv[1], dv[2], &dx, &dy, &dz);                                  \
-        BOUNCE_DEINTERLEAVE3(nv[0], nv[1], nv[2], &nx, &ny, &nz);                                  \
+        vf dx, dy, dz, nx, ny, nz, rx, ry, rz, o[3];                                               \
+        deinterleave3_vf(dv[0], dv[1], dv[2], &dx, &dy, &dz);                                      \
+        deinterleave3_vf(nv[0], nv[1], nv[2], &nx, &ny, &nz);                                      \
         FN(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);                                                 \
-        BOUNCE_INTERLEAVE3(rx, ry, rz, &o0, &o1, &o2);                                             \
-        __global fv* rv = (__global fv*)r + 3 * i;                                                 \
-        BOUNCE_STREAM_STORE(o0, rv, 0);                                                            \
-        BOUNCE_STREAM_STORE(o1, rv, 1);                                                            \
-        BOUNCE_STREAM_STORE(o2, rv, 2);                                                            \
+        interleave3_vf(rx, ry, rz, o);                                                             \
+        __global vf* rv = (__global vf*)r + 3 * i;                                                 \
+        BOUNCE_STREAM_STORE(o[0], rv, 0);                                                          \
+        BOUNCE_STREAM_STORE(o[1], rv, 1);                                                          \
+        BOUNCE_STREAM_STORE(o[2], rv, 2);                                                          \
     }                                                                                              \
     __kernel void NAME##_soa(BOUNCE_SOA_PLANES) {                                                  \
         const size_t i = get_global_id(0);                                                         \
-        __global const fv* in[6] = {(__global const fv*)dx, (__global const fv*)dy,                \
-                                    (__global const fv*)dz, (__global const fv*)nx,                \
-                                    (__global const fv*)ny, (__global const fv*)nz};               \
+        __global const vf* in[6] = {(__global const vf*)dx, (__global const vf*)dy,                \
+                                    (__global const vf*)dz, (__global const vf*)nx,                \
+                                    (__global const vf*)ny, (__global const vf*)nz};               \
         for (int k = 0; k < 6; ++k) BOUNCE_STREAM_PREFETCH(in[k] + i);                             \
-        fv x, y, z;                                                                                \
+        vf x, y, z;                                                                                \
         FN(in[0][i], in[1][i], in[2][i], in[3][i], in[4][i], in[5][i], &x, &y, &z);                \
-        BOUNCE_STREAM_STORE(x, (__global fv*)rx, i);                                               \
-        BOUNCE_STREAM_STORE(y, (__global fv*)ry, i);                                               \
-        BOUNCE_STREAM_STORE(z, (__global fv*)rz, i);                                               \
+        BOUNCE_STREAM_STORE(x, (__global vf*)rx, i);                                               \
+        BOUNCE_STREAM_STORE(y, (__global vf*)ry, i);                                               \
+        BOUNCE_STREAM_STORE(z, (__global vf*)rz, i);                                               \
     }                                                                                              \
     __kernel void NAME##_aos_tail(__global const float* restrict d,                                \
                                   __global const float* restrict n, __global float* restrict r,    \
@@ -219,7 +182,7 @@ BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv
 // A tail's 16 lanes: the six input components as rows of t, R's three as rows of o.
 #define BOUNCE_F32_ROWS(FN, t, o)                                                                  \
     do {                                                                                           \
-        fv x_, y_, z_;                                                                             \
+        vf x_, y_, z_;                                                                             \
         FN(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),                 \
            vload16(0, t[4]), vload16(0, t[5]), &x_, &y_, &z_);                                     \
         vstore16(x_, 0, o[0]);                                                                     \
@@ -228,19 +191,20 @@ BOUNCE_INLINE void reflect_f32_normalize_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv
     } while (0)
 
 // f16: half storage in and out, float arithmetic. Halves are floats exactly, and |D.N| stays far
-// below float's range, so this is reflect_f32 without the guard, rounded to half at the end; a ray
-// with a non-finite input gives NaN (which encodes as the quiet half NaN).
-BOUNCE_INLINE iv not_finite_v(fv x) { return (as_uint16(x) & 0x7f800000u) == 0x7f800000u; }
-BOUNCE_INLINE void reflect_f16_core_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, fv* rx, fv* ry,
-                                      fv* rz) {
-    const fv s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx));
-    // A finite half is at most 65504 in magnitude, so the sum of six is finite in float (below
-    // 2^19): it is Inf or NaN exactly where an input is. Seven operations instead of seventeen.
-    const iv bad = not_finite_v(((dx + dy) + (dz + nx)) + (ny + nz));
+// below float's range, so this is reflect_f32_x16 without the guard, rounded to half at the end; a
+// ray with a non-finite input gives NaN (which encodes as the quiet half NaN).
+BOUNCE_INLINE void reflect_f16_core_v(vf dx, vf dy, vf dz, vf nx, vf ny, vf nz, vf* rx, vf* ry,
+                                      vf* rz) {
+    const vf s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx));
+    // Not BOUNCE_FINITE_ZERO6, which holds for any floats: a finite half is at most 65504 in
+    // magnitude, so the plain sum of six is finite in float (below 2^19), Inf or NaN exactly where
+    // an input is, and an exponent of all ones marks it. Seven operations instead of seventeen.
+    const vf sum = ((dx + dy) + (dz + nx)) + (ny + nz);
+    const vi bad = (as_uint16(sum) & 0x7f800000u) == 0x7f800000u;
     // The quiet NaN 0x7fc00000, not NAN (as_float(INT_MAX) = 0x7fffffff): vcvtps2ph keeps the top
     // payload bits, so NAN would store as the half 0x7fff; this one stores as 0x7e00, the half
     // ref::float_to_half gives every NaN.
-    const fv qnan = as_float16((uv)0x7fc00000u);
+    const vf qnan = as_float16((vu)0x7fc00000u);
     *rx = select(fma(-s, nx, dx), qnan, bad);
     *ry = select(fma(-s, ny, dy), qnan, bad);
     *rz = select(fma(-s, nz, dz), qnan, bad);
@@ -250,24 +214,24 @@ BOUNCE_INLINE void reflect_f16_core_v(fv dx, fv dy, fv dz, fv nx, fv ny, fv nz, 
 // direction is stored, so the kernel computes (n.n) R = (n.n) D - 2(D.n) n: no square root, no
 // division (a division costs as much as the rest of the reflection on this hardware). Every code
 // decodes to a finite nonzero vector.
-BOUNCE_INLINE void reflect_unnormalized_v(uv ed, uv en, fv* rx, fv* ry, fv* rz) {
-    fv dx, dy, dz, nx, ny, nz;
+BOUNCE_INLINE void reflect_unnormalized_v(vu ed, vu en, vf* rx, vf* ry, vf* rz) {
+    vf dx, dy, dz, nx, ny, nz;
     oct_decode_v(ed, &dx, &dy, &dz);
     oct_decode_v(en, &nx, &ny, &nz);
-    const fv s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx)), nn = fma(nz, nz, fma(ny, ny, nx * nx));
+    const vf s = 2.0f * fma(dz, nz, fma(dy, ny, dx * nx)), nn = fma(nz, nz, fma(ny, ny, nx * nx));
     *rx = fma(-s, nx, nn * dx);
     *ry = fma(-s, ny, nn * dy);
     *rz = fma(-s, nz, nn * dz);
 }
-BOUNCE_INLINE uv reflect_oct32_v(uv ed, uv en) {
-    fv x, y, z;
+BOUNCE_INLINE vu reflect_oct32_v(vu ed, vu en) {
+    vf x, y, z;
     reflect_unnormalized_v(ed, en, &x, &y, &z);
     return oct_encode_v(x, y, z);
 }
 // oct32-precise: the same reflection, R encoded to the nearest corner of its cell instead of
 // rounding each coordinate (docs/ACCURACY.md §14): the derived bound drops below 0.01 degrees.
-BOUNCE_INLINE uv reflect_oct32_precise_v(uv ed, uv en) {
-    fv x, y, z;
+BOUNCE_INLINE vu reflect_oct32_precise_v(vu ed, vu en) {
+    vf x, y, z;
     reflect_unnormalized_v(ed, en, &x, &y, &z);
     return oct_encode_corner_v(x, y, z);
 }
@@ -285,32 +249,32 @@ BOUNCE_INLINE uv reflect_oct32_precise_v(uv ed, uv en) {
 // vstore_half16_rte take two 8-wide ones and a lane insert or extract, and the stores go 16 bytes
 // at a time.
 typedef short short16_v __attribute__((ext_vector_type(16)));
-BOUNCE_INLINE fv load_half16_v(__global const half* p, size_t i) {
+BOUNCE_INLINE vf load_half16_v(__global const half* p, size_t i) {
     const short16_v h = as_short16(vload16(i, (__global const ushort*)p));
-    return __builtin_ia32_vcvtph2ps512_mask(h, (fv)0.0f, (ushort)0xffff, 4);
+    return __builtin_ia32_vcvtph2ps512_mask(h, (vf)0.0f, (ushort)0xffff, 4);
 }
-BOUNCE_INLINE void stream_half16(fv x, __global half* p, size_t i) {
+BOUNCE_INLINE void stream_half16(vf x, __global half* p, size_t i) {
     const short16_v h = __builtin_ia32_vcvtps2ph512_mask(x, 0, (short16_v)0, (ushort)0xffff);
     BOUNCE_STREAM_STORE(as_ushort16(h), (__global ushort16*)p, i);
 }
 #else
-BOUNCE_INLINE fv load_half16_v(__global const half* p, size_t i) { return vload_half16(i, p); }
-BOUNCE_INLINE void stream_half16(fv x, __global half* p, size_t i) {
+BOUNCE_INLINE vf load_half16_v(__global const half* p, size_t i) { return vload_half16(i, p); }
+BOUNCE_INLINE void stream_half16(vf x, __global half* p, size_t i) {
     ushort o[16];
     vstore_half16_rte(x, 0, (half*)o);
     BOUNCE_STREAM_STORE(vload16(0, o), (__global ushort16*)p, i);
 }
 #endif
-BOUNCE_INLINE void load_h3x16(__global const half* p, size_t i, fv* x, fv* y, fv* z) {
-    BOUNCE_DEINTERLEAVE3(load_half16_v(p, 3 * i), load_half16_v(p, 3 * i + 1),
-                         load_half16_v(p, 3 * i + 2), x, y, z);
+BOUNCE_INLINE void load_h3x16(__global const half* p, size_t i, vf* x, vf* y, vf* z) {
+    deinterleave3_vf(load_half16_v(p, 3 * i), load_half16_v(p, 3 * i + 1),
+                     load_half16_v(p, 3 * i + 2), x, y, z);
 }
-BOUNCE_INLINE void store_h3x16(__global half* p, size_t i, fv x, fv y, fv z) {
-    fv o0, o1, o2;
-    BOUNCE_INTERLEAVE3(x, y, z, &o0, &o1, &o2);
-    stream_half16(o0, p, 3 * i);
-    stream_half16(o1, p, 3 * i + 1);
-    stream_half16(o2, p, 3 * i + 2);
+BOUNCE_INLINE void store_h3x16(__global half* p, size_t i, vf x, vf y, vf z) {
+    vf o[3];
+    interleave3_vf(x, y, z, o);
+    stream_half16(o[0], p, 3 * i);
+    stream_half16(o[1], p, 3 * i + 1);
+    stream_half16(o[2], p, 3 * i + 2);
 }
 // The lines of 16 half3 (96 bytes: two lines), BOUNCE_PREFETCH_BYTES ahead.
 BOUNCE_INLINE void prefetch_h3x16(__global const half* p, size_t i) {
@@ -324,7 +288,7 @@ __kernel void reflect_f16_aos(__global const half* restrict d, __global const ha
     const size_t i = get_global_id(0);
     prefetch_h3x16(d, i);
     prefetch_h3x16(n, i);
-    fv dx, dy, dz, nx, ny, nz, rx, ry, rz;
+    vf dx, dy, dz, nx, ny, nz, rx, ry, rz;
     load_h3x16(d, i, &dx, &dy, &dz);
     load_h3x16(n, i, &nx, &ny, &nz);
     reflect_f16_core_v(dx, dy, dz, nx, ny, nz, &rx, &ry, &rz);
@@ -340,7 +304,7 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
     __global const half* in[6] = {dx, dy, dz, nx, ny, nz};
     for (int k = 0; k < 6; ++k)  // 32 bytes a plane: every other work-item starts a line
         BOUNCE_STREAM_PREFETCH(in[k] + 16 * i);
-    fv x, y, z;
+    vf x, y, z;
     reflect_f16_core_v(load_half16_v(dx, i), load_half16_v(dy, i), load_half16_v(dz, i),
                        load_half16_v(nx, i), load_half16_v(ny, i), load_half16_v(nz, i), &x, &y, &z);
     stream_half16(x, rx, i);
@@ -352,10 +316,10 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
     __kernel void NAME##_aos(__global const uint* restrict d, __global const uint* restrict n,     \
                              __global uint* restrict r) {                                          \
         const size_t i = get_global_id(0);                                                         \
-        __global const uv *dv = (__global const uv*)d, *nv = (__global const uv*)n;                \
+        __global const vu *dv = (__global const vu*)d, *nv = (__global const vu*)n;                \
         BOUNCE_STREAM_PREFETCH(dv + i);                                                            \
         BOUNCE_STREAM_PREFETCH(nv + i);                                                            \
-        BOUNCE_STREAM_STORE(FN(dv[i], nv[i]), (__global uv*)r, i);                                 \
+        BOUNCE_STREAM_STORE(FN(dv[i], nv[i]), (__global vu*)r, i);                                 \
     }                                                                                              \
     __kernel void NAME##_aos_tail(__global const uint* restrict d,                                 \
                                   __global const uint* restrict n, __global uint* restrict r,      \
@@ -373,6 +337,16 @@ __kernel void reflect_f16_soa(__global const half* restrict dx, __global const h
 // 0x7fff.
 #define BOUNCE_TAIL_LANE(k) (first + min((uint)(k), count - 1u))
 
+// A tail's 16 lanes: the six input components as rows of t, R's three as rows of o, as halves.
+BOUNCE_INLINE void reflect_f16_rows(float (*t)[16], ushort (*o)[16]) {
+    vf x, y, z;
+    reflect_f16_core_v(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),
+                       vload16(0, t[4]), vload16(0, t[5]), &x, &y, &z);
+    vstore_half16_rte(x, 0, (half*)o[0]);
+    vstore_half16_rte(y, 0, (half*)o[1]);
+    vstore_half16_rte(z, 0, (half*)o[2]);
+}
+
 __kernel void reflect_f16_aos_tail(__global const half* restrict d, __global const half* restrict n,
                                    __global half* restrict r, uint first, uint count) {
     float t[6][16];
@@ -382,12 +356,7 @@ __kernel void reflect_f16_aos_tail(__global const half* restrict d, __global con
             t[c][k] = vload_half(3 * BOUNCE_TAIL_LANE(k) + c, d);
             t[3 + c][k] = vload_half(3 * BOUNCE_TAIL_LANE(k) + c, n);
         }
-    fv rx, ry, rz;
-    reflect_f16_core_v(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),
-                       vload16(0, t[4]), vload16(0, t[5]), &rx, &ry, &rz);
-    vstore_half16_rte(rx, 0, (half*)o[0]);
-    vstore_half16_rte(ry, 0, (half*)o[1]);
-    vstore_half16_rte(rz, 0, (half*)o[2]);
+    reflect_f16_rows(t, o);
     __global ushort* rb = (__global ushort*)r;
     for (uint k = 0; k < count; ++k)
         for (int c = 0; c < 3; ++c) rb[3 * (first + k) + c] = o[c][k];
@@ -405,12 +374,7 @@ __kernel void reflect_f16_soa_tail(
         t[0][k] = vload_half(j, dx), t[1][k] = vload_half(j, dy), t[2][k] = vload_half(j, dz);
         t[3][k] = vload_half(j, nx), t[4][k] = vload_half(j, ny), t[5][k] = vload_half(j, nz);
     }
-    fv x, y, z;
-    reflect_f16_core_v(vload16(0, t[0]), vload16(0, t[1]), vload16(0, t[2]), vload16(0, t[3]),
-                       vload16(0, t[4]), vload16(0, t[5]), &x, &y, &z);
-    vstore_half16_rte(x, 0, (half*)o[0]);
-    vstore_half16_rte(y, 0, (half*)o[1]);
-    vstore_half16_rte(z, 0, (half*)o[2]);
+    reflect_f16_rows(t, o);
     __global ushort *bx = (__global ushort*)rx, *by = (__global ushort*)ry,
                     *bz = (__global ushort*)rz;
     for (uint k = 0; k < count; ++k)

@@ -16,9 +16,10 @@
 // does not vectorize these kernels across work-items (the adjacent loads and stores of one path
 // are packed into small vectors first, which keeps its work-item loop scalar), so the SIMD width
 // comes from explicit vector types, with select and bit operations for the branches. Each lane
-// performs the scalar formulas' operations in their order. This file includes intersect.cl for
-// its surface points (surface16, the very code of the surface and spawn_reflected kernels) and its
-// packet helpers; the program is built with the Intersector's options (BOUNCE_HAS_*).
+// performs the scalar formulas' operations in their order. The program includes the geometry of
+// kernels/intersect.cl: its surface points (surface16, the very code of the surface and
+// spawn_reflected kernels), its packets and traversal; it is built with the Intersector's options
+// (BOUNCE_HAS_*). The structs and the paths' and counts' records: kernels/shared/render_layout.h.
 //
 // Buffers of a wavefront of n paths (n16 = n rounded up to 16; lanes past n are dead):
 //   rays, hits         n16 Rays and Hits (8 and 4 floats), path k's current ray and its hit
@@ -45,58 +46,10 @@
 //                      the 16 pixels, all misses of sample 0), and (set by the host) the
 //                      exclusive prefix of the first: where the work-item's paths go in the
 //                      compaction
-#include "intersect.cl"
-
-typedef struct {
-    float albedo[3];
-    int checker;
-    float checker_albedo[3];
-    float checker_size;
-    float highlight_strength;
-    float highlight_exponent;
-    int fresnel;
-    int is_mirror;
-    float mirror[3];
-    float pad;
-} rn_material;
-
-typedef struct {
-    int type;    // 0 point, 1 directional
-    float v[3];  // point: position; directional: the unit direction the light travels in
-    float intensity[3];
-    float pad;
-} rn_light;
-
-typedef struct {
-    float cam_org[3];
-    int width;
-    // The direction to pixel (0, 0)'s corner; + x du + y dv for the image point (x, y).
-    float cam_corner[3];
-    int height;
-    float cam_du[3];
-    int sample;  // this pass's sample index
-    float cam_dv[3];
-    int strata;  // m: samples below m*m are stratified on an m x m grid
-    float cam_fwd[3];
-    int bg_type;  // 0 constant, 1 sky, 2 envmap
-    float bg_color[3];
-    int env_width;
-    float bg_zenith[3];
-    int env_height;
-    float bg_horizon[3];
-    float env_scale;
-    float bg_ground[3];
-    uint seed_key;  // hash of the user's seed
-    int nlights;
-    int depth;  // this wavefront's depth (0: camera rays)
-    int max_depth;
-    int aov;  // write the AOVs (depth 0 of sample 0)
-    // 1: render_shade traces the shadow rays itself (the any-hit traversal of intersect.cl,
-    // trace_packet, as intersect_occluded runs it) and adds their light to the pixels; 0: it
-    // stores them for Intersector::occluded and render_finish adds the light (the batches the
-    // bench's intersect-alone peer and the tests see through RenderOptions::on_trace).
-    int shadows_inline;
-} rn_params;
+#include "geometry/surface.cl"
+#include "geometry/traverse.cl"
+#include "lib/reflect16.cl"
+#include "shared/render_layout.h"
 
 #define RN_PI 3.14159265358979323846f
 // Shadow rays start at t = FLT_MIN, not 0: a hit point that rounds exactly onto its plane gets an
@@ -156,20 +109,7 @@ BOUNCE_INLINE uint rn_bits(vi m) {
 #endif
 }
 
-// Three component vectors of 16 consecutive pixels to their 48 floats r g b r g b ... (AoS).
-#define RN_A3_0A 0, 16, 0, 1, 17, 0, 2, 18, 0, 3, 19, 0, 4, 20, 0, 5
-#define RN_A3_0B 0, 1, 16, 3, 4, 17, 6, 7, 18, 9, 10, 19, 12, 13, 20, 15
-#define RN_A3_1A 21, 0, 6, 22, 0, 7, 23, 0, 8, 24, 0, 9, 25, 0, 10, 26
-#define RN_A3_1B 0, 21, 2, 3, 22, 5, 6, 23, 8, 9, 24, 11, 12, 25, 14, 15
-#define RN_A3_2A 0, 11, 27, 0, 12, 28, 0, 13, 29, 0, 14, 30, 0, 15, 31, 0
-#define RN_A3_2B 26, 1, 2, 27, 4, 5, 28, 7, 8, 29, 10, 11, 30, 13, 14, 31
-BOUNCE_INLINE void rn_aos3(vf r, vf g, vf b, vf* o) {
-    o[0] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_0A), b, RN_A3_0B);
-    o[1] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_1A), b, RN_A3_1B);
-    o[2] = BOUNCE_SHUF(BOUNCE_SHUF(r, g, RN_A3_2A), b, RN_A3_2B);
-}
-
-// The first write of 16 consecutive pixels' radiance (rn_aos3's 48 floats) at rp. Streaming
+// The first write of 16 consecutive pixels' radiance (interleave3_vf's 48 floats) at rp. Streaming
 // stores where rp is 64-byte aligned (the radiance buffer is, and 16 pixels are 192 bytes: all
 // but chunks whose first pixel is not a multiple of 16): no read for ownership of lines that are
 // only written here, and read back, if at all, after tens of MB of other traffic.
@@ -301,9 +241,9 @@ BOUNCE_INLINE void rn_material16(__global const rn_material* materials,
     const int m0 = ma[hits ? __builtin_ctz(hits) : 0];  // the first hit's
     vf f[16];
     if (all_v((mi == m0) | ~hit)) {
-        for (int k = 0; k < 16; ++k) f[k] = (vf)mf[16 * m0 + k];
+        for (int k = 0; k < 16; ++k) f[k] = (vf)mf[RN_MATERIAL_WORDS * m0 + k];
     } else {
-        const vi b = mi * 16;
+        const vi b = mi * RN_MATERIAL_WORDS;
         for (int k = 0; k < 16; ++k) f[k] = gather_vf(mf + k, b);
     }
     m->ar = f[0], m->ag = f[1], m->ab = f[2], m->checker = as_int16(f[3]) != 0;
@@ -337,7 +277,7 @@ BOUNCE_INLINE void rn_add_pixels16(__global float* radiance, uint first_pixel, u
                                    vf sb) {
     if (depth == 0 && live == 16u) {
         vf o[3];
-        rn_aos3(sr, sg, sb, o);
+        interleave3_vf(sr, sg, sb, o);
         __global float* rp = radiance + 3 * (first_pixel + first);
         if (fresh) {
             rn_store_pixels16(rp, o);
@@ -359,7 +299,7 @@ BOUNCE_INLINE void rn_add_pixels16(__global float* radiance, uint first_pixel, u
             // 16 consecutive pixels (whole runs of paths go on, as in the hall of mirrors):
             // the same additions as the scatter, as three vector read-modify-writes.
             vf o[3];
-            rn_aos3(sr, sg, sb, o);
+            interleave3_vf(sr, sg, sb, o);
             __global float* rp = radiance + 3 * p0;
             vstore16(vload16(0, rp) + o[0], 0, rp);
             vstore16(vload16(1, rp) + o[1], 1, rp);
@@ -434,7 +374,7 @@ __kernel void render_shade(
         // Added with the lights: below (inline shadows), or by render_finish.
     } else if (fresh && full) {
         vf o[3];
-        rn_aos3(br, bg, bb, o);
+        interleave3_vf(br, bg, bb, o);
         __global float* rp = radiance + 3 * (first_pixel + first);
         vstore16(o[0], 0, rp), vstore16(o[1], 1, rp), vstore16(o[2], 2, rp);
     } else if (fresh) {
@@ -477,7 +417,7 @@ __kernel void render_shade(
     vf acc_r = (vf)0.0f, acc_g = (vf)0.0f, acc_b = (vf)0.0f;
     if (sky_done) {
         vf o[3];
-        rn_aos3(0.0f + br, 0.0f + bg, 0.0f + bb, o);
+        interleave3_vf(0.0f + br, 0.0f + bg, 0.0f + bb, o);
         rn_store_pixels16(radiance + 3 * (first_pixel + first), o);
     }
     for (int l = 0; l < nl; ++l) {
@@ -597,9 +537,10 @@ __kernel void render_shade(
         // spawn_reflected's origin: offset along n, whatever side R leaves by.
         store_rays16(mirror_rays + 8 * first, sox, soy, soz, (vf)0.0f, rx, ry, rz, (vf)INFINITY);
     }
-    counts[4 * w] = __builtin_popcount(mask);
-    counts[4 * w + 1] = shadows;
-    counts[4 * w + 2] = mask | (sky_done || inline_shadows ? 0x80000000u : 0u);
+    __global uint* const item = counts + RN_COUNT_WORDS * w;
+    item[RN_COUNT_LIVE] = __builtin_popcount(mask);
+    item[RN_COUNT_SHADOWS] = shadows;
+    item[RN_COUNT_MASK] = mask | (sky_done || inline_shadows ? RN_COUNT_STORED : 0u);
 
     if (P->aov && P->sample == 0) {
         int pa[16], ha[16];
@@ -638,7 +579,7 @@ BOUNCE_INLINE rn_acc rn_carried16(__global const float* paths, uint mask) {
 // ---- the shadow rays' light and the compaction: 16 paths a work-item. Each path's unoccluded
 // shadow rays add their contributions, in light order, to its pixel; then (with `compact`) the
 // paths that go on move with their mirror rays to the front of out_paths and rays, in order
-// (stable, so that the image does not depend on it), at the work-item's offset counts[4 w + 3].
+// (stable, so that the image does not depend on it), at the work-item's offset (RN_COUNT_OFFSET).
 __kernel void render_finish(__global const rn_params* restrict P, uint n, uint first_pixel,
                             int compact, __global const uchar* restrict shadow_occluded,
                             __global const float* restrict shadow_contrib,
@@ -655,8 +596,8 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
     const uint live = min(n - first, 16u);
     // Bit 31 of the lane mask: render_shade has stored these pixels (16 misses of sample 0, or
     // every path where it traces the shadow rays itself).
-    const uint lanes = counts[4 * w + 2];
-    if (nl > 0 && !(lanes >> 31)) {
+    const uint lanes = counts[RN_COUNT_WORDS * w + RN_COUNT_MASK];
+    if (nl > 0 && !(lanes & RN_COUNT_STORED)) {
         vf sr = (vf)0.0f, sg = (vf)0.0f, sb = (vf)0.0f;
         for (int l = 0; l < nl; ++l) {
             // No lane lit and no background in the slots: every contribution is 0 (not stored),
@@ -690,7 +631,7 @@ __kernel void render_finish(__global const rn_params* restrict P, uint n, uint f
     }
     if (!compact) return;
     const uint mask = lanes & 0xffffu;
-    uint o = counts[4 * w + 3];
+    uint o = counts[RN_COUNT_WORDS * w + RN_COUNT_OFFSET];
     // One partial sum a work-item (8 bytes: a double, or a float in the first 4 without fp64),
     // which the host adds up in order: no host pass over the paths.
     ((__global rn_acc*)carried)[w] = rn_carried16(paths + 4 * first, mask);

@@ -2,27 +2,18 @@
 // (oct32). The scalar definitions, which these reproduce bit for bit, are in
 // src/bounce/reference/reference.hpp.
 //
-// These kernels are written 16 rays to a work-item with explicit vector types. PoCL's work-item
-// vectorizer is defeated here: its pipeline runs LLVM's SLP vectorizer on the work-group function
-// before the loop vectorizer, SLP pairs the identical decode chains of D and N into 2-wide vectors,
-// and a vector-typed instruction keeps the work-item loop scalar (measured: 94 Mrays/s for a
-// one-ray f16 kernel). Explicit vectors map directly to AVX-512 registers. Every operation is
-// integer bit work, select, or a plain float operation: PoCL's vector builtins (fabs, fmax,
-// convert_*_rte, vstore16 of shorts) are library calls or scalarized, so they are avoided.
+// 16 rays to a work-item in the vectors of lib/lanes.cl: as one ray a work-item, PoCL's SLP pass
+// pairs the identical decode chains of D and N into 2-wide vectors and the work-item loop stays
+// scalar (measured: 94 Mrays/s for a one-ray f16 kernel). Every operation is integer bit work,
+// select, or a plain float operation (PoCL's vstore16 of shorts, too, is scalarized).
 #ifndef BOUNCE_STORAGE_CL
 #define BOUNCE_STORAGE_CL
 
-#include "common.cl"
+#include "lib/lanes.cl"
 
-#define BOUNCE_VF 16
-typedef float16 fv;
-typedef uint16 uv;
-typedef int16 iv;
-
-BOUNCE_INLINE fv abs_v(fv x) { return as_float16(as_uint16(x) & 0x7fffffffu); }
 // Round to nearest even for |x| < 2^22, by adding and removing 1.5 * 2^23.
-BOUNCE_INLINE iv rint_v(fv x) {
-    const fv magic = 0x1.8p23f;
+BOUNCE_INLINE vi rint_v(vf x) {
+    const vf magic = 0x1.8p23f;
     return as_int16(x + magic) - as_int16(magic);
 }
 
@@ -32,8 +23,9 @@ BOUNCE_INLINE iv rint_v(fv x) {
 // 32767.
 #define BOUNCE_OCT_SCALE 32767.0f
 typedef short short32 __attribute__((ext_vector_type(32)));
-BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
-    return as_float16(as_uint16(mag) | (as_uint16(sign) & 0x80000000u));  // mag >= 0
+// copysign_vf for a magnitude known to be >= 0 (its sign bit clear): one operation less.
+BOUNCE_INLINE vf copysign_nonneg_vf(vf mag, vf sign) {
+    return as_float16(as_uint16(mag) | (as_uint16(sign) & 0x80000000u));
 }
 // ref::oct_decode, on the lattice scaled by 2^16: u is read as its word shifted to the top of the
 // 32-bit lane (u 2^16, the sign in place) and v as the upper word masked in place (v 2^16), one
@@ -55,39 +47,39 @@ BOUNCE_INLINE fv copysign_v(fv mag, fv sign) {
 // BOUNCE_NO_VRANGEPS and checks on the same words): oct32/f32 went from 2.27-2.35 to 2.55-2.62 in
 // alternated runs (docs/BENCHMARKS.md, "oct32's decoder on vrangeps").
 #define BOUNCE_RANGE(a, b, imm) __builtin_ia32_rangeps512_mask((a), (b), (imm), (a), (ushort)0xffff, 4)
-BOUNCE_INLINE void oct_decode_v(uv c, fv* x, fv* y, fv* z) {
-    const fv u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
-    const fv s = BOUNCE_OCT_SCALE_HI;
-    const fv su = s - BOUNCE_RANGE(u, s, 10), av = BOUNCE_RANGE(v, s, 10), sv = s - av;
+BOUNCE_INLINE void oct_decode_v(vu c, vf* x, vf* y, vf* z) {
+    const vf u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
+    const vf s = BOUNCE_OCT_SCALE_HI;
+    const vf su = s - BOUNCE_RANGE(u, s, 10), av = BOUNCE_RANGE(v, s, 10), sv = s - av;
     *x = BOUNCE_RANGE(u, sv, 2);
     *y = BOUNCE_RANGE(v, su, 2);
     *z = su - av;
 }
 #else
-BOUNCE_INLINE void oct_decode_v(uv e, fv* x, fv* y, fv* z) {
-    const uv c = __builtin_astype(
-        __builtin_elementwise_max(__builtin_astype(e, short32), (short32)(-32767)), uv);
-    const fv u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
-    const fv au = abs_v(u), av = abs_v(v);
-    const fv zz = (BOUNCE_OCT_SCALE_HI - au) - av;
-    const fv zl = select((fv)(0.0f), zz, zz < 0.0f);
-    *x = copysign_v(au + zl, u);
-    *y = copysign_v(av + zl, v);
+BOUNCE_INLINE void oct_decode_v(vu e, vf* x, vf* y, vf* z) {
+    const vu c = __builtin_astype(
+        __builtin_elementwise_max(__builtin_astype(e, short32), (short32)(-32767)), vu);
+    const vf u = convert_float16(as_int16(c << 16)), v = convert_float16(as_int16(c & 0xffff0000u));
+    const vf au = abs_vf(u), av = abs_vf(v);
+    const vf zz = (BOUNCE_OCT_SCALE_HI - au) - av;
+    const vf zl = select((vf)(0.0f), zz, zz < 0.0f);
+    *x = copysign_nonneg_vf(au + zl, u);
+    *y = copysign_nonneg_vf(av + zl, v);
     *z = zz;
 }
 #endif
 // The folded octahedral coordinates of (x, y, z) in lattice units, before quantization, as
 // ref::oct_project.
-BOUNCE_INLINE void oct_project_v(fv x, fv y, fv z, fv* u, fv* v) {
-    const fv scale = BOUNCE_OCT_SCALE / (abs_v(x) + abs_v(y) + abs_v(z));
-    fv pu = x * scale, pv = y * scale;
-    const fv fu = copysign_v(BOUNCE_OCT_SCALE - abs_v(pv), pu),
-             fw = copysign_v(BOUNCE_OCT_SCALE - abs_v(pu), pv);
-    const iv lower = z < 0.0f;
+BOUNCE_INLINE void oct_project_v(vf x, vf y, vf z, vf* u, vf* v) {
+    const vf scale = BOUNCE_OCT_SCALE / (abs_vf(x) + abs_vf(y) + abs_vf(z));
+    vf pu = x * scale, pv = y * scale;
+    const vf fu = copysign_nonneg_vf(BOUNCE_OCT_SCALE - abs_vf(pv), pu),
+             fw = copysign_nonneg_vf(BOUNCE_OCT_SCALE - abs_vf(pu), pv);
+    const vi lower = z < 0.0f;
     *u = select(pu, fu, lower);
     *v = select(pv, fw, lower);
 }
-BOUNCE_INLINE uv oct_pack_v(iv qu, iv qv) {
+BOUNCE_INLINE vu oct_pack_v(vi qu, vi qv) {
     return (as_uint16(qu) & 0xffffu) | (as_uint16(qv) << 16);
 }
 // Round to nearest, coordinate by coordinate: ref::oct_encode. The fold is taken before the
@@ -101,37 +93,37 @@ BOUNCE_INLINE uv oct_pack_v(iv qu, iv qv) {
 // to, costs one operation more on AVX-512).
 #define BOUNCE_OCT_ROUND (0x1.8p23f + 32768.0f)
 #define BOUNCE_OCT_PACK_FIX (((0x4b40u ^ 0x8000u) << 16) | 0x8000u)
-BOUNCE_INLINE uv oct_encode_v(fv x, fv y, fv z) {
-    const fv ax = abs_v(x), ay = abs_v(y);
-    const fv scale = BOUNCE_OCT_SCALE / (ax + ay + abs_v(z));
-    const fv zl = select((fv)(0.0f), z, z < 0.0f);
-    const uv qu = as_uint16(fma(copysign_v(ax - zl, x), scale, BOUNCE_OCT_ROUND));
-    const uv qv = as_uint16(fma(copysign_v(ay - zl, y), scale, BOUNCE_OCT_ROUND));
+BOUNCE_INLINE vu oct_encode_v(vf x, vf y, vf z) {
+    const vf ax = abs_vf(x), ay = abs_vf(y);
+    const vf scale = BOUNCE_OCT_SCALE / (ax + ay + abs_vf(z));
+    const vf zl = select((vf)(0.0f), z, z < 0.0f);
+    const vu qu = as_uint16(fma(copysign_nonneg_vf(ax - zl, x), scale, BOUNCE_OCT_ROUND));
+    const vu qv = as_uint16(fma(copysign_nonneg_vf(ay - zl, y), scale, BOUNCE_OCT_ROUND));
     return qu ^ (qv << 16) ^ BOUNCE_OCT_PACK_FIX;
 }
 // floor(x) for |x| < 2^22: round to nearest, one less where that rounded up.
-BOUNCE_INLINE fv floor_v(fv x) {
-    const fv magic = 0x1.8p23f;
-    const fv r = (x + magic) - magic;
+BOUNCE_INLINE vf floor_v(vf x) {
+    const vf magic = 0x1.8p23f;
+    const vf r = (x + magic) - magic;
     return select(r, r - 1.0f, r > x);
 }
 // The corner of the projection's cell nearest to it on the octahedron: ref::oct_encode_corner,
 // which derives the rule (docs/ACCURACY.md §14, "nearest corner").
-BOUNCE_INLINE uv oct_encode_corner_v(fv x, fv y, fv z) {
-    fv u, v;
+BOUNCE_INLINE vu oct_encode_corner_v(vf x, vf y, vf z) {
+    vf u, v;
     oct_project_v(x, y, z, &u, &v);
-    const fv fu = floor_v(u), fv0 = floor_v(v);
-    const iv mirror = (fu < 0.0f) ^ (fv0 < 0.0f);
-    const fv a0 = u - fu, b = v - fv0;
-    const fv a = select(a0, 1.0f - a0, mirror);
-    const fv p = fma(2.0f, a, b), q = fma(2.0f, b, a);
-    const iv ge = a >= b;
-    const iv du = (ge & (p >= 1.0f)) | (p > 2.0f), dv = (~ge & (q >= 1.0f)) | (q > 2.0f);
+    const vf fu = floor_v(u), fv0 = floor_v(v);
+    const vi mirror = (fu < 0.0f) ^ (fv0 < 0.0f);
+    const vf a0 = u - fu, b = v - fv0;
+    const vf a = select(a0, 1.0f - a0, mirror);
+    const vf p = fma(2.0f, a, b), q = fma(2.0f, b, a);
+    const vi ge = a >= b;
+    const vi du = (ge & (p >= 1.0f)) | (p > 2.0f), dv = (~ge & (q >= 1.0f)) | (q > 2.0f);
     // The corner, an integer in float; u and v can exceed 32767 by their float error
     // (kOctProjectionErr): the corner past the square's edge is the one on it.
-    fv cu = select(fu, fu + 1.0f, du ^ mirror), cv = select(fv0, fv0 + 1.0f, dv);
-    cu = select(cu, (fv)(BOUNCE_OCT_SCALE), cu > BOUNCE_OCT_SCALE);
-    cv = select(cv, (fv)(BOUNCE_OCT_SCALE), cv > BOUNCE_OCT_SCALE);
+    vf cu = select(fu, fu + 1.0f, du ^ mirror), cv = select(fv0, fv0 + 1.0f, dv);
+    cu = select(cu, (vf)(BOUNCE_OCT_SCALE), cu > BOUNCE_OCT_SCALE);
+    cv = select(cv, (vf)(BOUNCE_OCT_SCALE), cv > BOUNCE_OCT_SCALE);
     return oct_pack_v(rint_v(cu), rint_v(cv));
 }
 

@@ -230,19 +230,16 @@ TEST_CASE("bounce check passes on this device and fails a broken kernel with exi
         CHECK(ok.output.find(v) != std::string::npos);
 
     // The float kernels with the factor 2 of the formula off by 1%: their rows must fail.
-    // The f32 reflection is the pair of inline helpers in common.cl, which reflect.cl includes:
-    // reflect_f32 (one ray) and reflect_f32_x16 (16 lanes: the f32 and f32-normalize kernels).
+    // The f32 reflection is reflect_f32_x16 in lib/reflect16.cl, which reflect.cl includes: the 16
+    // lanes of the f32 and f32-normalize kernels.
     TempDir dir;
-    for (const auto& e : fs::directory_iterator(BOUNCE_SOURCE_DIR "/kernels"))
-        fs::copy_file(e.path(), dir / e.path().filename().string());
-    std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/common.cl");
+    fs::copy(BOUNCE_SOURCE_DIR "/kernels", dir.path, fs::copy_options::recursive);
+    std::ifstream in(BOUNCE_SOURCE_DIR "/kernels/lib/reflect16.cl");
     std::string src((std::istreambuf_iterator<char>(in)), {});
-    for (const std::string from : {"2.0f * dot3(d, n)", "2.0f * fma(dz, nz, fma(dy, ny, dx * nx))"}) {
-        const auto at = src.find(from);
-        REQUIRE(at != std::string::npos);
-        src.replace(at, 4, "2.02f");
-    }
-    write_bytes(dir / "common.cl", src);
+    const auto at = src.find("2.0f * fma(dz, nz, fma(dy, ny, dx * nx))");
+    REQUIRE(at != std::string::npos);
+    src.replace(at, 4, "2.02f");
+    write_bytes(dir / "lib/reflect16.cl", src);
     auto bad = run("check --rays 20000", "BOUNCE_KERNEL_DIR=" + dir.path.string());
     INFO(bad.output);
     CHECK(bad.code == 1);

@@ -2,9 +2,9 @@
 // each at 2^24 rays, median of the last 13, profiling events) and prints each one's Mrays/s and its
 // ratio to the first kernel named. Arguments: name:rays_per_work_item:local_size ...
 // Build and run from the repository root, after building the library in build/:
-//   mkdir -p /tmp/probes && cp kernels/common.cl kernels/storage.cl /tmp/probes/ &&
+//   mkdir -p /tmp/probes && cp -r kernels/. /tmp/probes/ &&
 //   cat kernels/reflect.cl bench/probes/oct32_probes.cl > /tmp/probes/exp.cl &&
-//   g++ -O2 -std=c++20 -Isrc -DCL_TARGET_OPENCL_VERSION=120 bench/probes/oct32_probes.cpp \
+//   g++ -O2 -std=c++20 -Isrc -Ikernels -DCL_TARGET_OPENCL_VERSION=120 bench/probes/oct32_probes.cpp \
 //       build/libbounce.a -lOpenCL -fopenmp -ltinyobjloader -o /tmp/probes/run &&
 //   BOUNCE_KERNEL_DIR=/tmp/probes /tmp/probes/run reflect_f32_aos:16:16 reflect_oct32_aos:16:16 \
 //       reflect_oct32_precise_aos:16:16 exp_nostream:16:16 exp_copy12:16:16 \

@@ -5,10 +5,11 @@
 // (+-30%), so only shade is compared this way. Arguments: frames (default 15), a scene file.
 // AB_CHUNK_A, AB_CHUNK_B: the renderers' RenderOptions::chunk_pixels (default: the whole frame).
 // Build and run from the repository root, after building the library in build/:
-//   g++ -O2 -std=c++20 -Isrc -DCL_TARGET_OPENCL_VERSION=120 bench/probes/render_ab.cpp build/libbounce.a \
+//   g++ -O2 -std=c++20 -Isrc -Ikernels -DCL_TARGET_OPENCL_VERSION=120 bench/probes/render_ab.cpp \
+//       build/libbounce.a \
 //       -lOpenCL -fopenmp -ltinyobjloader -lOpenEXR-3_1 -lOpenEXRCore-3_1 -lIex-3_1 -lImath-3_1 -lpng \
 //       -o /tmp/render_ab &&
-//   mkdir -p /tmp/kb && cp kernels/*.cl /tmp/kb/ && (edit /tmp/kb/render.cl) &&
+//   mkdir -p /tmp/kb && cp -r kernels/. /tmp/kb/ && (edit /tmp/kb/render.cl) &&
 //   AB_DIR=/tmp/kb /tmp/render_ab 20
 #include <bounce/render/render.hpp>
 #include <bounce/render/render_scene.hpp>

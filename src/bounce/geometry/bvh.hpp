@@ -15,12 +15,13 @@
 #include <span>
 #include <vector>
 
+#include "shared/bvh_layout.h"
+
 namespace bounce {
 
 // An axis-aligned box in float. Empty: lo > hi.
-struct Box3f {
-    float lo[3], hi[3];
-};
+using Box3f = ::bounce_box3f;
+static_assert(sizeof(Box3f) == BOUNCE_BVH4_BOX_FLOATS * 4);
 
 struct BvhNode {
     Box3f child_box[2];
@@ -28,14 +29,18 @@ struct BvhNode {
     std::uint32_t axis;      // the split axis: child 0 holds the smaller centroids along it
     std::uint32_t pad;
 };
-static_assert(sizeof(BvhNode) == 64, "the kernel reads a node as 16 floats");
+static_assert(sizeof(BvhNode) == 64);
 
-inline constexpr std::uint32_t kLeafBit = 0x8000'0000u;
-inline constexpr int kLeafCountShift = 27;
-inline constexpr std::uint32_t kLeafFirstMask = (1u << kLeafCountShift) - 1;
-inline constexpr std::size_t kBvhMaxLeafSize = 15;  // 4 bits of count
-// The kernel's traversal stack: a binary tree needs at most one entry per level.
-inline constexpr std::size_t kBvhMaxDepth = 64;
+// The references and bounds the kernel shares (kernels/shared/bvh_layout.h).
+inline constexpr std::uint32_t kLeafBit = BOUNCE_LEAF_BIT;
+inline constexpr int kLeafCountShift = BOUNCE_LEAF_SHIFT;
+inline constexpr std::uint32_t kLeafFirstMask = BOUNCE_LEAF_FIRST_MASK;
+static_assert(kLeafFirstMask == (1u << kLeafCountShift) - 1);
+static_assert(kLeafBit >> kLeafCountShift == BOUNCE_LEAF_COUNT_MASK + 1);
+inline constexpr std::size_t kBvhMaxLeafSize = BOUNCE_BVH_MAX_LEAF_SIZE;  // 4 bits of count
+static_assert(kBvhMaxLeafSize == BOUNCE_LEAF_COUNT_MASK);
+// The depth the builder allows, which bounds the kernel's traversal stack.
+inline constexpr std::size_t kBvhMaxDepth = BOUNCE_BVH_MAX_DEPTH;
 // Beyond this depth the builder splits at the object median, which bounds the depth by
 // kBvhMedianDepth + log2(primitives) whatever the input (all centroids equal, say).
 inline constexpr std::size_t kBvhMedianDepth = 32;
@@ -86,13 +91,11 @@ struct Bvh {
 // bits a slot, the first visited lowest. An unused slot has the reference kBvh4Empty and an empty
 // box (lo = FLT_MAX, hi = -FLT_MAX) that every slab test refuses; unused slots come last. The boxes
 // are the binary tree's, unchanged: the same boxes, so the same hits.
-struct Bvh4Node {
-    Box3f child_box[4];
-    std::uint32_t child[4];
-    std::uint32_t visit[2];
-    std::uint32_t pad[2];
-};
-static_assert(sizeof(Bvh4Node) == 128, "the kernel reads a 4-wide node as 32 floats");
+using Bvh4Node = ::bounce_bvh4_node;  // child_box[4], child[4], visit[2], pad[2]
+static_assert(sizeof(Bvh4Node) == BOUNCE_BVH4_NODE_FLOATS * 4);
+static_assert(offsetof(Bvh4Node, child_box[1]) == BOUNCE_BVH4_BOX_FLOATS * 4);
+static_assert(offsetof(Bvh4Node, child) == BOUNCE_BVH4_CHILD * 4);
+static_assert(offsetof(Bvh4Node, visit) == BOUNCE_BVH4_VISIT * 4);
 inline constexpr std::uint32_t kBvh4Empty = kLeafBit;  // a leaf of 0 primitives
 // Slot visited k-th (k = 0..3) by a packet of direction octant `octant` (0..7).
 inline std::uint32_t bvh4_visit_slot(const Bvh4Node& n, unsigned octant, unsigned k) {
@@ -100,7 +103,8 @@ inline std::uint32_t bvh4_visit_slot(const Bvh4Node& n, unsigned octant, unsigne
 }
 // A 4-wide traversal pushes at most 3 children a level; every wide level descends at least one
 // binary level (a slot left unopened is one level down), so at most kBvhMaxDepth levels.
-inline constexpr std::size_t kBvh4MaxStack = 3 * kBvhMaxDepth + 1;
+inline constexpr std::size_t kBvh4MaxStack = BOUNCE_STACK;
+static_assert(kBvh4MaxStack == 3 * kBvhMaxDepth + 1);
 
 struct Bvh4 {
     std::vector<Bvh4Node> nodes;

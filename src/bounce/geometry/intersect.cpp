@@ -12,19 +12,27 @@
 #include <vector>
 
 #include "bounce/core/error.hpp"
+#include "shared/intersect_layout.h"
 
 namespace bounce {
 
 namespace {
 
-// Record layouts of kernels/intersect.cl (its header comment).
-// Records hold 12 floats where spheres are in the BVH, 10 (no type word) in triangle-only scenes:
-// kernels/intersect.cl BOUNCE_RECORD.
-constexpr std::size_t kRecordFloats = 12, kTriangleRecordFloats = 10;
-constexpr std::size_t kPlaneFloats = 16;
-constexpr std::uint32_t kPlaneBit = 0x8000'0000u;
-constexpr int kTypeSphere = 0, kTypeTriangle = 1;
-constexpr std::size_t kRaysPerItem = 16;
+// The record layouts kernels/intersect.cl reads (kernels/shared/intersect_layout.h).
+// Records hold 12 floats where spheres are in the BVH, 10 (no type word) in triangle-only scenes.
+constexpr std::size_t kRecordFloats = BOUNCE_RECORD_FLOATS;
+constexpr std::size_t kTriangleRecordFloats = BOUNCE_TRIANGLE_RECORD_FLOATS;
+constexpr std::size_t kPlaneFloats = BOUNCE_PLANE_FLOATS;
+constexpr std::uint32_t kPlaneBit = BOUNCE_PLANE_BIT;
+constexpr int kTypeSphere = BOUNCE_TYPE_SPHERE, kTypeTriangle = BOUNCE_TYPE_TRIANGLE;
+constexpr std::size_t kRaysPerItem = BOUNCE_LANES;
+static_assert(sizeof(Ray) == BOUNCE_RAY_FLOATS * 4 && sizeof(Hit) == BOUNCE_HIT_FLOATS * 4);
+static_assert(sizeof(SurfacePoint) == BOUNCE_SURFACE_FLOATS * 4);
+// Words of a record and a plane that the filling below writes by index.
+static_assert(BOUNCE_RECORD_PRIM == 9 && BOUNCE_RECORD_TYPE == 10 && BOUNCE_PLANE_PRIM == 12);
+static_assert(kTriangleRecordFloats == BOUNCE_RECORD_PRIM + 1);
+// A leaf block's vertex offsets 3 i are bytes (shared_vertex_leaves).
+static_assert(3 * (BOUNCE_LEAF_MAX_VERTICES - 1) < 256);
 // The smallest chunk a device out of memory halves down to (a multiple of kRaysPerItem).
 constexpr std::size_t kMinChunkRays = 1024;
 

@@ -14,25 +14,28 @@
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
 #include "bounce/reference/reference.hpp"
+#include "shared/types.h"
 
 namespace bounce {
 
 namespace {
 
+// rays_per_item: BOUNCE_LANES for the 16-lane kernels of kernels/reflect.cl, 1 for f64.
+constexpr std::size_t kLanes = BOUNCE_LANES;
 constexpr std::array<ReflectVariant, 6> kVariants{{
     {"f32", "reflect_f32", false, false, "float32, the formula with fixed fma order",
-     Storage::f32, true, 16},
+     Storage::f32, true, kLanes},
     {"f32-normalize", "reflect_f32_normalize", false, true,
-     "float32, normalizes N first (for normals that are not unit length)", Storage::f32, true, 16},
+     "float32, normalizes N first (for normals that are not unit length)", Storage::f32, true, kLanes},
     {"f64", "reflect_f64", true, false,
      "double arithmetic on float storage: the on-device reference"},
     {"f16", "reflect_f16", false, false, "IEEE half storage in and out, float arithmetic: 18 bytes a ray",
-     Storage::f16, true, 16},
+     Storage::f16, true, kLanes},
     {"oct32", "reflect_oct32", false, true,
-     "32-bit octahedral unit vectors in and out (unit D): 12 bytes a ray", Storage::oct32, false, 16},
+     "32-bit octahedral unit vectors in and out (unit D): 12 bytes a ray", Storage::oct32, false, kLanes},
     {"oct32-precise", "reflect_oct32_precise", false, true,
      "as oct32, R encoded to the nearest corner of its cell: within 0.01 deg", Storage::oct32,
-     false, 16},
+     false, kLanes},
 }};
 
 // Rays of one chunk whose stored result is not finite.

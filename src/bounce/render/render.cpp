@@ -22,77 +22,36 @@
 #include "bounce/io/atomic_file.hpp"
 #include "bounce/core/error.hpp"
 #include "bounce/geometry/intersect.hpp"
+#include "shared/render_layout.h"
 
 namespace bounce {
 
 namespace {
 
-// kernels/render.cl's structs, field for field.
-struct Path {
-    float thr[3];
-    std::int32_t pixel;
-};
+// kernels/render.cl's structs and records (kernels/shared/render_layout.h).
+using Path = ::rn_path;  // thr[3], pixel
 static_assert(sizeof(Path) == 16);
 
-// render_shade's counts of a work-item (16 paths): paths that go on, non-empty shadow rays, the
-// lane mask of the first (bit 31: the pixels are stored, kernels/render.cl), and the offset of its
-// paths in the compaction (set by the host).
-struct ItemCounts {
-    std::uint32_t live, shadows, mask, offset;
-};
-static_assert(sizeof(ItemCounts) == 16);
+// render_shade's counts of a work-item (16 paths): live, shadows, mask (bit 31, RN_COUNT_STORED:
+// the pixels are stored), offset (set by the host).
+using ItemCounts = ::rn_item_counts;
+static_assert(sizeof(ItemCounts) == RN_COUNT_WORDS * 4);
+static_assert(offsetof(ItemCounts, live) == RN_COUNT_LIVE * 4 &&
+              offsetof(ItemCounts, shadows) == RN_COUNT_SHADOWS * 4 &&
+              offsetof(ItemCounts, mask) == RN_COUNT_MASK * 4 &&
+              offsetof(ItemCounts, offset) == RN_COUNT_OFFSET * 4);
 
-struct GpuMaterial {
-    float albedo[3];
-    std::int32_t checker;
-    float checker_albedo[3];
-    float checker_size;
-    float highlight_strength;
-    float highlight_exponent;
-    std::int32_t fresnel;
-    std::int32_t is_mirror;
-    float mirror[3];
-    float pad;
-};
-static_assert(sizeof(GpuMaterial) == 64 && offsetof(GpuMaterial, mirror) == 48);
+using GpuMaterial = ::rn_material;
+static_assert(sizeof(GpuMaterial) == RN_MATERIAL_WORDS * 4 && offsetof(GpuMaterial, mirror) == 48);
 
-struct GpuLight {
-    std::int32_t type;
-    float v[3];
-    float intensity[3];
-    float pad;
-};
+using GpuLight = ::rn_light;
 static_assert(sizeof(GpuLight) == 32);
 
-struct Params {
-    float cam_org[3];
-    std::int32_t width;
-    float cam_corner[3];
-    std::int32_t height;
-    float cam_du[3];
-    std::int32_t sample;
-    float cam_dv[3];
-    std::int32_t strata;
-    float cam_fwd[3];
-    std::int32_t bg_type;
-    float bg_color[3];
-    std::int32_t env_width;
-    float bg_zenith[3];
-    std::int32_t env_height;
-    float bg_horizon[3];
-    float env_scale;
-    float bg_ground[3];
-    std::uint32_t seed_key;
-    std::int32_t nlights;
-    std::int32_t depth;
-    std::int32_t max_depth;
-    std::int32_t aov;
-    std::int32_t shadows_inline;
-};
+using Params = ::rn_params;
 static_assert(sizeof(Params) == 164 && offsetof(Params, seed_key) == 140 &&
               offsetof(Params, shadows_inline) == 160);
 
-constexpr std::size_t kLanes = 16;  // paths a work-item of render.cl's kernels
+constexpr std::size_t kLanes = BOUNCE_LANES;  // paths a work-item of render.cl's kernels
 constexpr std::size_t kLocal = 64;  // work-items a work-group
 std::size_t round16(std::size_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
 

@@ -1,0 +1,63 @@
+// Infinite planes, tested beside the BVH: the packet test, the (u, v) of a hit, and the surface
+// point of a hit. Record (kernels/shared/intersect_layout.h): point xyz, normal xyz, b1 xyz,
+// b2 xyz, prim.
+#ifndef BOUNCE_GEOMETRY_PLANE_CL
+#define BOUNCE_GEOMETRY_PLANE_CL
+
+#include "geometry/base.cl"
+#include "geometry/packet.cl"
+
+#ifdef BOUNCE_HAS_PLANES
+// ---- plane ---------------------------------------------------------------------------------
+// t = ((q - o).n) / (d.n); a ray parallel to the plane divides by 0 and gets +-inf or NaN, which
+// the interval test refuses.
+BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
+    const vf wx = pl[0] - p->ox, wy = pl[1] - p->oy, wz = pl[2] - p->oz;
+    const float nx = pl[3], ny = pl[4], nz = pl[5];
+    const vf den = dot3_vf(p->dx, p->dy, p->dz, nx, ny, nz);
+    const vf t = dot3_vf(wx, wy, wz, nx, ny, nz) / den;
+    // A t within its rounding error of tmin may be the plane the ray starts on (a secondary ray
+    // from an axis-aligned plane through exact points has a zero offset): refused, as the
+    // triangle's deltaT. dt = (gamma(4) sum|w_i n_i| + gamma(3) |t| sum|d_i n_i|) / |d.n|.
+    const vf s_wn = (abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz);
+    const vf s_dn = (abs_vf(p->dx * nx) + abs_vf(p->dy * ny)) + abs_vf(p->dz * nz);
+    const vf dt = (BOUNCE_GAMMA(4) * s_wn + BOUNCE_GAMMA(3) * abs_vf(t) * s_dn) / abs_vf(den);
+    const int prim = as_int(pl[BOUNCE_PLANE_PRIM]);
+    const vi take = better(p, t, prim) & (t > p->tmin + dt) & (p->tmin <= p->tlim);
+    if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
+}
+
+// ---- the (u, v) of a hit at p (docs/SCENES.md): p - q in the plane's basis (b1, b2), scalar --
+BOUNCE_INLINE void plane_uv(__global const float* pl, float px, float py, float pz, float* u,
+                            float* v) {
+    const vec3f w = make_vec3f(px - pl[0], py - pl[1], pz - pl[2]);
+    *u = dot3(w, make_vec3f(pl[6], pl[7], pl[8]));
+    *v = dot3(w, make_vec3f(pl[9], pl[10], pl[11]));
+}
+
+// ---- the surface point of hits at pt = o + t d on the planes at b (b0 with uni: gather_u) ------
+BOUNCE_INLINE void plane_surface16(__global const float* planes, vi b, int uni, int b0, vf dx,
+                                   vf dy, vf dz, vf ptx, vf pty, vf ptz, Surface16* q) {
+    // p = o + t d re-projected onto the plane, p -= ((p - q).n) n. Error: the rounding of
+    // (p - q).n (gamma(4) of sum |w_i n_i|, with w's own rounding: gamma(5)) and of the final
+    // subtraction and product (gamma(2) |p_i|).
+    const vf qx = gather_u(planes, b, uni, b0), qy = gather_u(planes + 1, b, uni, b0),
+             qz = gather_u(planes + 2, b, uni, b0);
+    const vf nx = gather_u(planes + 3, b, uni, b0), ny = gather_u(planes + 4, b, uni, b0),
+             nz = gather_u(planes + 5, b, uni, b0);
+    const vf wx = ptx - qx, wy = pty - qy, wz = ptz - qz;
+    const vf dist = dot3_vf(wx, wy, wz, nx, ny, nz);
+    const vf px = ptx - dist * nx, py = pty - dist * ny, pz = ptz - dist * nz;
+    const vf e = BOUNCE_GAMMA(5) * ((abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz));
+    const vi flip = dot3_vf(nx, ny, nz, dx, dy, dz) > 0.0f;
+    q->px = px, q->py = py, q->pz = pz;
+    q->ex = e + BOUNCE_GAMMA(2) * abs_vf(px);
+    q->ey = e + BOUNCE_GAMMA(2) * abs_vf(py);
+    q->ez = e + BOUNCE_GAMMA(2) * abs_vf(pz);
+    q->nx = select3_flip(nx, flip);
+    q->ny = select3_flip(ny, flip);
+    q->nz = select3_flip(nz, flip);
+}
+#endif  // BOUNCE_HAS_PLANES
+
+#endif
