@@ -18,7 +18,7 @@ enum class Layout { aos, soa };
 std::string_view layout_name(Layout layout);
 
 // How the kernel stores a vector: float32 (12 bytes), IEEE half (6 bytes, 3 halves), or one 32-bit
-// octahedral word (4 bytes; Cigolle et al. 2014). Defined in src/bounce/reference/reference.hpp.
+// octahedral word (4 bytes; Cigolle et al. 2014). Defined in src/bounce/reference/storage.hpp.
 enum class Storage { f32, f16, oct32 };
 std::size_t storage_bytes(Storage storage);  // bytes a stored vector
 
@@ -41,7 +41,7 @@ const ReflectVariant& find_reflect_variant(std::string_view name);
 bool supports(const ReflectVariant& variant, Layout layout);
 
 // Host codecs between float values and a variant's storage, with the scalar definitions of
-// src/bounce/reference/reference.hpp, over all cores (OpenMP). f32 and f16 convert value by value (so packed
+// src/bounce/reference/storage.hpp, over all cores (OpenMP). f32 and f16 convert value by value (so packed
 // xyz and a single plane alike); oct32 takes xyz triples and encodes each with the precise encoder:
 // any finite nonzero vector by its direction, a zero or non-finite one as the word 0 (the float
 // API's reflect gives such rays NaN and counts them non-finite; docs/ACCURACY.md §14).

@@ -1,0 +1,277 @@
+// Intersection (docs/ACCURACY.md §15). One template per primitive performs kernels/intersect.cl's
+// operations in its order (fma only where written, dot() as dot3): with T = float it is the
+// kernel's arithmetic, so a brute-force loop over the scene (closest_hit) equals the kernel's BVH
+// traversal bit for bit; with T = long double it is the exact answer for the same float inputs
+// (error about 2^-63 relative, inside kIntersectSlack). The *_exact analyses of exact.hpp add the error
+// bounds of §15 on the kernel's float t and the marginal cases where hit or miss may legitimately
+// differ.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <type_traits>
+
+#include "bounce/geometry/intersect.hpp"
+#include "bounce/geometry/scene.hpp"
+#include "bounce/reference/vec.hpp"
+
+namespace bounce::ref {
+
+// T: the constants the kernel's error bounds use.
+template <class T>
+constexpr T gamma(int n) {
+    constexpr T eps = std::numeric_limits<T>::epsilon() / 2;
+    return (T(n) * eps) / (T(1) - T(n) * eps);
+}
+// gamma_n of float (u = 2^-24) in long double: the bounds of §15 on float arithmetic.
+constexpr long double gamma32(int n) { return n * 0x1p-24L / (1 - n * 0x1p-24L); }
+// §15: every evaluated bound is multiplied by this: it covers the second-order terms the derivation
+// drops (each below 100 u relative to the first-order term) and the long double evaluation.
+inline constexpr long double kIntersectSlack = 1 + 0x1p-10L;
+
+// A ray the kernel traces at all: finite origin and direction, a nonzero direction, tmin <= tmax
+// (tmax = +inf allowed). Anything else is a miss before the traversal starts.
+inline bool ray_valid(const Ray& r) {
+    for (int i = 0; i < 3; ++i)
+        if (!std::isfinite(r.org[i]) || !std::isfinite(r.dir[i])) return false;
+    if (r.dir[0] == 0 && r.dir[1] == 0 && r.dir[2] == 0) return false;
+    return r.tmin <= r.tmax;  // false for a NaN
+}
+
+// The candidate t of one primitive is accepted when it lies in [tmin, tmax] (false for NaN).
+template <class T>
+bool in_range(T t, T tmin, T tmax) {
+    return tmin <= t && t <= tmax;
+}
+
+// --- Sphere: Haines, Guenther, Akenine-Moeller, "Precision Improvements for Ray/Sphere
+// Intersection", Ray Tracing Gems ch. 7 (2019): the discriminant from the closest-approach vector
+// v = f - (f.d / d.d) d as r^2 - |v|^2 (their eq. 7.5, in units of 4a), and the roots in the stable
+// form q = -(b + sign(b) sqrt(b^2 - 4ac)) / 2, t0 = c/q, t1 = q/a (eq. 7.7), with b = 2 bh.
+template <class T>
+struct SphereTerms {
+    Vec3<T> f, v;
+    T a = 0, bh = 0, inv_a = 0, s = 0, delta = 0, c = 0, q = 0, t0 = 0, t1 = 0;
+    bool real = false;  // delta >= 0: the line meets the sphere
+    // As the kernel orders them (t1 < t0 ? swap), which also fixes what a NaN root gives.
+    T near() const { return t1 < t0 ? t1 : t0; }
+    T far() const { return t1 < t0 ? t0 : t1; }
+};
+template <class T>
+SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
+    SphereTerms<T> k;
+    k.f = o - center;
+    k.a = dot(d, d);
+    k.bh = dot(k.f, d);
+    k.inv_a = T(1) / k.a;
+    k.s = k.bh * k.inv_a;
+    k.v = {k.f.x - k.s * d.x, k.f.y - k.s * d.y, k.f.z - k.s * d.z};
+    k.delta = r * r - dot(k.v, k.v);
+    if constexpr (std::is_same_v<T, float>) {
+        // As the kernel on a device with fp64: c = |o - c|^2 - r^2 cancels for an origin on the
+        // sphere (every spawned ray), so it is formed in double, where o - c is exact, and rounded
+        // once to float (docs/ACCURACY.md §15.1).
+        const double gx = double(o.x) - double(center.x), gy = double(o.y) - double(center.y),
+                     gz = double(o.z) - double(center.z);
+        k.c = float(std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(r) * double(r));
+    } else {
+        k.c = dot(k.f, k.f) - r * r;
+    }
+    k.real = !(k.delta < T(0));
+    const T root = std::sqrt(k.a) * std::sqrt(k.delta);
+    k.q = -(k.bh + std::copysign(root, k.bh));
+    k.t0 = k.c / k.q;
+    k.t1 = k.q * k.inv_a;
+    return k;
+}
+// The sphere's candidate t in [tmin, tmax], or +inf: the near root unless it lies before tmin.
+template <class T>
+T sphere_t(const SphereTerms<T>& k, T tmin, T tmax) {
+    if (!k.real) return std::numeric_limits<T>::infinity();
+    const T t = k.near() >= tmin ? k.near() : k.far();
+    return in_range(t, tmin, tmax) ? t : std::numeric_limits<T>::infinity();
+}
+
+// The gamma constants of the kernel: float's, evaluated in float for T = float; the same values of
+// u = 2^-24 in long double otherwise (the bounds on the float computation).
+template <class T>
+T kernel_gamma(int n) {
+    if constexpr (std::is_same_v<T, float>)
+        return gamma<float>(n);
+    else
+        return T(gamma32(n));
+}
+// --- Infinite plane through q with unit normal n: t = ((q - o).n) / (d.n).
+template <class T>
+T plane_t_raw(Vec3<T> o, Vec3<T> d, Vec3<T> q, Vec3<T> n) {
+    return dot(q - o, n) / dot(d, n);
+}
+// For T = float, as the kernel: a t within its own rounding bound of tmin is refused, like the
+// triangle's deltaT, so that a ray never finds the plane it starts on (a secondary ray from an
+// axis-aligned plane through exact points has a zero offset); the bound is
+// dt = (gamma(4) sum|w_i n_i| + gamma(3) |t| sum|d_i n_i|) / |d.n| (docs/ACCURACY.md §15.2), which
+// also refuses rays so near to parallel that the sign of d.n is uncertain. A hit needs a finite t.
+template <class T>
+T plane_t(Vec3<T> o, Vec3<T> d, T tmin, T tmax, Vec3<T> q, Vec3<T> n) {
+    const T inf = std::numeric_limits<T>::infinity();
+    const T t = plane_t_raw(o, d, q, n);
+    if (!(std::fabs(t) < inf)) return inf;
+    if constexpr (std::is_same_v<T, float>) {
+        const Vec3<T> w = q - o;
+        const T s_wn = (std::fabs(w.x * n.x) + std::fabs(w.y * n.y)) + std::fabs(w.z * n.z);
+        const T s_dn = (std::fabs(d.x * n.x) + std::fabs(d.y * n.y)) + std::fabs(d.z * n.z);
+        const T dt = (kernel_gamma<T>(4) * s_wn + kernel_gamma<T>(3) * std::fabs(t) * s_dn) /
+                     std::fabs(dot(d, n));
+        if (!(t > tmin + dt)) return inf;
+    }
+    return in_range(t, tmin, tmax) ? t : inf;
+}
+
+// --- Triangle: Woop, Benthin, Wald, "Watertight Ray/Triangle Intersection", JCGT 2(1), 2013,
+// letter for letter (their Fig. 2-3): translate to the origin, permute so that the largest
+// direction component is z, shear, 2D edge functions U, V, W with a double-precision fallback for
+// an edge function that is exactly zero (for T = float; that edge only), and t = T / det.
+template <class T>
+struct TriangleTerms {
+    int kx = 0, ky = 1, kz = 2;
+    T Sx = 0, Sy = 0, Sz = 0;
+    Vec3<T> A, B, C;                                   // vertices relative to the origin
+    T Ax = 0, Ay = 0, Bx = 0, By = 0, Cx = 0, Cy = 0;  // sheared
+    T Az = 0, Bz = 0, Cz = 0;                          // scaled z
+    T U = 0, V = 0, W = 0, det = 0, Tn = 0;  // edge functions, their sum, the scaled distance
+    bool hit = false;         // the edge tests pass and det != 0 (before the t range test)
+    T t = 0, b1 = 0, b2 = 0;  // t, and the weights of the second and third vertex
+    // pbrt-v4's bound on the error of t (Triangle::Intersect, "deltaT"): the kernel refuses a hit
+    // unless t > tmin + delta_t, so that a ray never finds the triangle it starts on.
+    T delta_t = 0;
+};
+template <class T>
+T max_kernel(T a, T b) {  // max_vf in kernels/intersect.cl: a < b ? b : a
+    return a < b ? b : a;
+}
+template <class T>
+T edge_function(T ax, T by, T ay, T bx) {  // ax*by - ay*bx, products rounded in T
+    T e = ax * by - ay * bx;
+    if constexpr (std::is_same_v<T, float>) {
+        if (e == 0.0f) e = float(double(ax) * double(by) - double(ay) * double(bx));
+    }
+    return e;
+}
+template <class T>
+TriangleTerms<T> triangle_terms(Vec3<T> o, Vec3<T> d, Vec3<T> p0, Vec3<T> p1, Vec3<T> p2) {
+    TriangleTerms<T> k;
+    const T ax = std::fabs(d.x), ay = std::fabs(d.y), az = std::fabs(d.z);
+    k.kz = ax >= ay && ax >= az ? 0 : ay >= az ? 1 : 2;  // the first maximum: x over y over z
+    k.kx = k.kz + 1 == 3 ? 0 : k.kz + 1;
+    k.ky = k.kx + 1 == 3 ? 0 : k.kx + 1;
+    if (comp(d, k.kz) < T(0)) std::swap(k.kx, k.ky);  // keep the winding
+    const T dkz = comp(d, k.kz);
+    k.Sx = comp(d, k.kx) / dkz;
+    k.Sy = comp(d, k.ky) / dkz;
+    k.Sz = T(1) / dkz;
+    k.A = p0 - o;
+    k.B = p1 - o;
+    k.C = p2 - o;
+    k.Ax = comp(k.A, k.kx) - k.Sx * comp(k.A, k.kz);
+    k.Ay = comp(k.A, k.ky) - k.Sy * comp(k.A, k.kz);
+    k.Bx = comp(k.B, k.kx) - k.Sx * comp(k.B, k.kz);
+    k.By = comp(k.B, k.ky) - k.Sy * comp(k.B, k.kz);
+    k.Cx = comp(k.C, k.kx) - k.Sx * comp(k.C, k.kz);
+    k.Cy = comp(k.C, k.ky) - k.Sy * comp(k.C, k.kz);
+    k.U = edge_function(k.Cx, k.By, k.Cy, k.Bx);
+    k.V = edge_function(k.Ax, k.Cy, k.Ay, k.Cx);
+    k.W = edge_function(k.Bx, k.Ay, k.By, k.Ax);
+    k.Az = k.Sz * comp(k.A, k.kz);
+    k.Bz = k.Sz * comp(k.B, k.kz);
+    k.Cz = k.Sz * comp(k.C, k.kz);
+    k.det = (k.U + k.V) + k.W;
+    k.Tn = (k.U * k.Az + k.V * k.Bz) + k.W * k.Cz;
+    const bool outside =
+        (k.U < T(0) || k.V < T(0) || k.W < T(0)) && (k.U > T(0) || k.V > T(0) || k.W > T(0));
+    k.hit = !outside && k.det != T(0);
+    if (k.hit) {
+        const T inv_det = T(1) / k.det;
+        k.t = k.Tn * inv_det;
+        k.b1 = k.V * inv_det;
+        k.b2 = k.W * inv_det;
+        // deltaT, in the kernel's order (products left to right).
+        const T max_zt = max_kernel(max_kernel(std::fabs(k.Az), std::fabs(k.Bz)), std::fabs(k.Cz));
+        const T max_xt = max_kernel(max_kernel(std::fabs(k.Ax), std::fabs(k.Bx)), std::fabs(k.Cx));
+        const T max_yt = max_kernel(max_kernel(std::fabs(k.Ay), std::fabs(k.By)), std::fabs(k.Cy));
+        const T g2 = kernel_gamma<T>(2), g3 = kernel_gamma<T>(3), g5 = kernel_gamma<T>(5);
+        const T delta_z = g3 * max_zt;
+        const T delta_x = g5 * (max_xt + max_zt);
+        const T delta_y = g5 * (max_yt + max_zt);
+        const T delta_e = T(2) * ((g2 * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);
+        const T max_e = max_kernel(max_kernel(std::fabs(k.U), std::fabs(k.V)), std::fabs(k.W));
+        k.delta_t = T(3) * ((g3 * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *
+                    std::fabs(inv_det);
+    }
+    return k;
+}
+
+// The vertices of triangle i of a mesh.
+template <class T>
+void triangle_vertices(const TriangleMesh& m, std::size_t i, Vec3<T>& p0, Vec3<T>& p1,
+                       Vec3<T>& p2) {
+    const float* p = m.positions.data();
+    const std::uint32_t* ix = m.indices.data() + 3 * i;
+    p0 = {T(p[3 * ix[0]]), T(p[3 * ix[0] + 1]), T(p[3 * ix[0] + 2])};
+    p1 = {T(p[3 * ix[1]]), T(p[3 * ix[1] + 1]), T(p[3 * ix[1] + 2])};
+    p2 = {T(p[3 * ix[2]]), T(p[3 * ix[2] + 1]), T(p[3 * ix[2] + 2])};
+}
+
+// --- Brute force over a whole scene, in float, with the kernel's rules: a candidate t in [tmin,
+// tmax]; the closest wins, and of equal t the smaller primitive id (independent of any traversal
+// order). No BVH: the independent check of the kernel's. (u, v) are the triangle's b1, b2; spheres
+// and planes get (0, 0) here (their surface (u, v) come from surface()).
+template <class Visit>
+void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
+    if (!ray_valid(ray)) return;
+    const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir);
+    for (const Sphere& s : scene.spheres) {
+        const float t =
+            sphere_t(sphere_terms(o, d, to_vec<float>(s.center), s.radius), ray.tmin, ray.tmax);
+        if (t != std::numeric_limits<float>::infinity() && !visit(s.prim, t, 0.0f, 0.0f)) return;
+    }
+    for (const Plane& p : scene.planes) {
+        const float t =
+            plane_t(o, d, ray.tmin, ray.tmax, to_vec<float>(p.point), to_vec<float>(p.normal));
+        if (t != std::numeric_limits<float>::infinity() && !visit(p.prim, t, 0.0f, 0.0f)) return;
+    }
+    for (const TriangleMesh& m : scene.meshes)
+        for (std::size_t i = 0; i < m.triangle_count(); ++i) {
+            Vec3<float> p0, p1, p2;
+            triangle_vertices(m, i, p0, p1, p2);
+            const TriangleTerms<float> k = triangle_terms(o, d, p0, p1, p2);
+            if (k.hit && k.t > ray.tmin + k.delta_t && in_range(k.t, ray.tmin, ray.tmax) &&
+                !visit(m.first_prim + std::int32_t(i), k.t, k.b1, k.b2))
+                return;
+        }
+}
+inline Hit closest_hit(const Scene& scene, const Ray& ray) {
+    Hit best{std::numeric_limits<float>::infinity(), -1, 0, 0};
+    float best_t = ray.tmax;
+    std::int32_t best_prim = std::numeric_limits<std::int32_t>::max();
+    for_each_candidate(scene, ray, [&](std::int32_t prim, float t, float u, float v) {
+        if (t < best_t || (t == best_t && prim < best_prim)) {
+            best_t = t, best_prim = prim;
+            best = {t, prim, u, v};
+        }
+        return true;
+    });
+    return best;
+}
+// Any hit: whether some primitive has a candidate in [tmin, tmax] (which one is unspecified).
+inline bool any_hit(const Scene& scene, const Ray& ray) {
+    bool hit = false;
+    for_each_candidate(scene, ray, [&](std::int32_t, float, float, float) {
+        hit = true;
+        return false;
+    });
+    return hit;
+}
+
+}  // namespace bounce::ref

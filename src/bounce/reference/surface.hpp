@@ -1,0 +1,136 @@
+// Surface points of the scalar reference and the rays spawned from them, in float as
+// kernels/intersect.cl computes them.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <limits>
+
+#include "bounce/reference/intersect.hpp"
+#include "bounce/reference/reflect.hpp"
+
+namespace bounce::ref {
+
+// --- Surface point, normal and error bound of a hit, as the surface kernel computes them in float
+// (pError: pbrt-v4 shapes.h/cpp, gamma(7) sum|b_i p_i| for triangles, gamma(5)|p| after
+// re-projection for spheres; §15 derives the plane's). The normal faces against the ray (dot(n, d)
+// <= 0).
+inline Vec3<float> face_against(Vec3<float> n, Vec3<float> d) {
+    return dot(n, d) > 0.0f ? Vec3<float>{-n.x, -n.y, -n.z} : n;
+}
+inline SurfacePoint surface_triangle(const Ray& ray, const Hit& hit, Vec3<float> p0, Vec3<float> p1,
+                                     Vec3<float> p2) {
+    const float b1 = hit.u, b2 = hit.v, b0 = (1.0f - b1) - b2, g7 = gamma<float>(7);
+    SurfacePoint sp{};
+    for (int i = 0; i < 3; ++i) {
+        const float a = comp(p0, i), b = comp(p1, i), c = comp(p2, i);
+        sp.p[i] = (b0 * a + b1 * b) + b2 * c;
+        sp.err[i] = g7 * ((std::fabs(b0 * a) + std::fabs(b1 * b)) + std::fabs(b2 * c));
+    }
+    const Vec3<float> ng = cross(p1 - p0, p2 - p0);
+    const Vec3<float> n =
+        face_against((1.0f / std::sqrt(dot(ng, ng))) * ng, to_vec<float>(ray.dir));
+    sp.n[0] = n.x, sp.n[1] = n.y, sp.n[2] = n.z;
+    sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
+    return sp;
+}
+inline SurfacePoint surface_sphere(const Ray& ray, const Hit& hit, const Sphere& s) {
+    const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir),
+                      c = to_vec<float>(s.center);
+    const Vec3<float> p0{o.x + hit.t * d.x, o.y + hit.t * d.y, o.z + hit.t * d.z};
+    Vec3<float> w = p0 - c;
+    w = (s.radius / std::sqrt(dot(w, w))) * w;  // re-projected onto the sphere
+    const Vec3<float> p = c + w;
+    // Facing: outward when the ray's origin is outside the sphere (|o - c|^2 >= r^2 in double,
+    // where o - c is exact) and the hit is the near root (a ray whose tmin skips the near root
+    // meets the far one from inside); not by the sign of n.d, which rounding decides for a grazing
+    // hit (at the chord's midpoint n.d ~ 0), so that a spawned ray is offset to the side the ray
+    // came from. The roots are those of the intersection, so t equals one of them bit for bit.
+    const double gx = double(o.x) - double(c.x), gy = double(o.y) - double(c.y),
+                 gz = double(o.z) - double(c.z);
+    const bool outside =
+        std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(s.radius) * double(s.radius) >= 0.0;
+    const bool near_root = hit.t == sphere_terms(o, d, c, s.radius).near();
+    const Vec3<float> nw = (1.0f / s.radius) * w;
+    const Vec3<float> n = outside && near_root ? nw : Vec3<float>{-nw.x, -nw.y, -nw.z};
+    SurfacePoint sp{};
+    const float g5 = gamma<float>(5), g1 = gamma<float>(1);
+    for (int i = 0; i < 3; ++i) {
+        sp.p[i] = comp(p, i);
+        sp.n[i] = comp(n, i);
+        sp.err[i] = g5 * std::fabs(comp(w, i)) + g1 * std::fabs(comp(p, i));
+    }
+    sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
+    return sp;
+}
+inline SurfacePoint surface_plane(const Ray& ray, const Hit& hit, const Plane& pl) {
+    const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir),
+                      q = to_vec<float>(pl.point), n = to_vec<float>(pl.normal);
+    const Vec3<float> p0{o.x + hit.t * d.x, o.y + hit.t * d.y, o.z + hit.t * d.z};
+    const Vec3<float> w = p0 - q;
+    const float delta = dot(w, n);
+    const Vec3<float> p{p0.x - delta * n.x, p0.y - delta * n.y, p0.z - delta * n.z};
+    const float along = (std::fabs(w.x * n.x) + std::fabs(w.y * n.y)) + std::fabs(w.z * n.z);
+    const Vec3<float> nf = face_against(n, d);
+    SurfacePoint sp{};
+    const float g5 = gamma<float>(5), g2 = gamma<float>(2);
+    for (int i = 0; i < 3; ++i) {
+        sp.p[i] = comp(p, i);
+        sp.n[i] = comp(nf, i);
+        sp.err[i] = g5 * along + g2 * std::fabs(comp(p, i));
+    }
+    sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
+    return sp;
+}
+// The surface point of `hit` on whichever primitive it names; prim = -1 for a miss.
+inline SurfacePoint surface(const Scene& scene, const Ray& ray, const Hit& hit) {
+    SurfacePoint sp{};
+    sp.prim = -1;
+    if (hit.prim < 0) return sp;
+    const ShapeInfo& shape = scene.shape_of(hit.prim);
+    switch (shape.type) {
+        case ShapeType::sphere:
+            return surface_sphere(ray, hit, scene.spheres[shape.index]);
+        case ShapeType::plane:
+            return surface_plane(ray, hit, scene.planes[shape.index]);
+        case ShapeType::mesh: {
+            Vec3<float> p0, p1, p2;
+            triangle_vertices(scene.meshes[shape.index], std::size_t(hit.prim - shape.first_prim),
+                              p0, p1, p2);
+            return surface_triangle(ray, hit, p0, p1, p2);
+        }
+    }
+    return sp;
+}
+
+// pbrt-v4 OffsetRayOrigin (ray.h): offset p along n by d = dot(|n|, pError), to the side of w, and
+// round each component away from p, so that the origin lies outside the box p +- pError that holds
+// the exact surface point.
+// `mirror_side`: the ray leaves on the side n faces (a reflection about a normal that faces the
+// incoming ray), so w's side is not tested: for a grazing R the sign of w.n is rounding.
+inline Vec3<float> offset_ray_origin(Vec3<float> p, Vec3<float> err, Vec3<float> n, Vec3<float> w,
+                                     bool mirror_side = false) {
+    const float dd = dot(vabs(n), err);
+    Vec3<float> off = dd * n;
+    if (dot(w, n) < 0.0f && !mirror_side) off = {-off.x, -off.y, -off.z};
+    Vec3<float> po = p + off;
+    auto away = [](float x, float o) {
+        return o > 0.0f   ? std::nextafter(x, std::numeric_limits<float>::infinity())
+               : o < 0.0f ? std::nextafter(x, -std::numeric_limits<float>::infinity())
+                          : x;
+    };
+    return {away(po.x, off.x), away(po.y, off.y), away(po.z, off.z)};
+}
+// The mirror-reflected ray leaving a surface point: R = D - 2(D.N)N (reflect<float>), from the
+// origin offset to the side N faces (kernels/intersect.cl BOUNCE_MIRROR_SIDE), tmin = 0, tmax =
+// +inf. A miss gives the empty ray (0, 0, 0, 0, 0, -1).
+inline Ray spawn_reflected(const Ray& in, const SurfacePoint& sp) {
+    if (sp.prim < 0) return Ray{{0, 0, 0}, 0, {0, 0, 0}, -1};
+    const Vec3<float> n = to_vec<float>(sp.n);
+    const Vec3<float> r = reflect(to_vec<float>(in.dir), n);
+    const Vec3<float> po =
+        offset_ray_origin(to_vec<float>(sp.p), to_vec<float>(sp.err), n, r, true);
+    return Ray{{po.x, po.y, po.z}, 0, {r.x, r.y, r.z}, std::numeric_limits<float>::infinity()};
+}
+
+}  // namespace bounce::ref
