@@ -38,7 +38,10 @@ add_library(bounce
   src/bounce/core/kernel_source.cpp
   src/bounce/core/runtime.cpp
   src/bounce/reflect/reflect.cpp
-  src/bounce/accuracy/accuracy.cpp
+  src/bounce/accuracy/models.cpp
+  src/bounce/accuracy/bounds.cpp
+  src/bounce/accuracy/report.cpp
+  src/bounce/accuracy/rays.cpp
   src/bounce/accuracy/check.cpp
   src/bounce/io/atomic_file.cpp
   src/bounce/io/npy.cpp

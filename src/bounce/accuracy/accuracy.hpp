@@ -216,75 +216,33 @@ inline constexpr double kOct32PreciseVectorUlp =
 inline constexpr double kOct32PreciseComponentUlp = kOct32PreciseVectorUlp;
 inline constexpr double kOct32PreciseGrazingUlp = kOct32PreciseVectorUlp;
 
-// The headline constants by model.
-constexpr double component_bound_ulp(Model model) {
+// The headline constants of one model, in the units of error_unit (the angle in degrees).
+struct HeadlineBounds {
+    double component_ulp, vector_ulp, angle_deg, grazing_ulp;
+};
+constexpr HeadlineBounds headline_bounds(Model model) {
     switch (model) {
         case Model::f32:
-            return kF32ComponentUlp;
+            return {kF32ComponentUlp, kF32VectorUlp, kF32AngleDeg, kF32GrazingUlp};
         case Model::f32_normalize:
-            return kF32NormalizeComponentUlp;
+            return {kF32NormalizeComponentUlp, kF32NormalizeVectorUlp, kF32NormalizeAngleDeg,
+                    kF32NormalizeGrazingUlp};
         case Model::f64:
-            return kF64ComponentUlp;
+            return {kF64ComponentUlp, kF64VectorUlp, kF64AngleDeg, kF64GrazingUlp};
         case Model::f16:
-            return kF16ComponentUlp;
+            return {kF16ComponentUlp, kF16VectorUlp, kF16AngleDeg, kF16GrazingUlp};
         case Model::oct32:
-            return kOct32ComponentUlp;
+            return {kOct32ComponentUlp, kOct32VectorUlp, kOct32AngleDeg, kOct32GrazingUlp};
         case Model::oct32_precise:
-            return kOct32PreciseComponentUlp;
+            return {kOct32PreciseComponentUlp, kOct32PreciseVectorUlp, kOct32PreciseAngleDeg,
+                    kOct32PreciseGrazingUlp};
     }
-    return 0;
+    return {0, 0, 0, 0};
 }
-constexpr double vector_bound_ulp(Model model) {
-    switch (model) {
-        case Model::f32:
-            return kF32VectorUlp;
-        case Model::f32_normalize:
-            return kF32NormalizeVectorUlp;
-        case Model::f64:
-            return kF64VectorUlp;
-        case Model::f16:
-            return kF16VectorUlp;
-        case Model::oct32:
-            return kOct32VectorUlp;
-        case Model::oct32_precise:
-            return kOct32PreciseVectorUlp;
-    }
-    return 0;
-}
-constexpr double angle_bound_deg(Model model) {
-    switch (model) {
-        case Model::f32:
-            return kF32AngleDeg;
-        case Model::f32_normalize:
-            return kF32NormalizeAngleDeg;
-        case Model::f64:
-            return kF64AngleDeg;
-        case Model::f16:
-            return kF16AngleDeg;
-        case Model::oct32:
-            return kOct32AngleDeg;
-        case Model::oct32_precise:
-            return kOct32PreciseAngleDeg;
-    }
-    return 0;
-}
-constexpr double grazing_threshold_ulp(Model model) {
-    switch (model) {
-        case Model::f32:
-            return kF32GrazingUlp;
-        case Model::f32_normalize:
-            return kF32NormalizeGrazingUlp;
-        case Model::f64:
-            return kF64GrazingUlp;
-        case Model::f16:
-            return kF16GrazingUlp;
-        case Model::oct32:
-            return kOct32GrazingUlp;
-        case Model::oct32_precise:
-            return kOct32PreciseGrazingUlp;
-    }
-    return 0;
-}
+constexpr double component_bound_ulp(Model model) { return headline_bounds(model).component_ulp; }
+constexpr double vector_bound_ulp(Model model) { return headline_bounds(model).vector_ulp; }
+constexpr double angle_bound_deg(Model model) { return headline_bounds(model).angle_deg; }
+constexpr double grazing_threshold_ulp(Model model) { return headline_bounds(model).grazing_ulp; }
 // The unit of a model's component errors and bounds (Truth::ulp_d), for tables.
 constexpr const char* error_unit(Model model) {
     return model == Model::f16 ? "ulp_h(|D|)" : is_oct(model) ? "ulp(1)" : "ulp(|D|)";
