@@ -21,6 +21,7 @@
 #include <vector>
 
 #include "bounce/core/error.hpp"
+#include "bounce/core/splitmix64.hpp"
 #include "bounce/geometry/intersect.hpp"
 #include "bounce/reference/reference.hpp"
 #include "bounce/geometry/scene.hpp"
@@ -44,19 +45,9 @@ constexpr std::size_t kSpawnRays = std::size_t(1) << 20;
 // primitives in long double).
 constexpr std::size_t kJudgedRays = std::size_t(1) << 12;
 
-// ---- random numbers: splitmix64, the same stream on every machine
-// --------------------------------
-struct Rng {
-    std::uint64_t s;
-    explicit Rng(std::uint64_t seed) : s(seed) {}
-    std::uint64_t next() {
-        std::uint64_t z = (s += 0x9e3779b97f4a7c15ULL);
-        z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-        z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-        return z ^ (z >> 31);
-    }
-    double uniform() { return double(next() >> 11) * 0x1p-53; }  // [0, 1)
-    double uniform(double a, double b) { return a + (b - a) * uniform(); }
+// ---- random numbers: SplitMix64, the same stream on every machine, with unit vectors ----------
+struct Rng : bounce::SplitMix64 {
+    explicit Rng(std::uint64_t seed) : SplitMix64{seed} {}
     // A uniform random unit vector (in double).
     std::array<double, 3> unit() {
         const double z = uniform(-1, 1), phi = uniform(0, 6.283185307179586);

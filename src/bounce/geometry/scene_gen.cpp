@@ -1,6 +1,7 @@
 // Generated scenes (scene_gen.hpp). Positions are computed in double on the unit shape, placed in
 // double and rounded to float once, so that the same mesh at another scale differs only by that
-// rounding; random scenes draw from SplitMix64, whose output is the same everywhere.
+// rounding; random scenes draw from SplitMix64 (core/splitmix64.hpp), whose output is the same
+// everywhere.
 #include "bounce/geometry/scene_gen.hpp"
 
 #include <algorithm>
@@ -11,6 +12,7 @@
 #include <utility>
 
 #include "bounce/core/error.hpp"
+#include "bounce/core/splitmix64.hpp"
 
 namespace bounce::gen {
 
@@ -65,19 +67,6 @@ Scene one_mesh(TriangleMesh m, std::string where) {
     s.add_mesh(std::move(m), std::move(where));
     return s;
 }
-
-// SplitMix64 (Steele, Lea, Flood 2014): a 64-bit state, the same sequence on every platform.
-struct SplitMix64 {
-    std::uint64_t state;
-    std::uint64_t next() {
-        std::uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
-        z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-        z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-        return z ^ (z >> 31);
-    }
-    double uniform() { return double(next() >> 11) * 0x1p-53; }  // [0, 1)
-    double uniform(double lo, double hi) { return lo + (hi - lo) * uniform(); }
-};
 
 // A camera on the side `from` of the bounding sphere (center, radius), far enough that the sphere
 // fits the vertical field of view, times `zoom` (< 1 fills the frame more).
