@@ -47,6 +47,8 @@ add_library(bounce
   src/bounce/io/npy.cpp
   src/bounce/io/exr_io.cpp
   src/bounce/geometry/scene.cpp
+  src/bounce/geometry/scene_json.cpp
+  src/bounce/geometry/scene_obj.cpp
   src/bounce/geometry/scene_gen.cpp
   src/bounce/geometry/bvh.cpp
   src/bounce/geometry/intersect.cpp

@@ -2,9 +2,9 @@
 // operations in its order (fma only where written, dot() as dot3): with T = float it is the
 // kernel's arithmetic, so a brute-force loop over the scene (closest_hit) equals the kernel's BVH
 // traversal bit for bit; with T = long double it is the exact answer for the same float inputs
-// (error about 2^-63 relative, inside kIntersectSlack). The *_exact analyses of exact.hpp add the error
-// bounds of §15 on the kernel's float t and the marginal cases where hit or miss may legitimately
-// differ.
+// (error about 2^-63 relative, inside kIntersectSlack). The *_exact analyses of exact.hpp add the
+// error bounds of §15 on the kernel's float t and the marginal cases where hit or miss may
+// legitimately differ.
 #pragma once
 
 #include <cmath>
