@@ -36,6 +36,9 @@ inline constexpr std::size_t kMaxNpyHeaderBytes = std::size_t(1) << 20;
 // file's path) starts every error message. Throws Error(Exit::bad_input).
 NpyHeader parse_npy_header(std::span<const std::byte> file, const std::string& name);
 
+// A header's dtype for messages: "'<f8' (float64)", "'>f4' (big-endian float32)".
+std::string npy_describe_dtype(const NpyHeader& h);
+
 // "(3, 4)", "(5,)", "()": a shape as Python and NumPy print it.
 std::string npy_shape_string(std::span<const std::uint64_t> shape);
 
