@@ -48,6 +48,7 @@ add_library(bounce
   src/bounce/io/npy_header.cpp
   src/bounce/io/exr_io.cpp
   src/bounce/io/exr_write.cpp
+  src/bounce/io/image_out.cpp
   src/bounce/geometry/scene.cpp
   src/bounce/geometry/scene_json.cpp
   src/bounce/geometry/scene_obj.cpp
@@ -62,6 +63,7 @@ target_link_libraries(bounce PUBLIC OpenCL::OpenCL OpenEXR::OpenEXR OpenEXR::Ope
                              nlohmann_json::nlohmann_json PRIVATE tinyobjloader::tinyobjloader)
 # OpenMP: the host codecs of the compact reflect variants (src/bounce/reflect/reflect.cpp).
 target_link_libraries(bounce PRIVATE OpenMP::OpenMP_CXX)
+# libpng: the sRGB preview of `bounce render` (src/bounce/io/image_out.cpp).
 target_link_libraries(bounce PRIVATE PNG::PNG)
 target_compile_definitions(bounce PUBLIC CL_TARGET_OPENCL_VERSION=120)
 

@@ -20,6 +20,7 @@
 
 #include "bounce/core/error.hpp"
 #include "bounce/io/exr_io.hpp"
+#include "bounce/io/image_out.hpp"
 #include "bounce/geometry/intersect.hpp"
 #include "bounce/render/render.hpp"
 #include "bounce/render/render_scene.hpp"

@@ -23,6 +23,7 @@
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
 #include "bounce/io/exr_io.hpp"
+#include "bounce/io/image_out.hpp"
 #include "bounce/geometry/intersect.hpp"
 #include "bounce/core/limits.hpp"
 #include "bounce/io/npy.hpp"

@@ -11,6 +11,7 @@
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/limits.hpp"
+#include "bounce/io/image_out.hpp"
 #include "bounce/render/render.hpp"
 #include "bounce/render/render_scene.hpp"
 #include "commands.hpp"
