@@ -165,133 +165,231 @@ std::size_t ReflectBenchReport::plot_rays() const {
     return largest;
 }
 
-ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt,
-                                     std::ostream& log) {
-    ReflectBenchReport rep;
-    const DeviceInfo& info = rt.info();
-    static_cast<RunInfo&>(rep) = run_info(info);
-    rep.options = opt;
-    const CpuSample cpu0 = cpu_sample();
-    // Reflector shares ownership of its runtime; this one is the caller's, alive for the call.
-    const std::shared_ptr<Runtime> shared(std::shared_ptr<Runtime>(), &rt);
+namespace {
 
-    // The cases: variant x layout, less those that cannot run here.
-    std::vector<const ReflectVariant*> variants;
-    for (const auto& v : reflect_variants()) {
-        bool wanted = opt.variants.empty();
-        for (const auto& w : opt.variants) wanted |= (w == v.name);
-        if (!wanted) continue;
-        if (v.needs_fp64 && !info.fp64) {
-            rep.skips.push_back(
-                {std::string(v.name), 0,
-                 "needs double precision (cl_khr_fp64), which " + info.name + " does not support"});
-            log << "skip " << v.name << ": " << rep.skips.back().reason << "\n";
-            continue;
-        }
-        variants.push_back(&v);
+// One variant in one layout, as the bench runs it.
+struct Case {
+    const ReflectVariant* v;
+    Layout layout;
+    bool failed = false;
+};
+
+// One case at one size being timed: its Reflector and resident buffers, and its result so far.
+struct Slot {
+    Case* c;
+    std::string name;
+    std::unique_ptr<Reflector> reflector;
+    std::vector<cl::Buffer> bufs;
+    ReflectBenchResult r;
+};
+
+// Plane k of a SoA array whose planes are `stride` floats apart.
+std::span<float> plane_of(aligned_vector<float>& v, std::size_t k, std::size_t stride,
+                          std::size_t rays) {
+    return std::span<float>(v.data() + k * stride, rays);
+}
+
+// run_reflect_bench's stages, in the order run() calls them, over the report they fill.
+class ReflectBenchRun {
+  public:
+    ReflectBenchRun(Runtime& rt, const ReflectBenchOptions& opt, std::ostream& log)
+        : rt_(rt), opt_(opt), log_(log), info_(rt.info()) {}
+
+    ReflectBenchReport run() {
+        static_cast<RunInfo&>(rep_) = run_info(info_);
+        rep_.options = opt_;
+        const CpuSample cpu0 = cpu_sample();
+        choose_cases();
+        choose_sizes();
+        measure_errors();
+        measure_speed();
+        sort_results();
+        measure_roofline();
+        run_numpy_peer_stage();
+        summarize_small_batches(rep_);
+        rep_.other_cpu_fraction = other_cpu_fraction(cpu0, cpu_sample());
+        return std::move(rep_);
     }
-    struct Case {
-        const ReflectVariant* v;
-        Layout layout;
-        bool failed = false;
-    };
-    std::vector<Case> cases;
-    for (Layout layout : opt.layouts)
-        for (const ReflectVariant* v : variants) {
-            if (auto why = layout_unsupported(*v, layout); !why.empty()) {
-                rep.skips.push_back({case_name(*v, layout), 0, why});
+
+  private:
+    // The cases: variant x layout, less those that cannot run here.
+    void choose_cases() {
+        for (const auto& v : reflect_variants()) {
+            bool wanted = opt_.variants.empty();
+            for (const auto& w : opt_.variants) wanted |= (w == v.name);
+            if (!wanted) continue;
+            if (v.needs_fp64 && !info_.fp64) {
+                rep_.skips.push_back({std::string(v.name), 0,
+                                      "needs double precision (cl_khr_fp64), which " + info_.name +
+                                          " does not support"});
+                log_ << "skip " << v.name << ": " << rep_.skips.back().reason << "\n";
                 continue;
             }
-            cases.push_back({v, layout});
+            variants_.push_back(&v);
         }
+        for (Layout layout : opt_.layouts)
+            for (const ReflectVariant* v : variants_) {
+                if (auto why = layout_unsupported(*v, layout); !why.empty()) {
+                    rep_.skips.push_back({case_name(*v, layout), 0, why});
+                    continue;
+                }
+                cases_.push_back({v, layout});
+            }
+    }
 
-    std::vector<std::size_t> sizes = opt.sizes;
-    std::sort(sizes.begin(), sizes.end());
-    sizes.erase(std::unique(sizes.begin(), sizes.end()), sizes.end());
-    const std::uint64_t host =
-        opt.host_memory_bytes ? opt.host_memory_bytes : available_host_memory();
-    for (std::size_t rays : sizes) {
-        if (rays == 0) continue;
-        if (auto why = size_problem(info, variants, opt.layouts, rays, host); !why.empty()) {
-            rep.skips.push_back({"size", rays, why});
-            log << "skip " << rays << " rays: " << why << "\n";
-            continue;
+    // The sizes, in order, less those that do not fit this device or the host's memory.
+    void choose_sizes() {
+        std::vector<std::size_t> sizes = opt_.sizes;
+        std::sort(sizes.begin(), sizes.end());
+        sizes.erase(std::unique(sizes.begin(), sizes.end()), sizes.end());
+        host_ = opt_.host_memory_bytes ? opt_.host_memory_bytes : available_host_memory();
+        for (std::size_t rays : sizes) {
+            if (rays == 0) continue;
+            if (auto why = size_problem(info_, variants_, opt_.layouts, rays, host_);
+                !why.empty()) {
+                rep_.skips.push_back({"size", rays, why});
+                log_ << "skip " << rays << " rays: " << why << "\n";
+                continue;
+            }
+            rep_.sizes_run.push_back(rays);
         }
-        rep.sizes_run.push_back(rays);
     }
 
     // Errors: once per variant and layout, not per size.
-    ErrorInputs inputs;
-    if (opt.accuracy_rays > 0) {
-        log << "error: " << opt.accuracy_rays << " random unit rays + " << opt.grazing_rays
-            << " grazing rays at each of " << opt.grazing_levels.size() << " levels\n";
-        inputs = error_inputs(opt.accuracy_rays, opt.grazing_rays, opt.grazing_levels, opt.seed);
-        for (auto& c : cases) {
-            log << "error " << case_name(*c.v, c.layout) << "\n";
-            try {
-                Reflector reflector(shared, c.v->name);
-                std::vector<float> out;
-                reflect_batch(reflector, c.layout, inputs.rays.d, inputs.rays.n, out);
-                rep.errors.push_back({std::string(c.v->name), std::string(layout_name(c.layout)),
-                                      measure_error(inputs, out, reference_for(*c.v))});
-            } catch (const Error& e) {
-                c.failed = true;
-                rep.skips.push_back({case_name(*c.v, c.layout), 0, e.what()});
-                log << "skip " << case_name(*c.v, c.layout) << ": " << e.what() << "\n";
+    void measure_errors() {
+        if (opt_.accuracy_rays > 0) {
+            log_ << "error: " << opt_.accuracy_rays << " random unit rays + " << opt_.grazing_rays
+                 << " grazing rays at each of " << opt_.grazing_levels.size() << " levels\n";
+            inputs_ =
+                error_inputs(opt_.accuracy_rays, opt_.grazing_rays, opt_.grazing_levels, opt_.seed);
+            for (auto& c : cases_) {
+                log_ << "error " << case_name(*c.v, c.layout) << "\n";
+                try {
+                    Reflector reflector(shared_, c.v->name);
+                    std::vector<float> out;
+                    reflect_batch(reflector, c.layout, inputs_.rays.d, inputs_.rays.n, out);
+                    rep_.errors.push_back({std::string(c.v->name),
+                                           std::string(layout_name(c.layout)),
+                                           measure_error(inputs_, out, reference_for(*c.v))});
+                } catch (const Error& e) {
+                    c.failed = true;
+                    rep_.skips.push_back({case_name(*c.v, c.layout), 0, e.what()});
+                    log_ << "skip " << case_name(*c.v, c.layout) << ": " << e.what() << "\n";
+                }
+            }
+            if (opt_.peers) {
+                std::vector<float> out(inputs_.rays.d.size());
+                cpp_reflect_batch(inputs_.rays.d, inputs_.rays.n, out);
+                rep_.cpp_error = measure_error(inputs_, out, formula_reference());
             }
         }
-        if (opt.peers) {
-            std::vector<float> out(inputs.rays.d.size());
-            cpp_reflect_batch(inputs.rays.d, inputs.rays.n, out);
-            rep.cpp_error = measure_error(inputs, out, formula_reference());
+    }
+
+    // Speed: every size, the peers first, then every case.
+    void measure_speed() {
+        total_ = rep_.sizes_run.size() * cases_.size();
+        for (std::size_t rays : rep_.sizes_run) {
+            if (opt_.peers) time_peers(rays);
+            for (Layout layout : opt_.layouts) time_layout(layout, rays);
+        }
+    }
+
+    // The cases of one layout at one size, on one set of host arrays.
+    void time_layout(Layout layout, std::size_t rays) {
+        // SoA planes start on page boundaries, as separately allocated aligned planes would, so
+        // that Reflector runs in place in both layouts (ReflectOptions::zero_copy).
+        const std::size_t stride = layout == Layout::aos ? rays : (rays + 1023) / 1024 * 1024;
+        aligned_vector<float> d(3 * stride), n(3 * stride), out(3 * stride);
+        fill_unit(d, rays, layout, stride, 1);
+        fill_unit(n, rays, layout, stride, 2);
+        // The cases of this layout in groups whose resident buffers fit in memory together (at the
+        // common sizes, all of them): each group's kernels are timed in turn (measure_interleaved),
+        // so that their ratios see the same machine.
+        std::vector<Case*> todo;
+        for (auto& c : cases_)
+            if (c.layout == layout && !c.failed) todo.push_back(&c);
+        const double budget = std::min(0.5 * double(host_ ? host_ : std::uint64_t(1) << 34),
+                                       0.9 * double(info_.global_mem_bytes));
+        std::size_t next = 0;
+        while (next < todo.size()) {
+            std::vector<Case*> group;
+            double bytes = 0;
+            for (; next < todo.size(); ++next) {
+                double b = 0;
+                for (auto x : resident_buffer_bytes(*todo[next]->v, layout, rays)) b += double(x);
+                if (!group.empty() && bytes + b > budget) break;
+                group.push_back(todo[next]);
+                bytes += b;
+            }
+            time_group(group, layout, rays, d, n, out, stride);
+        }
+    }
+
+    // The peers at one size: the stream triads (the bytes of a float32 reflect) and the C++ loop
+    // in each layout.
+    void time_peers(std::size_t rays) {
+        log_ << "peer stream-triad, " << rays << " rays' worth of bytes\n";
+        // Three arrays of 3 floats a ray: the bytes of a float32 reflect (D, N in; R out).
+        auto triad = stream_triad(3 * rays, opt_.timing);
+        triad.rays = rays;
+        rep_.peers.push_back(triad);
+        if (have_streaming_triad()) {
+            log_ << "peer stream-triad-nt, " << rays << " rays' worth of bytes\n";
+            auto nt = stream_triad(3 * rays, opt_.timing, true);
+            nt.rays = rays;
+            rep_.peers.push_back(nt);
+        }
+        for (Layout layout : opt_.layouts) {
+            log_ << "peer cpp-openmp-" << layout_name(layout) << ", " << rays << " rays\n";
+            rep_.peers.push_back(cpp_reflect(rays, layout == Layout::soa, opt_.timing));
         }
     }
 
     // One group of cases of a layout at one size: each one's resident buffers in its storage, the
     // kernels timed in turn; then each one end to end, one streamed call from (page-aligned) host
     // memory. A case that fails is skipped with its reason.
-    std::size_t done = 0, total = 0;
-    auto time_group = [&](const std::vector<Case*>& group, Layout layout, std::size_t rays,
-                          aligned_vector<float>& d, aligned_vector<float>& n,
-                          aligned_vector<float>& out, std::size_t stride) {
-        auto plane = [&](aligned_vector<float>& v, std::size_t k) {
-            return std::span<float>(v.data() + k * stride, rays);
-        };
-        auto& q = rt.queue(0);
-        struct Slot {
-            Case* c;
-            std::string name;
-            std::unique_ptr<Reflector> reflector;
-            std::vector<cl::Buffer> bufs;
-            ReflectBenchResult r;
-        };
+    void time_group(const std::vector<Case*>& group, Layout layout, std::size_t rays,
+                    aligned_vector<float>& d, aligned_vector<float>& n, aligned_vector<float>& out,
+                    std::size_t stride) {
+        std::vector<Slot> slots = upload(group, layout, rays, d, n, stride);
+        const std::vector<bool> ok = time_kernels(slots, layout, rays);
+        time_end_to_end(slots, ok, layout, rays, d, n, out, stride);
+    }
+
+    void skip(const std::string& name, std::size_t rays, const std::string& why) {
+        rep_.skips.push_back({name, rays, why});
+        log_ << "skip " << name << ", " << rays << " rays: " << why << "\n";
+    }
+
+    // Each case's Reflector and resident buffers, D and N uploaded in its storage.
+    std::vector<Slot> upload(const std::vector<Case*>& group, Layout layout, std::size_t rays,
+                             aligned_vector<float>& d, aligned_vector<float>& n,
+                             std::size_t stride) {
+        auto& q = rt_.queue(0);
         std::vector<Slot> slots;
-        auto skip = [&](const std::string& name, const std::string& why) {
-            rep.skips.push_back({name, rays, why});
-            log << "skip " << name << ", " << rays << " rays: " << why << "\n";
-        };
         for (Case* c : group) {
             Slot sl{c, case_name(*c->v, layout), nullptr, {}, {}};
             try {
-                sl.reflector = std::make_unique<Reflector>(shared, c->v->name);
+                sl.reflector = std::make_unique<Reflector>(shared_, c->v->name);
                 const auto sizes_b = resident_buffer_bytes(*c->v, layout, rays);
                 const std::size_t planes = layout == Layout::aos ? 1 : 3;
                 for (auto* src : {&d, &n}) {
                     for (std::size_t p = 0; p < planes; ++p) {
-                        const std::span<const float> values =
-                            planes == 1 ? std::span<const float>(*src) : plane(*src, p);
+                        const std::span<const float> values = planes == 1
+                                                                  ? std::span<const float>(*src)
+                                                                  : plane_of(*src, p, stride, rays);
                         const auto stored = stored_vectors(*c->v, values);
                         const std::size_t bytes = sizes_b[sl.bufs.size()];
                         if (stored.size() != bytes)
                             throw Error(Exit::device_fault,
                                         "stored data of " + std::to_string(stored.size()) +
                                             " bytes for a buffer of " + std::to_string(bytes));
-                        sl.bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, bytes);
+                        sl.bufs.emplace_back(rt_.context(), CL_MEM_READ_WRITE, bytes);
                         q.enqueueWriteBuffer(sl.bufs.back(), CL_TRUE, 0, bytes, stored.data());
                     }
                 }
                 while (sl.bufs.size() < sizes_b.size())
-                    sl.bufs.emplace_back(rt.context(), CL_MEM_READ_WRITE, sizes_b[sl.bufs.size()]);
+                    sl.bufs.emplace_back(rt_.context(), CL_MEM_READ_WRITE, sizes_b[sl.bufs.size()]);
                 sl.r.variant = std::string(c->v->name);
                 sl.r.layout = std::string(layout_name(layout));
                 sl.r.rays = rays;
@@ -299,24 +397,27 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                 sl.r.bytes = double(sl.r.bytes_per_ray) * double(rays);
                 slots.push_back(std::move(sl));
             } catch (const Error& e) {
-                skip(sl.name, e.what());
+                skip(sl.name, rays, e.what());
             } catch (const cl::Error& e) {
-                skip(sl.name, opencl_failure(e));
+                skip(sl.name, rays, opencl_failure(e));
             }
         }
-        // The kernels alone, in turn; should that fail, each alone, so that only the failing case
-        // is lost.
+        return slots;
+    }
+
+    // The kernels alone, in turn; should that fail, each alone, so that only the failing case is
+    // lost. Which slots were timed.
+    std::vector<bool> time_kernels(std::vector<Slot>& slots, Layout layout, std::size_t rays) {
         std::vector<std::function<double()>> runs;
         for (auto& sl : slots)
-            runs.push_back([&sl, layout, rays] {
-                return sl.reflector->run_resident(layout, sl.bufs, rays);
-            });
+            runs.push_back(
+                [&sl, layout, rays] { return sl.reflector->run_resident(layout, sl.bufs, rays); });
         std::vector<bool> ok(slots.size(), true);
         try {
-            log << "kernels of " << slots.size() << " case" << (slots.size() == 1 ? "" : "s")
-                << " in turn, " << rays << " rays\n";
+            log_ << "kernels of " << slots.size() << " case" << (slots.size() == 1 ? "" : "s")
+                 << " in turn, " << rays << " rays\n";
             // target_s for each case, as when they were timed one after another.
-            TimingOptions each = opt.timing;
+            TimingOptions each = opt_.timing;
             each.target_s *= double(runs.size());
             const auto t = measure_interleaved(runs, each);
             for (std::size_t i = 0; i < slots.size(); ++i)
@@ -324,24 +425,35 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
         } catch (const std::exception&) {
             for (std::size_t i = 0; i < slots.size(); ++i) {
                 try {
-                    const Timing t = measure(runs[i], opt.timing);
+                    const Timing t = measure(runs[i], opt_.timing);
                     slots[i].r.kernel_s = t.median_s, slots[i].r.repeats = t.repeats;
                 } catch (const Error& e) {
-                    ok[i] = false, skip(slots[i].name, e.what());
+                    ok[i] = false, skip(slots[i].name, rays, e.what());
                 } catch (const cl::Error& e) {
-                    ok[i] = false, skip(slots[i].name, opencl_failure(e));
+                    ok[i] = false, skip(slots[i].name, rays, opencl_failure(e));
                 }
             }
         }
+        return ok;
+    }
+
+    // Each timed case end to end: Reflector::reflect on the layout's host arrays, its wall time;
+    // the result goes to the report.
+    void time_end_to_end(std::vector<Slot>& slots, const std::vector<bool>& ok, Layout layout,
+                         std::size_t rays, aligned_vector<float>& d, aligned_vector<float>& n,
+                         aligned_vector<float>& out, std::size_t stride) {
+        auto plane = [&](aligned_vector<float>& v, std::size_t k) {
+            return plane_of(v, k, stride, rays);
+        };
         for (std::size_t i = 0; i < slots.size(); ++i) {
             if (!ok[i]) continue;
             Slot& sl = slots[i];
             sl.bufs.clear();  // the end-to-end call streams from host memory
-            log << "[" << ++done << "/" << total << "] " << sl.name << ", " << rays << " rays";
+            log_ << "[" << ++done_ << "/" << total_ << "] " << sl.name << ", " << rays << " rays";
             try {
                 ReflectBenchResult& r = sl.r;
                 Reflector& reflector = *sl.reflector;
-                TimingOptions e2e = opt.timing;
+                TimingOptions e2e = opt_.timing;
                 e2e.min_repeats = 3;
                 // One Reflector::reflect call on the layout's arrays, its wall time.
                 auto call = [&](auto&& din, auto&& nin, auto&& rout) {
@@ -353,143 +465,117 @@ ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt
                         },
                         e2e);
                 };
-                const Timing t =
-                    layout == Layout::aos
-                        ? call(d, n, out)
-                        : call(ConstPlanes{plane(d, 0), plane(d, 1), plane(d, 2)},
-                               ConstPlanes{plane(n, 0), plane(n, 1), plane(n, 2)},
-                               Planes{plane(out, 0), plane(out, 1), plane(out, 2)});
+                const Timing t = layout == Layout::aos
+                                     ? call(d, n, out)
+                                     : call(ConstPlanes{plane(d, 0), plane(d, 1), plane(d, 2)},
+                                            ConstPlanes{plane(n, 0), plane(n, 1), plane(n, 2)},
+                                            Planes{plane(out, 0), plane(out, 1), plane(out, 2)});
                 r.end_to_end_s = t.median_s;
                 r.e2e_repeats = t.repeats;
                 char line[96];
                 std::snprintf(line, sizeof line, ": %.1f Mrays/s kernel, %.1f end to end\n",
                               r.kernel_mrays_per_s(), r.e2e_mrays_per_s());
-                log << line;
-                rep.results.push_back(r);
+                log_ << line;
+                rep_.results.push_back(r);
             } catch (const Error& e) {
-                rep.skips.push_back({sl.name, rays, e.what()});
-                log << ": skipped: " << e.what() << "\n";
+                rep_.skips.push_back({sl.name, rays, e.what()});
+                log_ << ": skipped: " << e.what() << "\n";
             } catch (const cl::Error& e) {
-                rep.skips.push_back({sl.name, rays, opencl_failure(e)});
-                log << ": skipped: " << rep.skips.back().reason << "\n";
-            }
-        }
-    };
-
-    // Speed: every size, the peers first, then every case.
-    total = rep.sizes_run.size() * cases.size();
-    for (std::size_t rays : rep.sizes_run) {
-        if (opt.peers) {
-            log << "peer stream-triad, " << rays << " rays' worth of bytes\n";
-            // Three arrays of 3 floats a ray: the bytes of a float32 reflect (D, N in; R out).
-            auto triad = stream_triad(3 * rays, opt.timing);
-            triad.rays = rays;
-            rep.peers.push_back(triad);
-            if (have_streaming_triad()) {
-                log << "peer stream-triad-nt, " << rays << " rays' worth of bytes\n";
-                auto nt = stream_triad(3 * rays, opt.timing, true);
-                nt.rays = rays;
-                rep.peers.push_back(nt);
-            }
-            for (Layout layout : opt.layouts) {
-                log << "peer cpp-openmp-" << layout_name(layout) << ", " << rays << " rays\n";
-                rep.peers.push_back(cpp_reflect(rays, layout == Layout::soa, opt.timing));
-            }
-        }
-        for (Layout layout : opt.layouts) {
-            // SoA planes start on page boundaries, as separately allocated aligned planes would,
-            // so that Reflector runs in place in both layouts (ReflectOptions::zero_copy).
-            const std::size_t stride = layout == Layout::aos ? rays : (rays + 1023) / 1024 * 1024;
-            aligned_vector<float> d(3 * stride), n(3 * stride), out(3 * stride);
-            fill_unit(d, rays, layout, stride, 1);
-            fill_unit(n, rays, layout, stride, 2);
-            // The cases of this layout in groups whose resident buffers fit in memory together
-            // (at the common sizes, all of them): each group's kernels are timed in turn
-            // (measure_interleaved), so that their ratios see the same machine.
-            std::vector<Case*> todo;
-            for (auto& c : cases)
-                if (c.layout == layout && !c.failed) todo.push_back(&c);
-            const double budget =
-                std::min(0.5 * double(host ? host : std::uint64_t(1) << 34),
-                         0.9 * double(info.global_mem_bytes));
-            std::size_t next = 0;
-            while (next < todo.size()) {
-                std::vector<Case*> group;
-                double bytes = 0;
-                for (; next < todo.size(); ++next) {
-                    double b = 0;
-                    for (auto x : resident_buffer_bytes(*todo[next]->v, layout, rays)) b += double(x);
-                    if (!group.empty() && bytes + b > budget) break;
-                    group.push_back(todo[next]);
-                    bytes += b;
-                }
-                time_group(group, layout, rays, d, n, out, stride);
+                rep_.skips.push_back({sl.name, rays, opencl_failure(e)});
+                log_ << ": skipped: " << rep_.skips.back().reason << "\n";
             }
         }
     }
+
     // Results in table order: size, then variant and layout as in the tables of variants.
-    auto rank = [&](const ReflectBenchResult& r) {
-        std::size_t v = 0, l = 0;
-        for (std::size_t i = 0; i < variants.size(); ++i)
-            if (variants[i]->name == r.variant) v = i;
-        for (std::size_t i = 0; i < opt.layouts.size(); ++i)
-            if (layout_name(opt.layouts[i]) == r.layout) l = i;
-        return std::tuple(r.rays, v, l);
-    };
-    std::stable_sort(rep.results.begin(), rep.results.end(),
-                     [&](const auto& a, const auto& b) { return rank(a) < rank(b); });
+    void sort_results() {
+        auto rank = [&](const ReflectBenchResult& r) {
+            std::size_t v = 0, l = 0;
+            for (std::size_t i = 0; i < variants_.size(); ++i)
+                if (variants_[i]->name == r.variant) v = i;
+            for (std::size_t i = 0; i < opt_.layouts.size(); ++i)
+                if (layout_name(opt_.layouts[i]) == r.layout) l = i;
+            return std::tuple(r.rays, v, l);
+        };
+        std::stable_sort(rep_.results.begin(), rep_.results.end(),
+                         [&](const auto& a, const auto& b) { return rank(a) < rank(b); });
+    }
 
     // The roofline: the triad at the largest size run, measured before its kernels and again after
     // them; the faster of the two, since another load on a shared machine only ever slows it.
-    if (opt.peers && !rep.sizes_run.empty()) {
-        const std::size_t rays = rep.sizes_run.back();
-        log << "peer " << (have_streaming_triad() ? "stream-triad-nt-after" : "stream-triad-after")
-            << ", " << rays << " rays' worth of bytes\n";
-        // Both triads (plain and streaming stores, where built): the faster of each pair, and the
-        // faster kind is the roofline.
-        const bool nt = have_streaming_triad();
-        auto after = stream_triad(3 * rays, opt.timing, nt);
-        after.name = nt ? "stream-triad-nt-after" : "stream-triad-after";
-        after.rays = rays;
-        rep.peers.push_back(after);
-        const PeerResult* before = rep.peer(nt ? "stream-triad-nt" : "stream-triad", rays);
-        const PeerResult* plain = rep.peer("stream-triad", rays);
-        const double b = before ? before->bytes / before->seconds : 0;
-        const double a = after.bytes / after.seconds;
-        const double p = plain ? plain->bytes / plain->seconds : 0;
-        rep.roofline_bytes_per_s = std::max({a, b, p});
-        rep.roofline_rays = rays;
-        rep.roofline_drift = b > 0 ? std::fabs(a - b) / std::max(a, b) : 0;
+    void measure_roofline() {
+        if (opt_.peers && !rep_.sizes_run.empty()) {
+            const std::size_t rays = rep_.sizes_run.back();
+            log_ << "peer "
+                 << (have_streaming_triad() ? "stream-triad-nt-after" : "stream-triad-after")
+                 << ", " << rays << " rays' worth of bytes\n";
+            // Both triads (plain and streaming stores, where built): the faster of each pair, and
+            // the faster kind is the roofline.
+            const bool nt = have_streaming_triad();
+            auto after = stream_triad(3 * rays, opt_.timing, nt);
+            after.name = nt ? "stream-triad-nt-after" : "stream-triad-after";
+            after.rays = rays;
+            rep_.peers.push_back(after);
+            const PeerResult* before = rep_.peer(nt ? "stream-triad-nt" : "stream-triad", rays);
+            const PeerResult* plain = rep_.peer("stream-triad", rays);
+            const double b = before ? before->bytes / before->seconds : 0;
+            const double a = after.bytes / after.seconds;
+            const double p = plain ? plain->bytes / plain->seconds : 0;
+            rep_.roofline_bytes_per_s = std::max({a, b, p});
+            rep_.roofline_rays = rays;
+            rep_.roofline_drift = b > 0 ? std::fabs(a - b) / std::max(a, b) : 0;
+        }
     }
 
-    if (opt.peers && opt.numpy && !rep.sizes_run.empty()) {
-        std::vector<std::size_t> numpy_sizes;
-        for (std::size_t rays : rep.sizes_run) {
-            if (host > 0 && numpy_bytes_for(rays) > 0.9 * double(host))
-                rep.skips.push_back({"numpy", rays,
-                                     "needs about " + gb(numpy_bytes_for(rays)) +
-                                         " of host memory, and " + gb(double(host)) +
-                                         " is available"});
-            else
-                numpy_sizes.push_back(rays);
+    // NumPy's forms at every size that fits the host's memory, and its error on the error inputs.
+    void run_numpy_peer_stage() {
+        if (opt_.peers && opt_.numpy && !rep_.sizes_run.empty()) {
+            std::vector<std::size_t> numpy_sizes;
+            for (std::size_t rays : rep_.sizes_run) {
+                if (host_ > 0 && numpy_bytes_for(rays) > 0.9 * double(host_))
+                    rep_.skips.push_back({"numpy", rays,
+                                          "needs about " + gb(numpy_bytes_for(rays)) +
+                                              " of host_ memory, and " + gb(double(host_)) +
+                                              " is available"});
+                else
+                    numpy_sizes.push_back(rays);
+            }
+            NumpyPeer np =
+                run_numpy_peer(numpy_sizes, opt_.timing, inputs_.rays.d, inputs_.rays.n, log_);
+            if (!np.skip_reason.empty()) {
+                rep_.skips.push_back({"numpy", 0, np.skip_reason});
+                log_ << "skip numpy: " << np.skip_reason << "\n";
+            } else {
+                rep_.numpy_info = np.interpreter + ": Python " + np.python_version + ", NumPy " +
+                                  np.numpy_version + ", one thread; forms timed: " + np.forms;
+                for (auto& p : np.results) rep_.peers.push_back(p);
+                if (!np.accuracy_out.empty())
+                    rep_.numpy_error = measure_error(inputs_, np.accuracy_out, formula_reference());
+            }
+        } else if (opt_.peers && !opt_.numpy) {
+            rep_.skips.push_back({"numpy", 0, "not asked for (--no-numpy)"});
         }
-        NumpyPeer np = run_numpy_peer(numpy_sizes, opt.timing, inputs.rays.d, inputs.rays.n, log);
-        if (!np.skip_reason.empty()) {
-            rep.skips.push_back({"numpy", 0, np.skip_reason});
-            log << "skip numpy: " << np.skip_reason << "\n";
-        } else {
-            rep.numpy_info = np.interpreter + ": Python " + np.python_version + ", NumPy " +
-                             np.numpy_version + ", one thread; forms timed: " + np.forms;
-            for (auto& p : np.results) rep.peers.push_back(p);
-            if (!np.accuracy_out.empty())
-                rep.numpy_error = measure_error(inputs, np.accuracy_out, formula_reference());
-        }
-    } else if (opt.peers && !opt.numpy) {
-        rep.skips.push_back({"numpy", 0, "not asked for (--no-numpy)"});
     }
-    summarize_small_batches(rep);
-    rep.other_cpu_fraction = other_cpu_fraction(cpu0, cpu_sample());
-    return rep;
+
+    Runtime& rt_;
+    const ReflectBenchOptions& opt_;
+    std::ostream& log_;
+    const DeviceInfo& info_;
+    // Reflector shares ownership of its runtime; this one is the caller's, alive for the call.
+    const std::shared_ptr<Runtime> shared_{std::shared_ptr<Runtime>(), &rt_};
+    ReflectBenchReport rep_;
+    std::vector<const ReflectVariant*> variants_;
+    std::vector<Case> cases_;
+    std::uint64_t host_ = 0;  // host memory available (0: unknown)
+    ErrorInputs inputs_;
+    std::size_t done_ = 0, total_ = 0;  // cases timed end to end, of all
+};
+
+}  // namespace
+
+ReflectBenchReport run_reflect_bench(Runtime& rt, const ReflectBenchOptions& opt,
+                                     std::ostream& log) {
+    return ReflectBenchRun(rt, opt, log).run();
 }
 
 void summarize_small_batches(ReflectBenchReport& rep) {
