@@ -16,6 +16,27 @@ namespace bounce::cli {
 
 namespace {
 
+// Writes the report to `path` with `write` when a path was given, and says so.
+template <class Report, class Write>
+void write_if_asked(const std::string& path, const Report& report, Write write) {
+    if (path.empty()) return;
+    write(path, report);
+    std::cerr << "wrote " << path << "\n";
+}
+
+// The checked options run on the device asked for: the tables on stdout, the progress on stderr,
+// the JSON where asked.
+template <class Options, class RunBench, class Print, class WriteJson>
+int run_bench(const std::string& device, const Options& options, const std::string& json,
+              RunBench run, Print print, WriteJson write_json) {
+    bench::check_options(options);
+    auto rt = Runtime::open(device);
+    const auto report = run(*rt, options);
+    print(std::cout, report);
+    write_if_asked(json, report, write_json);
+    return 0;
+}
+
 // `bounce bench intersect`: registered on `bench`; returns what runs it.
 Run add_bench_intersect(CLI::App& bench) {
     auto* cmd = bench.add_subcommand(
@@ -53,15 +74,12 @@ Run add_bench_intersect(CLI::App& bench) {
     return [o] {
         o->bench.embree = !o->no_embree;
         o->bench.single_rays = !o->no_single;
-        bench::check_options(o->bench);
-        auto rt = Runtime::open(o->device);
-        auto report = bench::run_intersect_bench(*rt, o->bench, std::cerr);
-        bench::print_intersect_bench(std::cout, report);
-        if (!o->json.empty()) {
-            bench::write_intersect_bench_json(o->json, report);
-            std::cerr << "wrote " << o->json << "\n";
-        }
-        return 0;
+        return run_bench(
+            o->device, o->bench, o->json,
+            [](Runtime& rt, const auto& opt) {
+                return bench::run_intersect_bench(rt, opt, std::cerr);
+            },
+            bench::print_intersect_bench, bench::write_intersect_bench_json);
     };
 }
 
@@ -98,15 +116,12 @@ Run add_bench_render(CLI::App& bench) {
         ->capture_default_str();
     cmd->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
     return [o] {
-        bench::check_options(o->bench);
-        auto rt = Runtime::open(o->device);
-        auto report = bench::run_render_bench(*rt, o->bench, std::cerr);
-        bench::print_render_bench(std::cout, report);
-        if (!o->json.empty()) {
-            bench::write_render_bench_json(o->json, report);
-            std::cerr << "wrote " << o->json << "\n";
-        }
-        return 0;
+        return run_bench(
+            o->device, o->bench, o->json,
+            [](Runtime& rt, const auto& opt) {
+                return bench::run_render_bench(rt, opt, std::cerr);
+            },
+            bench::print_render_bench, bench::write_render_bench_json);
     };
 }
 
@@ -196,14 +211,8 @@ Command add_bench(CLI::App& app) {
                 auto rt = Runtime::open(o->device);
                 auto report = bench::run_reflect_bench(*rt, opt, std::cerr);
                 bench::print_reflect_bench(std::cout, report);
-                if (!o->json.empty()) {
-                    bench::write_reflect_bench_json(o->json, report);
-                    std::cerr << "wrote " << o->json << "\n";
-                }
-                if (!o->plot.empty()) {
-                    bench::write_speed_error_svg(o->plot, report);
-                    std::cerr << "wrote " << o->plot << "\n";
-                }
+                write_if_asked(o->json, report, bench::write_reflect_bench_json);
+                write_if_asked(o->plot, report, bench::write_speed_error_svg);
                 return 0;
             }};
 }
