@@ -1,4 +1,5 @@
-// Helpers shared by the tests: the seed every random test prints, and the runtime they share.
+// Helpers shared by the tests: the seed every random test prints, the runtime they share, temporary
+// directories, the check of a bad-input error, and running the CLI.
 #pragma once
 
 #include <stdlib.h>
@@ -17,6 +18,7 @@
 #include <system_error>
 #include <vector>
 
+#include "bounce/core/error.hpp"
 #include "bounce/core/runtime.hpp"
 
 namespace bounce::test {
@@ -75,6 +77,24 @@ struct TempDir {
         return names;
     }
 };
+
+// Calls `f`, which must throw an Error of `code` whose message holds every one of `parts`.
+template <class F>
+void require_error(F&& f, Exit code, const std::vector<std::string>& parts) {
+    try {
+        f();
+        FAIL("no error thrown");
+    } catch (const Error& e) {
+        INFO("message: " << e.what());
+        CHECK(e.code() == code);
+        for (const auto& p : parts) CHECK_THAT(e.what(), Catch::Contains(p));
+    }
+}
+// The same for Error(Exit::bad_input).
+template <class F>
+void require_bad_input(F&& f, const std::vector<std::string>& parts) {
+    require_error(f, Exit::bad_input, parts);
+}
 
 #ifdef BOUNCE_CLI
 // What `bounce` printed and its exit code (-1 when it did not exit normally).

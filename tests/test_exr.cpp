@@ -33,6 +33,8 @@ namespace fs = std::filesystem;
 using bounce::Error;
 using bounce::Exit;
 
+using bounce::test::require_bad_input;
+using bounce::test::require_error;
 using bounce::test::TempDir;
 
 namespace {
@@ -81,18 +83,6 @@ std::vector<float> random_half_values(std::size_t n, std::uint64_t seed) {
 
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
     return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
-}
-
-template <class F>
-void require_error(F&& f, Exit code, const std::vector<std::string>& parts) {
-    try {
-        f();
-        FAIL("no error thrown");
-    } catch (const Error& e) {
-        INFO("message: " << e.what());
-        CHECK(e.code() == code);
-        for (const auto& p : parts) CHECK_THAT(e.what(), Catch::Contains(p));
-    }
 }
 
 // A scanline file written straight through OpenEXR, for the channel layouts bounce never writes.
@@ -185,6 +175,27 @@ TEST_CASE("exr: one file holds several layers, each read back alone", "[exr]") {
     require_error([&] { bounce::read_exr_vectors(dir / "dn.exr", ""); }, Exit::bad_input,
                   {"no unnamed layer (channels X, Y, Z expected; the file has D.X, D.Y, D.Z, N.X, "
                    "N.Y, N.Z)"});
+}
+
+TEST_CASE("exr: a wrong argument to the writer is bad input naming the file; nothing written",
+          "[exr]") {
+    TempDir dir;
+    const std::string target = dir / "bad.exr";
+    const std::vector<float> xyz(3 * 4 * 2);
+    const bounce::ExrLayer d{"D", xyz};
+    const bounce::ExrLayer twice[] = {d, d};
+    const bounce::ExrLayer short_layer{"N", std::span(xyz).first(9)};
+    require_bad_input([&] { bounce::write_exr_layers(target, 0, 2, std::span(&d, 1)); },
+                      {target, "an image needs pixels and a layer, got 0 x 2 pixels and 1 layers"});
+    require_bad_input([&] { bounce::write_exr_layers(target, 4, 2, {}); },
+                      {target, "got 4 x 2 pixels and 0 layers"});
+    require_bad_input([&] { bounce::write_exr_layers(target, 4, 2, std::span(&short_layer, 1)); },
+                      {target, "layer 'N' has 9 floats; expected 24"});
+    require_bad_input([&] { bounce::write_exr_layers(target, 4, 2, twice); },
+                      {target, "layer 'D' given twice"});
+    require_bad_input([&] { bounce::write_exr_vectors(target, "R", 5, 2, xyz); },
+                      {target, "layer 'R' has 24 floats; expected 30"});
+    CHECK(dir.entries().empty());
 }
 
 TEST_CASE("exr: a multipart file is read from the first part holding the layer", "[exr]") {

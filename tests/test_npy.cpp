@@ -24,6 +24,7 @@ namespace fs = std::filesystem;
 using bounce::Error;
 using bounce::Exit;
 
+using bounce::test::require_bad_input;
 using bounce::test::TempDir;
 
 namespace {
@@ -74,19 +75,6 @@ bool same_bits(std::span<const float> a, std::span<const float> b) {
            (a.empty() || std::memcmp(a.data(), b.data(), a.size_bytes()) == 0);
 }
 
-// Calls `f`, which must throw Error(Exit::bad_input) whose message holds every one of `parts`.
-template <class F>
-void require_bad_input(F&& f, const std::vector<std::string>& parts) {
-    try {
-        f();
-        FAIL("no error thrown");
-    } catch (const Error& e) {
-        INFO("message: " << e.what());
-        CHECK(e.code() == Exit::bad_input);
-        for (const auto& p : parts) CHECK_THAT(e.what(), Catch::Contains(p));
-    }
-}
-
 // A Python with NumPy, or "" (the interop tests then skip): `python3` first, then the system one
 // (a pyenv python3 on PATH may lack NumPy).
 std::string python_with_numpy() {
@@ -134,6 +122,19 @@ TEST_CASE("npy: write then read gives back the same bits", "[npy]") {
         CHECK(npy.rows() == rows);
         CHECK(same_bits(npy.floats(), data));
     }
+}
+
+TEST_CASE("npy: a wrong argument to the writer is bad input naming the file; nothing written",
+          "[npy]") {
+    TempDir dir;
+    const std::string target = dir / "bad.npy";
+    const std::vector<float> five(5);
+    require_bad_input([&] { bounce::write_npy_f32(target, five, 2, 3); },
+                      {target, "5 floats given for shape (2, 3)"});
+    // rows * cols past 2^64 is refused as such, not wrapped around.
+    require_bad_input([&] { bounce::write_npy_f32(target, five, std::size_t(1) << 40, 1 << 30); },
+                      {target, "floats given for shape"});
+    CHECK(dir.entries().empty());
 }
 
 TEST_CASE("npy: streaming through release() keeps resident memory bounded", "[npy]") {

@@ -28,6 +28,7 @@
 #include "support.hpp"
 
 namespace fs = std::filesystem;
+using bounce::test::require_bad_input;
 using bounce::test::run;
 using bounce::test::TempDir;
 using json = nlohmann::json;
@@ -504,6 +505,30 @@ TEST_CASE("Render options out of range are errors", "[render]") {
     CHECK_THROWS_AS(renderer.render(opt), bounce::Error);
     opt.max_depth = 1, opt.width = 20000;
     CHECK_THROWS_AS(renderer.render(opt), bounce::Error);
+}
+
+TEST_CASE("A wrong image given to the writers is bad input naming the file; nothing written",
+          "[render][output]") {
+    TempDir dir;
+    const std::string exr = dir / "bad.exr", png = dir / "bad.png";
+    bounce::RenderImage empty;
+    require_bad_input([&] { bounce::write_render_exr(exr, empty, bounce::ExrPixel::half, false); },
+                      {exr, "the image has no pixels or the wrong size (0 x 0, 0 floats of rgb)"});
+    require_bad_input([&] { bounce::write_render_png(png, empty, 0); },
+                      {png, "the image has no pixels or the wrong size (0 x 0, 0 floats of rgb)"});
+    bounce::RenderImage img;
+    img.width = 4, img.height = 2;
+    img.rgb.assign(3 * 8 - 1, 0.5f);
+    require_bad_input([&] { bounce::write_render_png(png, img, 0); },
+                      {png, "(4 x 2, 23 floats of rgb)"});
+    img.rgb.assign(3 * 8, 0.5f);
+    require_bad_input([&] { bounce::write_render_exr(exr, img, bounce::ExrPixel::float32, true); },
+                      {exr, "AOVs asked for but not rendered"});
+    CHECK(dir.entries().empty());
+    // The same image is written where it is whole.
+    bounce::write_render_exr(exr, img, bounce::ExrPixel::float32, false);
+    bounce::write_render_png(png, img, 0);
+    CHECK(dir.entries() == std::vector<std::string>{"bad.exr", "bad.png"});
 }
 
 TEST_CASE("The EXR written is read back: size, channels, no NaN", "[render][output]") {

@@ -158,5 +158,9 @@ int main(int argc, char** argv) {
     } catch (const std::bad_alloc&) {
         std::cerr << "bounce: error: out of host memory\n";
         return int(Exit::device_fault);
+    } catch (const std::exception& e) {
+        // Anything else is a fault of bounce itself, reported rather than left to std::terminate.
+        std::cerr << "bounce: internal error: " << e.what() << "\n";
+        return int(Exit::device_fault);
     }
 }

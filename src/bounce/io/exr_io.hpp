@@ -61,7 +61,8 @@ struct ExrLayer {
 
 // Writes the layers as channels <name>.X/Y/Z of one ZIP-compressed part whose data window is
 // (0, 0)-(width-1, height-1), through a temporary file renamed over `path` once complete.
-// Throws Error(Exit::io) if the file cannot be written.
+// Throws Error(Exit::bad_input) for no pixels, no layer, a layer of another size or a layer given
+// twice, and Error(Exit::io) if the file cannot be written.
 void write_exr_layers(const std::filesystem::path& path, int width, int height,
                       std::span<const ExrLayer> layers, ExrWriteOptions options = {});
 

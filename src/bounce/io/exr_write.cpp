@@ -82,13 +82,15 @@ void write_part(Imf::OStream& os, const Imf::Header& header, const Imf::FrameBuf
 void write_exr_layers(const fs::path& path, int width, int height, std::span<const ExrLayer> layers,
                       ExrWriteOptions options) {
     if (width <= 0 || height <= 0 || layers.empty())
-        throw std::invalid_argument("write_exr_layers: an image needs pixels and a layer");
+        bad_input(path.string() + ": write_exr_layers: an image needs pixels and a layer, got " +
+                  std::to_string(width) + " x " + std::to_string(height) + " pixels and " +
+                  std::to_string(layers.size()) + " layers");
     const std::size_t n = std::size_t(width) * std::size_t(height);
     for (const auto& layer : layers)
         if (layer.xyz.size() != 3 * n)
-            throw std::invalid_argument("write_exr_layers: layer '" + layer.name + "' has " +
-                                        std::to_string(layer.xyz.size()) + " floats; expected " +
-                                        std::to_string(3 * n));
+            bad_input(path.string() + ": write_exr_layers: layer '" + layer.name + "' has " +
+                      std::to_string(layer.xyz.size()) + " floats; expected " +
+                      std::to_string(3 * n));
 
     Imf::Header header(width, height);
     header.compression() = Imf::ZIP_COMPRESSION;
@@ -108,8 +110,8 @@ void write_exr_layers(const fs::path& path, int width, int height, std::span<con
         const auto names = exr_layer_channels(layers[l].name);
         for (int c = 0; c < 3; ++c) {
             if (header.channels().findChannel(names[c]))
-                throw std::invalid_argument("write_exr_layers: layer '" + layers[l].name +
-                                            "' given twice");
+                bad_input(path.string() + ": write_exr_layers: layer '" + layers[l].name +
+                          "' given twice");
             header.channels().insert(names[c], Imf::Channel(type));
             char* base =
                 as_half ? reinterpret_cast<char*>(halves[l][c].data())

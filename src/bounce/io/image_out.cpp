@@ -29,10 +29,12 @@ void write_render_exr(const std::filesystem::path& path, const RenderImage& imag
     const int W = image.width, H = image.height;
     const std::size_t n = std::size_t(W) * std::size_t(H);
     if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
-        throw std::invalid_argument("write_render_exr: the image has no pixels or the wrong size");
+        bad_input(path.string() + ": write_render_exr: the image has no pixels or the wrong size (" +
+                  std::to_string(W) + " x " + std::to_string(H) + ", " +
+                  std::to_string(image.rgb.size()) + " floats of rgb)");
     if (aov &&
         (image.depth.size() != n || image.normal.size() != 3 * n || image.bounces.size() != n))
-        throw std::invalid_argument("write_render_exr: AOVs asked for but not rendered");
+        bad_input(path.string() + ": write_render_exr: AOVs asked for but not rendered");
     const bool as_half = pixel == ExrPixel::half;
     const Imf::PixelType type = as_half ? Imf::HALF : Imf::FLOAT;
 
@@ -112,7 +114,9 @@ void write_render_png(const std::filesystem::path& path, const RenderImage& imag
     const int W = image.width, H = image.height;
     const std::size_t n = std::size_t(W) * std::size_t(H);
     if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
-        throw std::invalid_argument("write_render_png: the image has no pixels or the wrong size");
+        bad_input(path.string() + ": write_render_png: the image has no pixels or the wrong size (" +
+                  std::to_string(W) + " x " + std::to_string(H) + ", " +
+                  std::to_string(image.rgb.size()) + " floats of rgb)");
     const double gain = std::exp2(exposure_ev);
     std::vector<png_byte> bytes(3 * n);
     for (std::size_t i = 0; i < 3 * n; ++i) {

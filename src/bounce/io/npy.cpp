@@ -270,9 +270,9 @@ void write_npy_f32(const std::filesystem::path& path, std::span<const float> dat
                    std::size_t cols) {
     const auto count = checked_mul(rows, cols);
     if (!count || *count != data.size())
-        throw std::invalid_argument("write_npy_f32: " + std::to_string(data.size()) +
-                                    " floats given for shape (" + std::to_string(rows) + ", " +
-                                    std::to_string(cols) + ")");
+        bad_input(path.string() + ": write_npy_f32: " + std::to_string(data.size()) +
+                  " floats given for shape (" + std::to_string(rows) + ", " +
+                  std::to_string(cols) + ")");
     const std::uint64_t shape[] = {rows, cols};
     const std::string header = make_npy_header("'<f4'", false, shape);
     AtomicFile file(path);

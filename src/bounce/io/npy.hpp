@@ -132,7 +132,8 @@ class NpyWriter {
     std::size_t rows_ = 0, cols_ = 0, row_bytes_ = 0;
 };
 
-// Writes a small float32 (rows, cols) array in one go; data.size() must be rows * cols.
+// Writes a small float32 (rows, cols) array in one go; data.size() must be rows * cols, else
+// Error(Exit::bad_input). Error(Exit::io) if the file cannot be written.
 void write_npy_f32(const std::filesystem::path& path, std::span<const float> data, std::size_t rows,
                    std::size_t cols);
 
