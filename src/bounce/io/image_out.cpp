@@ -24,14 +24,27 @@
 
 namespace bounce {
 
-void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,
-                      bool aov) {
+namespace {
+
+// The image's pixels; Error(Exit::bad_input) naming the file and the writer `who` where it has none
+// or rgb is not 3 floats a pixel.
+std::size_t pixel_count(const std::filesystem::path& path, const RenderImage& image,
+                        const char* who) {
     const int W = image.width, H = image.height;
     const std::size_t n = std::size_t(W) * std::size_t(H);
     if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
-        bad_input(path.string() + ": write_render_exr: the image has no pixels or the wrong size (" +
+        bad_input(path.string() + ": " + who + ": the image has no pixels or the wrong size (" +
                   std::to_string(W) + " x " + std::to_string(H) + ", " +
                   std::to_string(image.rgb.size()) + " floats of rgb)");
+    return n;
+}
+
+}  // namespace
+
+void write_render_exr(const std::filesystem::path& path, const RenderImage& image, ExrPixel pixel,
+                      bool aov) {
+    const int W = image.width, H = image.height;
+    const std::size_t n = pixel_count(path, image, "write_render_exr");
     if (aov &&
         (image.depth.size() != n || image.normal.size() != 3 * n || image.bounces.size() != n))
         bad_input(path.string() + ": write_render_exr: AOVs asked for but not rendered");
@@ -112,11 +125,7 @@ void png_warn(png_structp, png_const_charp) {}
 void write_render_png(const std::filesystem::path& path, const RenderImage& image,
                       double exposure_ev) {
     const int W = image.width, H = image.height;
-    const std::size_t n = std::size_t(W) * std::size_t(H);
-    if (W <= 0 || H <= 0 || image.rgb.size() != 3 * n)
-        bad_input(path.string() + ": write_render_png: the image has no pixels or the wrong size (" +
-                  std::to_string(W) + " x " + std::to_string(H) + ", " +
-                  std::to_string(image.rgb.size()) + " floats of rgb)");
+    const std::size_t n = pixel_count(path, image, "write_render_png");
     const double gain = std::exp2(exposure_ev);
     std::vector<png_byte> bytes(3 * n);
     for (std::size_t i = 0; i < 3 * n; ++i) {
