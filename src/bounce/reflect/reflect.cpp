@@ -216,9 +216,7 @@ std::vector<cl::Event> Reflector::launch(cl::CommandQueue& q, Kernels& k,
     // Several rays a work-item: the last rays % per_item go to the tail kernel, one work-item.
     if (const std::size_t rest = rays - items * per_item) {
         bind_args(k.tail, buffers, cl_uint(items * per_item), cl_uint(rest));
-        events.emplace_back();
-        q.enqueueNDRangeKernel(k.tail, cl::NullRange, cl::NDRange(1), cl::NDRange(1), nullptr,
-                               &events.back());
+        for (cl::Event& e : enqueue_items(q, k.tail, 1, 1, Bounds::exact)) events.push_back(e);
     }
     return events;
 }
