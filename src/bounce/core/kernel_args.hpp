@@ -82,11 +82,4 @@ void bind_args(cl::Kernel& kernel, const Args&... args) {
     (detail::set_arg(kernel, index, args), ...);
 }
 
-// A group's arguments from index `first` on, without the count check: for a kernel whose other
-// arguments its caller sets one by one (Intersector::set_trace_args and set_surface_args).
-template <class... T>
-void bind_args_at(cl::Kernel& kernel, cl_uint first, const ArgGroup<T...>& group) {
-    detail::set_arg(kernel, first, group);
-}
-
 }  // namespace bounce

@@ -7,6 +7,7 @@
 // makes the rays not yet done run again in chunks half as large, down to a floor.
 #pragma once
 
+#include <chrono>
 #include <cstddef>
 #include <functional>
 #include <string>
@@ -60,5 +61,18 @@ struct StreamStats {
 // calls.describe's words.
 StreamStats stream_batch(Runtime& runtime, const StreamPlanes& planes, std::size_t rays,
                          const StreamOptions& options, const StreamCalls& calls);
+
+// A stream's figures in a wrapper's stats (ReflectStats, IntersectStats), with the wall time since
+// t0.
+template <class Stats>
+void record_stream(const StreamStats& st, std::chrono::steady_clock::time_point t0, Stats& stats) {
+    stats.chunks = st.chunks;
+    stats.retries = st.retries;
+    stats.chunk_rays = st.chunk_rays;
+    if constexpr (requires { stats.zero_copy; }) stats.zero_copy = st.zero_copy;
+    stats.kernel_seconds = st.kernel_seconds;
+    stats.wall_seconds =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
 
 }  // namespace bounce

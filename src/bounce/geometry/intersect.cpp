@@ -107,6 +107,18 @@ std::vector<float> shared_vertex_leaves(const std::vector<float>& records,
     return out;
 }
 
+// The kernels look a hit's primitive up by its id: every id must be the scene's, or -1.
+void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slots,
+                const char* what) {
+    for (std::size_t i = 0; i < hits.size(); ++i) {
+        const std::int32_t p = hits[i].prim;
+        if (p < -1 ||
+            (p >= 0 && (std::size_t(p) >= slots.size() || slots[std::size_t(p)] == 0xffff'ffffu)))
+            bad_input(std::string(what) + ": hit " + std::to_string(i) + " names primitive " +
+                      std::to_string(p) + ", which the scene does not have");
+    }
+}
+
 }  // namespace
 
 struct Intersector::Impl {
@@ -135,8 +147,8 @@ struct Intersector::Impl {
         return b;
     }
 
-    // The buffers kernels/intersect.cl's surface16 reads, and trace_packet's (the planes are in
-    // both: the traversal's kernels take them between the root and the plane count).
+    // The buffers surface16 (kernels/geometry/surface.cl) reads, and trace_packet's (the planes
+    // are in both: the traversal's kernels take them between the root and the plane count).
     SurfaceArgs surface_args() const { return arg_group(records_buf, planes_buf, slots_buf); }
     TraceArgs trace_args() const {
         return arg_group(nodes_buf, vertex_leaves ? leaves_buf : records_buf, cl_uint(root),
@@ -174,6 +186,21 @@ struct Intersector::Impl {
         return enqueue(q, k, count);
     }
 
+    // Streams a kernel that maps each (ray, hit) to one output record (surface, spawn_reflected).
+    template <class Out>
+    void stream_per_hit(const char* name, std::span<const Ray> rays, std::span<const Hit> hits,
+                        std::span<Out> out) {
+        if (hits.size() != rays.size() || out.size() != rays.size())
+            bad_input(std::string(name) + ": rays, hits and output must be of one length");
+        check_hits(hits, slots, name);
+        const StreamPlanes planes{{{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}},
+                                  {{out.data(), sizeof(Out)}}};
+        stream(planes, rays.size(),
+               [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                   return launch_per_ray(q, name, b[0], b[1], b[2], n);
+               });
+    }
+
     // Streams `count` rays through the streaming driver (src/bounce/core/stream.hpp): `launch`
     // enqueues one chunk's kernel over its buffers (the in planes, then the out plane). Chunks
     // are halved in whole packets of 16 rays, so that every packet holds the same rays and the
@@ -196,13 +223,7 @@ struct Intersector::Impl {
                                        std::to_string(chunk) + " rays"
                                  : std::string("running kernels/intersect.cl");
         };
-        const StreamStats st = stream_batch(*runtime, planes, count, so, calls);
-        stats.chunks = st.chunks;
-        stats.retries = st.retries;
-        stats.chunk_rays = st.chunk_rays;
-        stats.kernel_seconds = st.kernel_seconds;
-        stats.wall_seconds =
-            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        record_stream(stream_batch(*runtime, planes, count, so, calls), t0, stats);
         return stats;
     }
 };
@@ -328,7 +349,8 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
             std::memcpy(node_floats.data(), m.wide.nodes.data(),
                         node_floats.size() * sizeof(float));
         m.root = m.wide.root;
-        // kernels/intersect.cl BOUNCE_LEAF_VERTICES: programs with triangles and no spheres.
+        // kernels/geometry/triangle.cl BOUNCE_LEAF_VERTICES: programs with triangles and no
+        // spheres.
         m.vertex_leaves = triangles && !spheres;
         if (m.vertex_leaves) {
             // The kernel's leaf layout, as the 4-wide collapse: its time counts as build time.
@@ -391,57 +413,19 @@ double Intersector::intersect_resident(const cl::Buffer& rays, const cl::Buffer&
     }
 }
 
-namespace {
-// The kernels look a hit's primitive up by its id: every id must be the scene's, or -1.
-void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slots,
-                const char* what) {
-    for (std::size_t i = 0; i < hits.size(); ++i) {
-        const std::int32_t p = hits[i].prim;
-        if (p < -1 ||
-            (p >= 0 && (std::size_t(p) >= slots.size() || slots[std::size_t(p)] == 0xffff'ffffu)))
-            bad_input(std::string(what) + ": hit " + std::to_string(i) + " names primitive " +
-                      std::to_string(p) + ", which the scene does not have");
-    }
-}
-}  // namespace
 
 void Intersector::surface(std::span<const Ray> rays, std::span<const Hit> hits,
                           std::span<SurfacePoint> out) {
-    if (hits.size() != rays.size() || out.size() != rays.size())
-        bad_input("surface: rays, hits and output must be of one length");
-    Impl& m = *impl_;
-    check_hits(hits, m.slots, "surface");
-    m.stream({{{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}},
-              {{out.data(), sizeof(SurfacePoint)}}},
-             rays.size(),
-             [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
-                 return m.launch_per_ray(q, "surface", b[0], b[1], b[2], n);
-             });
+    impl_->stream_per_hit("surface", rays, hits, out);
 }
 
 void Intersector::spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits,
                                   std::span<Ray> out) {
-    if (hits.size() != rays.size() || out.size() != rays.size())
-        bad_input("spawn_reflected: rays, hits and output must be of one length");
-    Impl& m = *impl_;
-    check_hits(hits, m.slots, "spawn_reflected");
-    m.stream(
-        {{{rays.data(), sizeof(Ray)}, {hits.data(), sizeof(Hit)}}, {{out.data(), sizeof(Ray)}}},
-        rays.size(), [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
-            return m.launch_per_ray(q, "spawn_reflected", b[0], b[1], b[2], n);
-        });
+    impl_->stream_per_hit("spawn_reflected", rays, hits, out);
 }
 
 Intersector::SurfaceArgs Intersector::surface_args() const { return impl_->surface_args(); }
 Intersector::TraceArgs Intersector::trace_args() const { return impl_->trace_args(); }
-
-void Intersector::set_surface_args(cl::Kernel& kernel, unsigned first) const {
-    bind_args_at(kernel, first, surface_args());
-}
-
-void Intersector::set_trace_args(cl::Kernel& kernel, unsigned first) const {
-    bind_args_at(kernel, first, trace_args());
-}
 
 double Intersector::build_seconds() const { return impl_->bvh.stats.build_seconds; }
 const BvhStats& Intersector::bvh_stats() const { return impl_->bvh.stats; }

@@ -27,8 +27,8 @@ struct Ray {
 static_assert(sizeof(Ray) == 32);
 
 // A hit: t = +inf and prim = -1 for a miss. For a triangle (u, v) are the barycentric weights of
-// its second and third vertex; for a sphere and a plane, see docs/SCENES.md. 16 bytes, the layout of
-// the .npy structured dtype [('t','<f4'), ('prim','<i4'), ('u','<f4'), ('v','<f4')].
+// its second and third vertex; for a sphere and a plane, see docs/SCENES.md. 16 bytes, the layout
+// of the .npy structured dtype [('t','<f4'), ('prim','<i4'), ('u','<f4'), ('v','<f4')].
 struct Hit {
     float t;
     std::int32_t prim;
@@ -56,8 +56,8 @@ struct IntersectOptions {
     // (IntersectStats::retries).
     std::size_t chunk_rays = std::size_t(1) << 20;
     // Most primitives per BVH leaf. 8: with the triangle leaves' shared vertices
-    // (kernels/intersect.cl BOUNCE_LEAF_VERTICES) larger leaves pay, 0-10% faster than 4 on the
-    // bench's triangle scenes (measured), within 3% either way on its sphere scenes.
+    // (kernels/geometry/triangle.cl BOUNCE_LEAF_VERTICES) larger leaves pay, 0-10% faster than 4 on
+    // the bench's triangle scenes (measured), within 3% either way on its sphere scenes.
     std::size_t leaf_size = 8;
     std::size_t local_size = 8;  // work-items (16 rays each) a work-group, in every kernel
 };
@@ -98,21 +98,18 @@ class Intersector {
     // tmax = +inf. Rays that missed get an empty ray (tmin = 0, tmax = -1).
     void spawn_reflected(std::span<const Ray> rays, std::span<const Hit> hits, std::span<Ray> out);
 
-    // For a kernel that computes surface points with kernels/intersect.cl's surface16 (its program
-    // built from a source including intersect.cl, with program_options()): the scene buffers
-    // surface16 reads (records, planes, slots), as a group that bind_args
+    // For a kernel that computes surface points with surface16 (kernels/geometry/surface.cl; its
+    // program built from a source including the geometry files, with program_options()): the scene
+    // buffers surface16 reads (records, planes, slots), as a group that bind_args
     // (src/bounce/core/kernel_args.hpp) sets where it stands in the kernel's arguments. The
     // renderer's shading kernel (kernels/render.cl) uses it.
     using SurfaceArgs = ArgGroup<cl::Buffer, cl::Buffer, cl::Buffer>;
     SurfaceArgs surface_args() const;
-    // For a kernel that also traces packets with intersect.cl's trace_packet (the renderer's
+    // For a kernel that also traces packets with trace_packet (kernels/geometry/traverse.cl) (the renderer's
     // shadow rays): the traversal's nodes, leaf records, root and plane count (the planes are
     // surface_args()' second).
     using TraceArgs = ArgGroup<cl::Buffer, cl::Buffer, cl_uint, cl_uint>;
     TraceArgs trace_args() const;
-    // The same groups bound to arguments first, first + 1, ... of `kernel`.
-    void set_surface_args(cl::Kernel& kernel, unsigned first) const;
-    void set_trace_args(cl::Kernel& kernel, unsigned first) const;
 
     // The same over buffers already on the device (for the bench: no transfers timed). `rays`
     // holds `count` Rays, `hits` room for `count` Hits. Returns the kernel seconds.

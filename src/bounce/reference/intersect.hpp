@@ -148,7 +148,7 @@ struct TriangleTerms {
     T delta_t = 0;
 };
 template <class T>
-T max_kernel(T a, T b) {  // max_vf in kernels/intersect.cl: a < b ? b : a
+T max_kernel(T a, T b) {  // max_vf in kernels/lib/lanes.cl: a < b ? b : a
     return a < b ? b : a;
 }
 template <class T>

@@ -122,8 +122,8 @@ inline Vec3<float> offset_ray_origin(Vec3<float> p, Vec3<float> err, Vec3<float>
     return {away(po.x, off.x), away(po.y, off.y), away(po.z, off.z)};
 }
 // The mirror-reflected ray leaving a surface point: R = D - 2(D.N)N (reflect<float>), from the
-// origin offset to the side N faces (kernels/intersect.cl BOUNCE_MIRROR_SIDE), tmin = 0, tmax =
-// +inf. A miss gives the empty ray (0, 0, 0, 0, 0, -1).
+// origin offset to the side N faces (offset_ray_origin16 in kernels/geometry/surface.cl), tmin = 0,
+// tmax = +inf. A miss gives the empty ray (0, 0, 0, 0, 0, -1).
 inline Ray spawn_reflected(const Ray& in, const SurfacePoint& sp) {
     if (sp.prim < 0) return Ray{{0, 0, 0}, 0, {0, 0, 0}, -1};
     const Vec3<float> n = to_vec<float>(sp.n);

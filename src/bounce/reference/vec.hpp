@@ -33,7 +33,7 @@ constexpr Vec3<T> operator*(T s, Vec3<T> v) {
     return {s * v.x, s * v.y, s * v.z};
 }
 
-// D.N: x first, then y and z fused in, as dot_f32 in kernels/common.cl.
+// D.N: x first, then y and z fused in, as dot3 in kernels/common.cl.
 template <class T>
 T dot(Vec3<T> a, Vec3<T> b) {
     return std::fma(a.z, b.z, std::fma(a.y, b.y, a.x * b.x));

@@ -407,14 +407,7 @@ ReflectStats Reflector::stream(Layout layout, const Stream& s, std::size_t rays,
                  << " bytes a chunk, two chunks in flight)";
         return what.str();
     };
-    const StreamStats st = stream_batch(*runtime_, planes, rays, so, calls);
-    stats.chunks = st.chunks;
-    stats.retries = st.retries;
-    stats.chunk_rays = st.chunk_rays;
-    stats.zero_copy = st.zero_copy;
-    stats.kernel_seconds = st.kernel_seconds;
-    stats.wall_seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    record_stream(stream_batch(*runtime_, planes, rays, so, calls), t0, stats);
     return stats;
 }
 

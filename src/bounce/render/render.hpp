@@ -1,12 +1,12 @@
 // Host wrapper of kernels/render.cl: a wavefront renderer built from the batch kernels. Each
 // sample pass traces every pixel's camera ray (render_camera), then repeats up to max_depth times:
 // closest hits (bounce::Intersector), shading (render_shade: the surface points with
-// kernels/intersect.cl's surface16, the background for misses, one shadow ray per light traced
-// there with intersect.cl's any-hit traversal and the unoccluded lights' light added to the
-// pixels, the mirror's throughput and its reflected ray), and render_finish: the live paths with
-// their mirror rays compacted to the front. With RenderOptions::on_trace the shadow rays go as
-// batches through Intersector::occluded instead, and render_finish adds their light (the same
-// bits). The shading model: docs/SCENES.md.
+// kernels/geometry/surface.cl's surface16, the background for misses, one shadow ray per light
+// traced there with the any-hit traversal of kernels/geometry/traverse.cl and the unoccluded
+// lights' light added to the pixels, the mirror's throughput and its reflected ray), and
+// render_finish: the live paths with their mirror rays compacted to the front. With
+// RenderOptions::on_trace the shadow rays go as batches through Intersector::occluded instead, and
+// render_finish adds their light (the same bits). The shading model: docs/SCENES.md.
 #pragma once
 
 #include <cstddef>
