@@ -47,6 +47,7 @@ add_library(bounce
   src/bounce/accuracy/rays.cpp
   src/bounce/accuracy/check.cpp
   src/bounce/io/atomic_file.cpp
+  src/bounce/io/input_file.cpp
   src/bounce/io/npy.cpp
   src/bounce/io/npy_header.cpp
   src/bounce/io/exr_io.cpp

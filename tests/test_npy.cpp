@@ -383,6 +383,32 @@ TEST_CASE("npy: every malformed input is refused, naming the file and what was e
     }
 }
 
+TEST_CASE("AtomicFile: a target name of 255 bytes gets a temporary that fits NAME_MAX",
+          "[npy][atomic]") {
+    TempDir dir;
+    for (std::size_t length : {250, 255}) {
+        const fs::path target = dir.path / std::string(length, 'a');
+        {
+            bounce::AtomicFile f(target);
+            CHECK(f.temp_path().parent_path() == dir.path);
+            CHECK(f.temp_path().filename().string().size() <= 255);
+            f.write(std::as_bytes(std::span("new", 3)));
+            f.commit();
+        }
+        CHECK(read_file(target) == "new");
+        {
+            bounce::AtomicFile f(target);  // not committed: the temporary goes, the target stays
+        }
+        CHECK(read_file(target) == "new");
+        fs::remove(target);
+        CHECK(dir.entries().empty());
+    }
+    // And through the CLI-facing writers.
+    const fs::path npy = dir.path / (std::string(246, 'b') + ".npy");
+    bounce::write_npy_f32(npy, std::vector<float>(6, 1.0f), 2, 3);
+    CHECK(bounce::open_npy_f32(npy, 3).rows() == 2);
+}
+
 TEST_CASE("AtomicFile: a failed write leaves no file and an existing target untouched",
           "[npy][atomic]") {
     TempDir dir;

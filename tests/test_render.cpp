@@ -206,6 +206,14 @@ TEST_CASE("Render keys: bad values are errors naming the file and the JSON path"
          "camera.up must not be zero or parallel"},
         {"eye on the target", [](json& d) { d["camera"]["look_at"] = d["camera"]["position"]; },
          "camera.look_at must differ from camera.position"},
+        {"intensity past float's range",
+         [](json& d) {
+             d["lights"][0]["intensity"] = {1, 1e300, 1};
+         },
+         "lights[0].intensity is out of float's range (|x| <= 3.4e38), got "},
+        {"exponent past float's range",
+         [](json& d) { d["materials"]["red"]["highlight"]["exponent"] = 1e300; },
+         "materials.red.highlight.exponent is out of float's range"},
         {"albedo above 1",
          [](json& d) {
              d["materials"]["red"]["albedo"] = {1.5, 0, 0};

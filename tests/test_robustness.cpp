@@ -5,6 +5,7 @@
 #include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -14,6 +15,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <random>
 #include <string>
@@ -97,9 +99,11 @@ struct Interrupted {
     std::string stderr_text;
 };
 
+// `act`, when given, is done in place of sending the signal.
 Interrupted interrupt_after_progress(const std::vector<std::string>& args,
                                      const std::string& marker, int sig = SIGINT,
-                                     std::chrono::seconds limit = std::chrono::seconds(240)) {
+                                     std::chrono::seconds limit = std::chrono::seconds(240),
+                                     const std::function<void()>& act = {}) {
     Interrupted r;
     int fds[2];
     REQUIRE(::pipe(fds) == 0);
@@ -143,7 +147,10 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
         if (got <= 0) break;  // EOF: the child is done with stderr
         r.stderr_text.append(buf, std::size_t(got));
         if (!r.signalled && contains(r.stderr_text, marker)) {
-            ::kill(pid, sig);
+            if (act)
+                act();
+            else
+                ::kill(pid, sig);
             r.signalled = true;
         }
     }
@@ -158,6 +165,25 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
 // between its first progress line and the signal.
 const std::vector<std::string> kLongRender = {"--width", "512", "--height",    "512",
                                               "--spp",   "256", "--max-depth", "4"};
+
+// The inputs of a reflect (d.npy, n.npy: 2^20 rays) and an intersect (r6.npy: 2^18 rays against
+// scene.json) that take seconds in 16-ray chunks, and a previous out.npy, whose bytes it returns.
+std::string write_long_npy_runs(const TempDir& dir) {
+    std::vector<float> d, n;
+    const std::size_t rays = 1 << 20;
+    random_rays(rays, bounce::test::seed(), d, n);
+    bounce::write_npy_f32(dir / "d.npy", d, rays, 3);
+    bounce::write_npy_f32(dir / "n.npy", n, rays, 3);
+    std::vector<float> r6(6 * (rays / 4));
+    for (std::size_t i = 0; i < rays / 4; ++i)
+        for (int c = 0; c < 3; ++c) r6[6 * i + c] = d[3 * i + c], r6[6 * i + 3 + c] = n[3 * i + c];
+    bounce::write_npy_f32(dir / "r6.npy", r6, rays / 4, 6);
+    write_bytes(dir / "scene.json",
+                R"({"shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5}]})");
+    const std::string previous = "previous output: must survive";
+    write_bytes(dir / "out.npy", previous);
+    return previous;
+}
 
 }  // namespace
 
@@ -673,19 +699,7 @@ TEST_CASE("SIGTERM during bounce render: exit 143 and nothing written",
 TEST_CASE("SIGINT during bounce reflect and bounce intersect of .npy files: exit 130, no output",
           "[robustness][interrupt][cli][npy]") {
     TempDir dir;
-    std::vector<float> d, n;
-    const std::size_t rays = 1 << 20;
-    random_rays(rays, bounce::test::seed(), d, n);
-    bounce::write_npy_f32(dir / "d.npy", d, rays, 3);
-    bounce::write_npy_f32(dir / "n.npy", n, rays, 3);
-    std::vector<float> r6(6 * (rays / 4));
-    for (std::size_t i = 0; i < rays / 4; ++i)
-        for (int c = 0; c < 3; ++c) r6[6 * i + c] = d[3 * i + c], r6[6 * i + 3 + c] = n[3 * i + c];
-    bounce::write_npy_f32(dir / "r6.npy", r6, rays / 4, 6);
-    write_bytes(dir / "scene.json",
-                R"({"shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5}]})");
-    const std::string previous = "previous output: must survive";
-    write_bytes(dir / "out.npy", previous);
+    const std::string previous = write_long_npy_runs(dir);
     const auto before = dir.entries();
     SECTION("reflect") {
         // 16-ray chunks: 65536 of them, seconds of work on any machine.
@@ -715,6 +729,109 @@ TEST_CASE("SIGINT during bounce reflect and bounce intersect of .npy files: exit
     }
     CHECK(read_bytes(dir / "out.npy") == previous);
     CHECK(dir.entries() == before);
+}
+
+TEST_CASE("an .npy input truncated while it is read: exit 3 naming it, no temporary, output kept",
+          "[robustness][inputs][cli][npy]") {
+    // The input is mapped; pages past the new end fault (SIGBUS) when touched, in the main thread
+    // (intersect converts its rays) or in an OpenCL worker (reflect reads them in place).
+    TempDir dir;
+    const std::string previous = write_long_npy_runs(dir);
+    std::string input;
+    const auto shorten = [&input] { REQUIRE(::truncate(input.c_str(), 4096) == 0); };
+    Interrupted r;
+    SECTION("reflect") {
+        input = dir / "d.npy";
+        r = interrupt_after_progress({"reflect", "--chunk", "16", "--dirs", input, "--normals",
+                                      dir / "n.npy", "-o", dir / "out.npy"},
+                                     "reflect ", SIGINT, std::chrono::seconds(240), shorten);
+    }
+    SECTION("intersect") {
+        input = dir / "r6.npy";
+        r = interrupt_after_progress({"intersect", "--chunk", "16", "--scene", dir / "scene.json",
+                                      "--rays", input, "-o", dir / "out.npy"},
+                                     "intersect ", SIGINT, std::chrono::seconds(240), shorten);
+    }
+    INFO(r.stderr_text);
+    REQUIRE(!r.timed_out);
+    REQUIRE(r.signalled);
+    CHECK(r.code == 3);
+    CHECK(contains(r.stderr_text, "bounce: error: " + input + ": "));
+    CHECK(contains(r.stderr_text, "while it was being read"));
+    CHECK(read_bytes(dir / "out.npy") == previous);
+    for (const auto& e : fs::directory_iterator(dir.path))
+        CHECK(e.path().filename().string().find(".tmp-") == std::string::npos);
+}
+
+TEST_CASE("an .npy input changed within its last page while read: exit 3, the output kept",
+          "[robustness][inputs][npy]") {
+    // Shortened by less than a page, a mapping reads zeros instead of faulting; the size is
+    // compared again after the pass.
+    TempDir dir;
+    std::vector<float> d(3 * 1000, 1.0f);
+    bounce::write_npy_f32(dir / "d.npy", d, 1000, 3);
+    bounce::MappedNpy npy = bounce::open_npy_f32(dir / "d.npy", 3);
+    npy.require_unchanged();
+    REQUIRE(::truncate((dir / "d.npy").c_str(), 128 + 4 * 2990) == 0);
+    bounce::test::require_bad_input([&] { npy.require_unchanged(); },
+                                    {dir / "d.npy", "changed while it was being read",
+                                     "it had 12128 bytes when opened and has 12088 now"});
+}
+
+TEST_CASE("a FIFO or a device named as any input is refused at once: exit 3 naming it",
+          "[robustness][inputs][cli]") {
+    // Each run is bounded: without the check, opening a FIFO blocks until a writer comes.
+    TempDir dir;
+    for (const char* f : {"f.npy", "f.exr", "f.json", "f.obj"})
+        REQUIRE(::mkfifo((dir / f).c_str(), 0600) == 0);
+    std::vector<float> d(3 * 16, 0.5f), r6(6 * 16, 0.5f);
+    bounce::write_npy_f32(dir / "n.npy", d, 16, 3);
+    bounce::write_npy_f32(dir / "r6.npy", r6, 16, 6);
+    write_bytes(dir / "s.json",
+                R"({"shapes": [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5}]})");
+    write_bytes(dir / "m.json", R"({"shapes": [{"type": "mesh", "obj": "f.obj"}]})");
+    write_bytes(dir / "env.json", R"({"camera": {"position": [0, 0, 0], "look_at": [0, 0, -1]},
+                                      "background": {"type": "envmap", "exr": "f.exr"},
+                                      "shapes": []})");
+    fs::create_symlink("/dev/zero", dir.path / "zero.npy");
+    write_bytes(dir / "out.npy", "previous");
+    struct Case {
+        std::string args, message;
+    };
+    const std::string fifo = ": is a FIFO, not a regular file; expected ";
+    const std::vector<Case> cases{
+        {"reflect --dirs " + dir / "f.npy" + " --normals " + dir / "n.npy" + " -o " +
+             dir / "out.npy",
+         dir / "f.npy" + fifo + "a .npy file"},
+        {"reflect --dirs " + dir / "n.npy" + " --normals " + dir / "f.npy" + " -o " +
+             dir / "out.npy",
+         dir / "f.npy" + fifo + "a .npy file"},
+        {"reflect --dirs " + dir / "f.exr" + " --normals " + dir / "f.exr" + " -o " +
+             dir / "out.exr",
+         dir / "f.exr" + fifo + "an OpenEXR file"},
+        {"intersect --scene " + dir / "s.json" + " --rays " + dir / "f.npy" + " -o " +
+             dir / "out.npy",
+         dir / "f.npy" + fifo + "a .npy file"},
+        {"intersect --scene " + dir / "f.json" + " --rays " + dir / "r6.npy",
+         dir / "f.json" + fifo + "a JSON scene file"},
+        {"intersect --scene " + dir / "m.json" + " --rays " + dir / "r6.npy",
+         dir / "f.obj" + fifo + "a Wavefront OBJ file"},
+        {"render " + dir / "f.json" + " -o " + dir / "out.exr",
+         dir / "f.json" + fifo + "a JSON scene file"},
+        {"render " + dir / "env.json" + " -o " + dir / "out.exr",
+         "background.exr could not be read as an RGB environment map: " + dir / "f.exr" + fifo +
+             "an OpenEXR file"},
+        {"intersect --scene " + dir / "s.json" + " --rays " + dir / "zero.npy",
+         dir / "zero.npy: is a character device, not a regular file; expected a .npy file"},
+    };
+    for (const auto& c : cases) {
+        const auto r = run(c.args, "timeout -s KILL 60");
+        INFO(c.args << ": " << r.output);
+        CHECK(r.code == 3);
+        CHECK(contains(r.output, c.message));
+    }
+    CHECK(read_bytes(dir / "out.npy") == "previous");
+    CHECK(!fs::exists(dir / "out.exr"));
 }
 
 // ---- inputs that other tests do not reach ------------------------------------------------------
@@ -780,6 +897,18 @@ TEST_CASE("bad command-line arguments: exit 3 naming the option, nothing written
         {"render --max-buffer-mb -1 -o " + dir / "o.exr", "--max-buffer-mb"},
         {"render --max-depth-limit 1001 -o " + dir / "o.exr", "--max-depth-limit"},
         {"render --exposure inf -o " + dir / "o.exr", "--exposure"},
+        {"render --exposure nan -o " + dir / "o.exr", "--exposure: a finite number is expected"},
+        {"render --exposure -nan -o " + dir / "o.exr", "--exposure: a finite number is expected"},
+        // Unsigned options: CLI11 alone would read -1 as 2^64 - 1.
+        {"render --seed -1 -o " + dir / "o.exr", "--seed: a non-negative integer is expected"},
+        {"reflect --seed -1", "--seed: a non-negative integer is expected, got -1"},
+        {"check --seed -1", "--seed: a non-negative integer is expected"},
+        {"bench intersect --seed -1", "--seed: a non-negative integer is expected"},
+        {"bench render --seed -1", "--seed: a non-negative integer is expected"},
+        {"bench reflect --seed -1", "--seed: a non-negative integer is expected"},
+        {"reflect --chunk -1", "--chunk"},
+        {"intersect --scene s.json --rays r.npy --chunk -1", "--chunk"},
+        {"render --max-triangles -1 -o " + dir / "o.exr", "--max-triangles"},
         {"render", "--output"},
         {"reflect --rays -1", "--rays must be between 1 and 1e9"},
         {"reflect --rays nan", "--rays must be between 1 and 1e9"},

@@ -511,9 +511,41 @@ TEST_CASE("scene files that cannot be read", "[scene][bad]") {
             INFO(obj);
             write(dir / "s.json", R"({"shapes": [{"type": "mesh", "obj": ")" + obj + R"("}]})");
             auto m = bad_input_message([&] { bounce::load_scene(dir / "s.json"); });
-            CHECK_THAT(m, Catch::Contains(obj + ": not a regular file, expected a Wavefront OBJ"));
+            CHECK_THAT(m, Catch::Contains(obj + (obj == fifo ? ": is a FIFO" : ": is a character device") +
+                                          ", not a regular file; expected a Wavefront OBJ file"));
         }
     }
+    SECTION("a FIFO as the scene file itself: refused, not waited on") {
+        const std::string fifo = (dir / "fifo.json");
+        REQUIRE(mkfifo(fifo.c_str(), 0600) == 0);
+        auto m = bad_input_message([&] { bounce::load_scene(fifo); });
+        CHECK_THAT(m, Catch::StartsWith(fifo + ": is a FIFO, not a regular file; expected a JSON "
+                                               "scene file"));
+    }
+}
+
+TEST_CASE("a UTF-8 byte order mark before a scene or an OBJ file is skipped", "[scene]") {
+    TempDir dir;
+    const std::string bom = "\xEF\xBB\xBF";
+    write(dir / "m.obj", bom + "v 0 0 7\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    const auto mesh = bounce::load_obj(dir / "m.obj");
+    REQUIRE(mesh.positions.size() == 9);  // the first vertex is read, not taken with the mark
+    CHECK(mesh.positions[2] == 7.0f);
+    write(dir / "s.json", bom + R"({"shapes": [{"type": "mesh", "obj": "m.obj"}]})");
+    CHECK(bounce::load_scene(dir / "s.json").shapes.size() == 1);
+    // Only at the start: a mark inside the text is what it always was, a bad token.
+    write(dir / "m.obj", "v 0 0 0\n" + bom + "v 1 0 0\n");
+    CHECK_THAT(bad_input_message([&] { bounce::load_obj(dir / "m.obj"); }),
+               Catch::Contains("no faces"));
+}
+
+TEST_CASE("an OBJ coordinate below double's range rounds to 0, as float parsers do", "[scene]") {
+    TempDir dir;
+    write(dir / "m.obj", "v 1e-400 -1e-400 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+    const auto mesh = bounce::load_obj(dir / "m.obj");
+    REQUIRE(mesh.positions.size() == 9);
+    CHECK(mesh.positions[0] == 0.0f);
+    CHECK(mesh.positions[1] == 0.0f);
 }
 
 TEST_CASE("SceneOptions: limits and the keys of another layer of the format", "[scene][bad]") {

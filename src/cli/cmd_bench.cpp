@@ -63,7 +63,9 @@ Run add_bench_intersect(CLI::App& bench) {
     cmd->add_option("--target-time", o->bench.timing.target_s,
                     "Seconds of interleaved rounds per measurement")
         ->capture_default_str();
-    cmd->add_option("--seed", o->bench.seed, "Seed of the generated scenes")->capture_default_str();
+    cmd->add_option("--seed", o->bench.seed, "Seed of the generated scenes")
+        ->check(non_negative())
+        ->capture_default_str();
     cmd->add_option("--leaf-size", o->bench.intersect.leaf_size, "Most primitives per BVH leaf")
         ->check(CLI::Range(1, 64))
         ->capture_default_str();
@@ -106,7 +108,9 @@ Run add_bench_render(CLI::App& bench) {
     cmd->add_option("--height", o->bench.height, "Image height in pixels")->capture_default_str();
     cmd->add_option("--spp", o->bench.spp, "Samples per pixel")->capture_default_str();
     cmd->add_option("--max-depth", o->bench.max_depth, "Mirror bounces")->capture_default_str();
-    cmd->add_option("--seed", o->bench.seed, "Seed of the samples")->capture_default_str();
+    cmd->add_option("--seed", o->bench.seed, "Seed of the samples")
+        ->check(non_negative())
+        ->capture_default_str();
     cmd->add_option("--repeats", o->bench.repeats, "Timed frames after the warm-up frame")
         ->capture_default_str();
     cmd->add_option("--target-time", o->bench.target_s,
@@ -172,7 +176,9 @@ Command add_bench(CLI::App& app) {
                      "Seeded random unit rays the error is measured on, once per variant and "
                      "layout (0: no error columns)")
         ->default_str("1048576");
-    reflect->add_option("--seed", o->seed, "Seed of the error inputs")->capture_default_str();
+    reflect->add_option("--seed", o->seed, "Seed of the error inputs")
+        ->check(non_negative())
+        ->capture_default_str();
     reflect->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
     reflect
         ->add_option("--plot", o->plot,

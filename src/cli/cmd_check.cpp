@@ -22,7 +22,9 @@ Command add_check(CLI::App& app) {
     cmd->add_option("--device", a->device,
                     "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
     cmd->add_option("--rays", a->rays, "Seeded random rays per variant and layout")->capture_default_str();
-    cmd->add_option("--seed", a->seed, "Seed of the random rays")->capture_default_str();
+    cmd->add_option("--seed", a->seed, "Seed of the random rays")
+        ->check(non_negative())
+        ->capture_default_str();
     cmd->add_flag("--no-hard-cases", a->no_hard, "Only the random rays, not the hard-case families");
     cmd->add_option("--variant", a->variants, "Check only this variant (repeatable; default: all)");
     return {cmd, [a] {

@@ -103,6 +103,8 @@ int run(const IntersectArgs& a) {
         if (out) out->release(first, count);
     }
     progress_clear();
+    // A file shortened within its last page reads zeros rather than faulting: compare sizes.
+    in.require_unchanged();
     if (out) out->commit();
 
     const auto mrays = [](std::size_t rays, double s) { return s > 0 ? double(rays) / s / 1e6 : 0; };

@@ -248,6 +248,9 @@ int run_npy(const ReflectArgs& a, Reflector& reflector, Progress& progress) {
         n.release(first, count);
         out.release(first, count);
     }
+    // A file shortened within its last page reads zeros rather than faulting: compare sizes.
+    d.require_unchanged();
+    n.require_unchanged();
     out.commit();
     progress_clear();
     print_stats(" (" + a.dirs + ", " + a.normals + " -> " + a.output + ")", reflector, total);
@@ -306,7 +309,9 @@ Command add_reflect(CLI::App& app) {
     cmd->add_option("--normal-layer", a->normal_layer, "EXR layer of N")->capture_default_str();
     cmd->add_flag("--half", a->half, "Write EXR output as half floats (default: float)");
     cmd->add_option("--rays", a->rays, "Generated rays (no files)")->capture_default_str();
-    cmd->add_option("--seed", a->seed, "Seed of the generated rays")->capture_default_str();
+    cmd->add_option("--seed", a->seed, "Seed of the generated rays")
+        ->check(non_negative())
+        ->capture_default_str();
     cmd->add_option("--layout", a->layout, "Layout of the generated rays")
         ->check(CLI::IsMember({"aos", "soa"}))
         ->capture_default_str();

@@ -149,6 +149,7 @@ Command add_render(CLI::App& app) {
     cmd->add_option("-o,--output", a->output, "Output image: OpenEXR RGBA")->required();
     cmd->add_option("--png", a->png, "Also write an 8-bit sRGB PNG preview");
     cmd->add_option("--exposure", a->exposure, "Exposure of the PNG preview in stops (EV)")
+        ->check(finite_number())
         ->check(CLI::Range(-64.0, 64.0))
         ->capture_default_str();
     cmd->add_option("--width", a->width, "Image width (default: the scene camera's)")
@@ -161,7 +162,9 @@ Command add_render(CLI::App& app) {
     cmd->add_option("--max-depth", a->max_depth, "Most mirror bounces (0: no reflections)")
         ->check(CLI::Range(0, 1000))
         ->capture_default_str();
-    cmd->add_option("--seed", a->seed, "Seed of the sample jitter")->capture_default_str();
+    cmd->add_option("--seed", a->seed, "Seed of the sample jitter")
+        ->check(non_negative())
+        ->capture_default_str();
     cmd->add_flag("--float", a->float32, "32-bit float channels (default: half)");
     cmd->add_flag("--aov", a->aov, "Also write the layers Z (depth), N (normal) and bounces");
     cmd->add_option("--device", a->device,

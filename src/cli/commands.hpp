@@ -4,6 +4,7 @@
 #pragma once
 
 #include <CLI/CLI.hpp>
+#include <cmath>
 #include <functional>
 #include <string>
 
@@ -27,6 +28,33 @@ Command add_render(CLI::App& app);
 // The limit options that the commands reading user files share (--max-pixels, --max-buffer-mb,
 // --max-depth-limit, --max-triangles; docs/ROBUSTNESS.md), read into `limits`.
 void add_limit_options(CLI::App& cmd, ResourceLimits& limits);
+
+// For every option of an unsigned type: CLI11 reads "-1" into one as 2^64 - 1 (strtoull's
+// wrap-around), so a leading minus sign is refused before the conversion.
+inline const CLI::Validator& non_negative() {
+    static const CLI::Validator v(
+        [](std::string& s) -> std::string {
+            const auto at = s.find_first_not_of(" \t");
+            if (at != std::string::npos && s[at] == '-')
+                return "a non-negative integer is expected, got " + s;
+            return {};
+        },
+        "NONNEGATIVE", "NONNEGATIVE");
+    return v;
+}
+
+// For options of a floating type: CLI::Range lets NaN through (every comparison with it is false).
+inline const CLI::Validator& finite_number() {
+    static const CLI::Validator v(
+        [](std::string& s) -> std::string {
+            double x = 0;
+            if (!CLI::detail::lexical_cast(s, x) || !std::isfinite(x))
+                return "a finite number is expected, got " + s;
+            return {};
+        },
+        "FINITE", "FINITE");
+    return v;
+}
 
 // SIGINT and SIGTERM set a flag (and restore the default action, so that a second one ends the
 // process at once); the commands poll it between stages through check_interrupt().

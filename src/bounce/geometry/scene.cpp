@@ -3,12 +3,13 @@
 // format is documented key by key in docs/SCENES.md; the limits are listed there too.
 #include "bounce/geometry/scene.hpp"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstring>
-#include <fstream>
 #include <limits>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
@@ -19,6 +20,7 @@
 #include "bounce/core/error.hpp"
 #include "bounce/core/limits.hpp"
 #include "bounce/geometry/scene_checks.hpp"
+#include "bounce/io/input_file.hpp"
 
 namespace bounce {
 
@@ -95,8 +97,9 @@ std::array<double, 3> normalized(std::array<double, 3> n) {
     return n;
 }
 
-// Reads at most `cap` bytes of a file; more is an error. Works for pipes too, and never sizes an
-// allocation by what the file system claims.
+// Reads at most `cap` bytes of a regular file, without a leading UTF-8 byte order mark; more is an
+// error. Never sizes an allocation by what
+// the file system claims, and refuses a FIFO or a device (InputFile) rather than block or read on.
 std::string read_capped(const std::filesystem::path& file, std::uintmax_t cap, const char* what) {
     std::error_code ec;
     auto st = std::filesystem::status(file, ec);
@@ -105,20 +108,25 @@ std::string read_capped(const std::filesystem::path& file, std::uintmax_t cap, c
                   (ec ? ec.message() : std::string("no such file")));
     if (std::filesystem::is_directory(st))
         bad_input(file.string() + ": is a directory, expected " + what);
-    std::ifstream in(file, std::ios::binary);
-    if (!in) bad_input(file.string() + ": cannot open " + what + ": " + std::strerror(errno));
+    const InputFile in(file, what);
     std::string text;
     char buf[1 << 16];
-    while (in) {
-        in.read(buf, sizeof buf);
-        text.append(buf, std::size_t(in.gcount()));
+    for (;;) {
+        const ssize_t n = ::read(in.fd(), buf, sizeof buf);
+        if (n < 0 && errno == EINTR) continue;
+        if (n < 0)
+            bad_input(file.string() + ": read error in " + what + " (" + std::strerror(errno) +
+                      ")");
+        if (n == 0) break;
+        text.append(buf, std::size_t(n));
         if (text.size() > cap)
             bad_input(file.string() + ": larger than the limit of " + std::to_string(cap) +
                       " bytes for " + what +
                       raise_hint("--max-buffer-mb N: a scene file may hold 1/64 of it, an OBJ "
                                  "file 1/2"));
     }
-    if (in.bad()) bad_input(file.string() + ": read error in " + what);
+    // A UTF-8 byte order mark, which some editors write, is not part of the text.
+    if (text.starts_with("\xEF\xBB\xBF")) text.erase(0, 3);
     return text;
 }
 

@@ -4,9 +4,12 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
+#include <string>
 #include <string_view>
 #include <system_error>
+#include <type_traits>
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/limits.hpp"
@@ -36,13 +39,24 @@ std::vector<std::string_view> tokens(std::string_view line) {
 }
 
 // The whole token as a number: errc() on success, result_out_of_range for 1e400 and the like,
-// invalid_argument for anything else.
+// invalid_argument for anything else. A coordinate too small for a double (1e-400) underflows to
+// 0 (with the sign), as every float parser rounds it, tinyobjloader included: not an error.
 template <typename T>
 std::errc parse_whole(std::string_view s, T& out) {
     if (!s.empty() && s[0] == '+') s.remove_prefix(1);
     if (s.empty()) return std::errc::invalid_argument;
     auto r = std::from_chars(s.data(), s.data() + s.size(), out);
-    if (r.ec == std::errc() && r.ptr != s.data() + s.size()) return std::errc::invalid_argument;
+    if (r.ptr != s.data() + s.size()) return std::errc::invalid_argument;
+    if constexpr (std::is_floating_point_v<T>) {
+        if (r.ec == std::errc::result_out_of_range) {
+            const std::string copy(s);  // strtod tells underflow (a result near 0) from overflow
+            const double x = std::strtod(copy.c_str(), nullptr);
+            if (std::fabs(x) < 1) {
+                out = T(std::signbit(x) ? -0.0 : 0.0);
+                return std::errc();
+            }
+        }
+    }
     return r.ec;
 }
 
@@ -132,13 +146,6 @@ ObjCounts check_obj(std::string_view text, const std::string& name, std::size_t 
 TriangleMesh load_obj_limited(const std::filesystem::path& file, const Limits& limits,
                               std::size_t max_triangles) {
     const std::string name = file.string();
-    // A mesh path comes from a scene file, which may be someone else's: a device or a FIFO there
-    // (/dev/zero, /dev/stdin) would read up to the size cap or block, so only regular files.
-    std::error_code ec;
-    if (const auto st = std::filesystem::status(file, ec);
-        !ec && std::filesystem::exists(st) && !std::filesystem::is_regular_file(st) &&
-        !std::filesystem::is_directory(st))
-        bad_input(name + ": not a regular file, expected a Wavefront OBJ file");
     std::string text = read_capped(file, limits.max_obj_bytes, "a Wavefront OBJ file");
     ObjCounts counts = check_obj(text, name, max_triangles, limits.max_triangles);
 

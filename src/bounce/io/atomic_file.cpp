@@ -4,7 +4,9 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
+#include <climits>
 #include <cstring>
 #include <random>
 #include <string>
@@ -43,7 +45,42 @@ void sync_directory(const std::filesystem::path& dir) {
     ::close(fd);
 }
 
+// The temporaries a signal handler may have to remove. A slot is claimed (free -> writing), filled,
+// then published (ready); the handler reads only ready slots. The names are never freed, so a
+// handler that races with a release at worst unlinks a name that is already gone.
+struct TempSlot {
+    enum : int { free, writing, ready };
+    std::atomic<int> state{free};
+    char path[PATH_MAX];
+};
+static_assert(std::atomic<int>::is_always_lock_free);
+constexpr int kTempSlots = 64;
+TempSlot g_temps[kTempSlots];
+
+int register_temp(const std::filesystem::path& temp) {
+    const std::string& name = temp.native();
+    if (name.size() >= PATH_MAX) return -1;
+    for (int i = 0; i < kTempSlots; ++i) {
+        int expected = TempSlot::free;
+        if (!g_temps[i].state.compare_exchange_strong(expected, TempSlot::writing)) continue;
+        std::memcpy(g_temps[i].path, name.c_str(), name.size() + 1);
+        g_temps[i].state.store(TempSlot::ready);
+        return i;
+    }
+    return -1;
+}
+
+void release_temp(int& slot) {
+    if (slot >= 0) g_temps[slot].state.store(TempSlot::free);
+    slot = -1;
+}
+
 }  // namespace
+
+void remove_open_temporaries() noexcept {
+    for (auto& t : g_temps)
+        if (t.state.load() == TempSlot::ready) ::unlink(t.path);
+}
 
 AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)) {
     std::error_code ec;
@@ -51,13 +88,20 @@ AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)
         throw Error(Exit::io, target_.string() + ": is a directory; expected a file name to write");
     const auto dir = directory_of(target_);
     // Built by appending: GCC 12 warns falsely (-Wrestrict, bug 105329) on "literal" + string&&.
+    // The name copies the target's, cut so that the whole fits NAME_MAX: a target name of 250
+    // bytes is valid, and so must its temporary be.
+    static constexpr std::string_view tmp = ".tmp-";
+    constexpr std::size_t fixed = 1 + tmp.size() + 6;
     std::string stem = ".";
-    stem += target_.filename().string();
-    stem += ".tmp-";
+    stem += target_.filename().string().substr(0, NAME_MAX - fixed);
+    stem += tmp;
     for (int attempt = 0; attempt < 100; ++attempt) {
         temp_ = dir / (stem + random_suffix());
         fd_ = ::open(temp_.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-        if (fd_ >= 0) return;
+        if (fd_ >= 0) {
+            slot_ = register_temp(temp_);
+            return;
+        }
         if (errno != EEXIST) break;
     }
     const int err = errno;
@@ -69,14 +113,17 @@ AtomicFile::AtomicFile(AtomicFile&& other) noexcept
     : target_(std::move(other.target_)),
       temp_(std::move(other.temp_)),
       fd_(other.fd_),
+      slot_(other.slot_),
       committed_(other.committed_) {
     other.fd_ = -1;
+    other.slot_ = -1;
     other.temp_.clear();
 }
 
 AtomicFile::~AtomicFile() {
     if (fd_ >= 0) ::close(fd_);
     if (!committed_ && !temp_.empty()) ::unlink(temp_.c_str());
+    release_temp(slot_);
 }
 
 void AtomicFile::fail(const std::string& what, int err) const {
@@ -116,6 +163,7 @@ void AtomicFile::commit() {
     if (::rename(temp_.c_str(), target_.c_str()) != 0)
         fail("cannot rename " + temp_.string() + " over it", errno);
     committed_ = true;
+    release_temp(slot_);
     sync_directory(directory_of(target_));
 }
 

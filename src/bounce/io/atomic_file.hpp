@@ -41,8 +41,15 @@ class AtomicFile {
     std::filesystem::path target_;
     std::filesystem::path temp_;
     int fd_ = -1;
+    int slot_ = -1;  // in the table of open temporaries (remove_open_temporaries), or -1
     bool committed_ = false;
 };
+
+// Removes the temporary file of every AtomicFile not yet committed or destroyed. For a fatal
+// signal's handler, where no destructor will run: async-signal-safe, it only calls unlink(2) on
+// names copied into a fixed table when each file was created (64 at a time; a name longer than
+// PATH_MAX, or a 65th file, is not in it).
+void remove_open_temporaries() noexcept;
 
 // For writers that insist on opening a file by name (OpenEXR): `write(temp)` writes the temporary
 // path, in place (truncating, not replacing it), then the result is committed over `target`. If

@@ -20,6 +20,7 @@
 #include <stdexcept>
 
 #include "bounce/core/error.hpp"
+#include "bounce/io/input_file.hpp"
 
 namespace bounce {
 
@@ -454,17 +455,15 @@ void read_pixels(const fs::path& path, const ChosenPart& chosen, std::size_t ban
 
 ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, const ResourceLimits& limits) {
     const std::uint64_t max_pixels = limits.max_pixels;
-    struct stat st {};
-    if (::stat(path.c_str(), &st) != 0)
-        bad_input(path.string() + ": cannot open (" + std::strerror(errno) + ")");
-    if (!S_ISREG(st.st_mode))
-        bad_input(path.string() + ": not a regular file; expected an OpenEXR file");
+    // Checked on a descriptor of its own; the OpenEXR readers below open the file by name again.
+    const InputFile input(path, "an OpenEXR file");
+    const std::uint64_t file_bytes = input.size();
 
     const CoreHeader core(path);
     int parts = 0;
     check(path, exr_get_count(core.get(), &parts), "part count");
-    check_chunk_tables(path, core, parts, std::uint64_t(st.st_size));
-    HeaderWalk(path, std::uint64_t(st.st_size)).run();
+    check_chunk_tables(path, core, parts, file_bytes);
+    HeaderWalk(path, file_bytes).run();
     const ChosenPart chosen = choose_part(path, core, parts, wanted);
 
     const auto& win = chosen.window;
@@ -479,7 +478,7 @@ ExrVectors read_vectors(const fs::path& path, const Wanted& wanted, const Resour
     check_buffer(path.string() + ": the " + std::to_string(w) + " x " + std::to_string(h) +
                      " vectors of " + wanted.what,
                  std::uint64_t(w) * std::uint64_t(h) * 3 * sizeof(float), limits);
-    check_expansion(path, core, chosen.index, w, h, std::uint64_t(st.st_size));
+    check_expansion(path, core, chosen.index, w, h, file_bytes);
 
     ExrVectors out;
     out.width = int(w);

@@ -64,37 +64,27 @@ void check_row_range(std::size_t first_row, std::size_t rows, std::size_t total)
                                 std::to_string(total) + " rows");
 }
 
-struct FdGuard {
-    int fd;
-    ~FdGuard() {
-        if (fd >= 0) ::close(fd);
-    }
-};
-
 }  // namespace
 
 // ---- reader -------------------------------------------------------------------------------------
 
-MappedNpy::MappedNpy(const std::filesystem::path& path) : path_(path) {
+MappedNpy::MappedNpy(const std::filesystem::path& path) : path_(path), file_(path, "a .npy file") {
     const std::string name = path.string();
-    FdGuard fd{::open(path.c_str(), O_RDONLY | O_CLOEXEC)};
-    if (fd.fd < 0) bad_input(name + ": cannot open (" + std::strerror(errno) + ")");
-    struct stat st {};
-    if (::fstat(fd.fd, &st) != 0) bad_input(name + ": cannot stat (" + std::strerror(errno) + ")");
-    if (!S_ISREG(st.st_mode)) bad_input(name + ": not a regular file; expected a .npy file");
-    map_bytes_ = std::uint64_t(st.st_size);
+    map_bytes_ = file_.size();
     if (map_bytes_ == 0) parse_npy_header({}, name);  // throws: empty file
 
     // Shared, read-only: pages come straight from the page cache and can be dropped at will. If
     // another process truncates the file while it is mapped, touching the lost pages raises
-    // SIGBUS; like any mmap reader, this trusts inputs not to shrink underneath it.
-    void* p = ::mmap(nullptr, map_bytes_, PROT_READ, MAP_SHARED, fd.fd, 0);
+    // SIGBUS, which the mapping's registration turns into a clear error (register_input_mapping).
+    void* p = ::mmap(nullptr, map_bytes_, PROT_READ, MAP_SHARED, file_.fd(), 0);
     if (p == MAP_FAILED) bad_input(name + ": cannot map (" + std::strerror(errno) + ")");
     map_ = static_cast<std::byte*>(p);
+    mapping_ = register_input_mapping(map_, map_bytes_, path);
     ::madvise(map_, map_bytes_, MADV_SEQUENTIAL);  // read-ahead for the streaming pass
     try {
         header_ = parse_npy_header({map_, map_bytes_}, name);
     } catch (...) {
+        unregister_input_mapping(mapping_);
         ::munmap(map_, map_bytes_);
         throw;
     }
@@ -102,16 +92,20 @@ MappedNpy::MappedNpy(const std::filesystem::path& path) : path_(path) {
 
 MappedNpy::MappedNpy(MappedNpy&& other) noexcept
     : path_(std::move(other.path_)),
+      file_(std::move(other.file_)),
       map_(other.map_),
       map_bytes_(other.map_bytes_),
+      mapping_(other.mapping_),
       header_(std::move(other.header_)),
       rows_(other.rows_),
       cols_(other.cols_),
       row_bytes_(other.row_bytes_) {
     other.map_ = nullptr;
+    other.mapping_ = -1;
 }
 
 MappedNpy::~MappedNpy() {
+    unregister_input_mapping(mapping_);
     if (map_) ::munmap(map_, map_bytes_);
 }
 

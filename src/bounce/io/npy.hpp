@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "bounce/io/atomic_file.hpp"
+#include "bounce/io/input_file.hpp"
 
 namespace bounce {
 
@@ -80,10 +81,16 @@ class MappedNpy {
     // memory stays bounded. The rows stay readable; they are read from the file again if touched.
     void release(std::size_t first_row, std::size_t rows);
 
+    // Throws Error(Exit::bad_input) if the file is no longer the size, or has been modified since,
+    // it was when opened: a reader calls it after its pass, before committing what it wrote.
+    void require_unchanged() const { file_.require_unchanged(); }
+
   private:
     std::filesystem::path path_;
+    InputFile file_;
     std::byte* map_ = nullptr;
     std::uint64_t map_bytes_ = 0;
+    int mapping_ = -1;  // register_input_mapping's handle
     NpyHeader header_;
     std::size_t rows_ = 0, cols_ = 0, row_bytes_ = 0;
 };

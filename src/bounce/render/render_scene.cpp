@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <initializer_list>
+#include <limits>
 #include <nlohmann/json.hpp>
 
 #include "bounce/core/error.hpp"
@@ -51,9 +52,16 @@ struct Checker {
         return v.get<double>();
     }
 
+    // Every value is used as a float: a finite double past float's range is refused as that.
+    void float_range(const json& v, const std::string& path) const {
+        if (!(std::fabs(v.get<double>()) <= double(std::numeric_limits<float>::max())))
+            fail(path, "is out of float's range (|x| <= 3.4e38), got " + show(v));
+    }
+
     float in_range(const json& v, const std::string& path, double lo, double hi, bool lo_open,
                    const char* expected) const {
         const double x = number(v, path, expected);
+        float_range(v, path);
         if ((lo_open ? x <= lo : x < lo) || x > hi)
             fail(path, std::string("must be ") + expected + ", got " + show(v));
         return float(x);
@@ -78,8 +86,9 @@ struct Checker {
         Float3 r;
         for (int i = 0; i < 3; ++i) {
             if (!v[i].is_number() || !std::isfinite(v[i].get<double>()) || v[i].get<double>() < 0 ||
-                v[i].get<double>() > hi || !std::isfinite(float(v[i].get<double>())))
+                v[i].get<double>() > hi)
                 fail(path, "must be " + expected + ", got " + show(v));
+            float_range(v[i], path);
             r[i] = float(v[i].get<double>());
         }
         return r;
@@ -213,7 +222,8 @@ RenderBackground parse_background(const Checker& c, const json& j,
         if (b.exr.is_relative()) b.exr = file.parent_path() / b.exr;
         if (j.contains("scale"))
             b.scale = c.in_range(j["scale"], p + ".scale", 0, 1e30, false, "a number >= 0");
-        if (!std::filesystem::is_regular_file(b.exr))
+        // Anything else that is not a regular file (a directory, a FIFO) is refused by the reader.
+        if (std::error_code ec; !std::filesystem::exists(b.exr, ec))
             c.fail(p + ".exr", "names " + b.exr.string() + ", which is not a readable file");
         // Under the image and buffer limits, checked on the header before reading.
         ExrVectors map;
