@@ -145,6 +145,8 @@ TEST_CASE("the fuzz entries reach the readers: good seeds load, damaged ones are
         {Target::scene, "scene/chrome.json"},  // its envmap is the staged sky.exr
         {Target::scene, "scene/shapes-only.json"},
         {Target::obj, "obj/quad-vt-vn-negative.obj"},
+        {Target::obj, "obj/bom-underflow.obj"},  // a byte order mark, a coordinate of 1e-400
+        {Target::scene, "scene/bom-sphere.json"},
         {Target::exr_vectors, "exr_vectors/d-3x2-float-zip.exr"},
         {Target::exr_vectors, "exr_vectors/xyz-2x2-float-none.exr"},
         {Target::exr_envmap, "exr_envmap/rgb-4x2-half.exr"},

@@ -32,7 +32,9 @@ struct sigaction g_previous_sigbus {};
 extern "C" void on_sigbus(int sig, siginfo_t* info, void*) {
     const auto addr = reinterpret_cast<std::uintptr_t>(info->si_addr);
     for (auto& m : g_mappings) {
-        if (addr >= m.begin.load() && addr < m.end.load()) {
+        // si_code > 0: a fault the kernel raised, whose si_addr is the address touched (a SIGBUS
+        // sent with kill(2) carries none).
+        if (info->si_code > 0 && addr >= m.begin.load() && addr < m.end.load()) {
             remove_open_temporaries();
             for (std::size_t done = 0; done < m.message_bytes;) {
                 const ssize_t n = ::write(STDERR_FILENO, m.message + done, m.message_bytes - done);
@@ -42,9 +44,10 @@ extern "C" void on_sigbus(int sig, siginfo_t* info, void*) {
             ::_exit(int(Exit::bad_input));
         }
     }
-    // Not a mapping of ours: put back what was there and return; the faulting access runs again
-    // and gets that action (by default, the process ends with SIGBUS).
+    // Not a mapping of ours: put back what was there and raise the signal again; it is delivered
+    // with that action as the handler returns (by default, the process ends with SIGBUS).
     ::sigaction(sig, &g_previous_sigbus, nullptr);
+    ::raise(sig);
 }
 
 void install_sigbus_handler() {
