@@ -87,11 +87,11 @@ AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)
     if (std::filesystem::is_directory(target_, ec))
         throw Error(Exit::io, target_.string() + ": is a directory; expected a file name to write");
     const auto dir = directory_of(target_);
-    // Built by appending: GCC 12 warns falsely (-Wrestrict, bug 105329) on "literal" + string&&.
     // The name copies the target's, cut so that the whole fits NAME_MAX: a target name of 250
     // bytes is valid, and so must its temporary be.
     static constexpr std::string_view tmp = ".tmp-";
     constexpr std::size_t fixed = 1 + tmp.size() + 6;
+    // Built by appending: GCC 12 warns falsely (-Wrestrict, bug 105329) on "literal" + string&&.
     std::string stem = ".";
     stem += target_.filename().string().substr(0, NAME_MAX - fixed);
     stem += tmp;

@@ -98,7 +98,7 @@ std::string file_kind(mode_t mode) {
     if (S_ISCHR(mode)) return "a character device";
     if (S_ISBLK(mode)) return "a block device";
     if (S_ISSOCK(mode)) return "a socket";
-    return "not a regular file";
+    return "a file of an unknown type";
 }
 
 InputFile::InputFile(const std::filesystem::path& path, std::string_view what) : path_(path) {
