@@ -39,3 +39,10 @@ bounce_test(test_launch test_launch.cpp)
 bounce_test(test_robustness test_robustness.cpp)
 target_compile_definitions(test_robustness PRIVATE BOUNCE_CLI="$<TARGET_FILE:bounce_cli>")
 add_dependencies(test_robustness bounce_cli)
+
+# The mutation harness's list (docs/MUTATION.md): every mutant's original text must still occur
+# exactly once in its kernel file, so a kernel edit that breaks a mutant fails the suite.
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+    add_test(NAME mutants_list COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/scripts/mutate.py --list)
+endif()
