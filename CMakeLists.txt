@@ -60,6 +60,7 @@ add_library(bounce
   src/bounce/geometry/intersect.cpp
   src/bounce/render/render_scene.cpp
   src/bounce/render/render.cpp
+  src/bounce/render/sky_map.cpp
   "${embedded}")
 # kernels/: the host includes "shared/<layout>.h", the headers the kernels compile too.
 target_include_directories(bounce PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src ${CMAKE_CURRENT_SOURCE_DIR}/kernels)
@@ -77,6 +78,11 @@ add_executable(bounce_cli src/cli/main.cpp src/cli/cmd_reflect.cpp src/cli/cmd_c
                           src/cli/cmd_bench.cpp src/cli/cmd_intersect.cpp src/cli/cmd_render.cpp)
 set_target_properties(bounce_cli PROPERTIES OUTPUT_NAME bounce)
 target_link_libraries(bounce_cli PRIVATE bounce bounce_bench CLI11::CLI11)
+
+# The environment map of scenes/chrome.json, scenes/sky.exr, is made by this program
+# (`bounce_make_sky scenes/sky.exr`); test_render checks the shipped file against it.
+add_executable(bounce_make_sky src/tools/make_sky.cpp)
+target_link_libraries(bounce_make_sky PRIVATE bounce)
 
 if(BOUNCE_BUILD_TESTS)
   enable_testing()

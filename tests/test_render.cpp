@@ -24,6 +24,7 @@
 #include "bounce/geometry/intersect.hpp"
 #include "bounce/render/render.hpp"
 #include "bounce/render/render_scene.hpp"
+#include "bounce/render/sky_map.hpp"
 #include "render_reference.hpp"
 #include "support.hpp"
 
@@ -55,14 +56,6 @@ std::string parse_error(const json& doc, const fs::path& file = kScenes / "test.
         return e.what();
     }
     return "";
-}
-
-// True, with the reason printed, for scenes/chrome.json where ../shared is absent: its environment
-// map comes from there, and bounce does not ship it.
-bool skip_without_map(const std::string& scene) {
-    if (scene != "chrome" || !bounce::test::shared_dir().empty()) return false;
-    WARN("chrome skipped: its environment map comes from ../shared, which is absent");
-    return true;
 }
 
 // docs/ACCURACY.md section 16: the relative bound of a pixel's float32 value against the double
@@ -268,6 +261,29 @@ TEST_CASE("Render keys: an environment map that is not an RGB EXR is an error", 
           std::string::npos);
 }
 
+TEST_CASE("scenes/sky.exr is the procedural sky that bounce_make_sky writes", "[render][scenes]") {
+    // The shipped map is made by bounce itself: its texels are those of a fresh write of
+    // procedural_sky() (both rounded to half), and it has what the sky promises.
+    bounce::test::TempDir dir;
+    bounce::write_procedural_sky(dir.path / "sky.exr");
+    const auto fresh = bounce::read_exr_channels(dir.path / "sky.exr", {"R", "G", "B"});
+    const auto shipped = bounce::read_exr_channels(kScenes / "sky.exr", {"R", "G", "B"});
+    REQUIRE(shipped.width == bounce::kSkyMapWidth);
+    REQUIRE(shipped.height == bounce::kSkyMapHeight);
+    REQUIRE(fresh.xyz.size() == shipped.xyz.size());
+    std::size_t differ = 0;
+    float brightest = 0;
+    for (std::size_t i = 0; i < shipped.xyz.size(); ++i) {
+        // One half ulp apart at most (another libm may round a texel the other way).
+        if (std::abs(fresh.xyz[i] - shipped.xyz[i]) > 1e-3f * std::max(1.0f, shipped.xyz[i]))
+            ++differ;
+        brightest = std::max(brightest, shipped.xyz[i]);
+    }
+    CHECK(differ == 0);
+    CHECK(brightest > 20);  // the sun disc
+    CHECK(fs::file_size(kScenes / "sky.exr") < 400 * 1024);
+}
+
 TEST_CASE("Every scene in scenes/ matches the reference renderer pixel by pixel",
           "[render][reference]") {
     auto rt = bounce::test::runtime();
@@ -279,7 +295,6 @@ TEST_CASE("Every scene in scenes/ matches the reference renderer pixel by pixel"
             try {
                 scene = bounce::load_render_scene(entry.path());
             } catch (const bounce::Error& e) {
-                if (skip_without_map(entry.path().stem().string())) continue;
                 FAIL(e.what());
             }
             const int depth = name == "hall.json" ? 8 : 4;
@@ -661,7 +676,6 @@ TEST_CASE("Intersector::occluded flags exactly the rays the any-hit query hits",
     std::mt19937_64 rng(bounce::test::seed());
     for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            if (skip_without_map(name)) continue;
             const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Intersector ix(bounce::test::runtime(), scene.shapes);
             const auto rays = random_rays(scene, 20000, rng);
@@ -732,7 +746,6 @@ TEST_CASE("Shadow rays traced in shading give the bits of the shadow batches thr
     // pixels after the first.
     for (const std::string name : {"default", "hall", "glossy", "mesh", "chrome"}) {
         DYNAMIC_SECTION(name) {
-            if (skip_without_map(name)) continue;
             const auto scene = bounce::load_render_scene(kScenes / (name + ".json"));
             bounce::Renderer renderer(bounce::test::runtime(), scene);
             for (const std::size_t chunk : {std::size_t(1) << 21, std::size_t(1000)}) {
