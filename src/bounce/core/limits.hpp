@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <string>
 #include <string_view>
+#include <sys/resource.h>
 
 #include "bounce/core/error.hpp"
 
@@ -37,6 +38,18 @@ struct ResourceLimits {
     std::uint64_t max_obj_bytes() const { return max_buffer_bytes / 2; }
 };
 
+// The host memory that reading an OBJ file takes at its peak: its text, tinyobjloader's records of
+// each face while it parses (a face_t and its vertex list's heap block, the arrays' growth) and the
+// arrays it returns, per triangle and per vertex; then the mesh, the BVH and the device's copies,
+// which take less. Measured with /usr/bin/time -v on meshes of 0.3M to 3M triangles, 170 - 215
+// bytes a triangle beyond the text (docs/ROBUSTNESS.md, "Limits"), with a margin.
+inline constexpr std::uint64_t kObjBytesPerTriangle = 256;
+inline constexpr std::uint64_t kObjBytesPerVertex = 48;
+inline std::uint64_t obj_load_bytes(std::uint64_t text_bytes, std::uint64_t vertices,
+                                    std::uint64_t triangles) {
+    return text_bytes + kObjBytesPerVertex * vertices + kObjBytesPerTriangle * triangles;
+}
+
 // The renderer's own ceiling on an image (src/bounce/render/render.cpp checks it too).
 inline constexpr std::uint64_t kMaxRenderPixels = std::uint64_t(1) << 26;
 
@@ -50,6 +63,23 @@ inline std::string mib_text(std::uint64_t bytes) {
     char buf[48];
     std::snprintf(buf, sizeof buf, mib < 10 ? "%.2f MiB" : "%.0f MiB", mib);
     return buf;
+}
+
+// The address space (`ulimit -v`, RLIMIT_AS) that building the kernels with PoCL takes: LLVM's
+// compiler, and for each compute unit a worker thread's stack and malloc arena. Below it PoCL aborts
+// or deadlocks on its error path, so Runtime::program refuses first. Builds here passed at 683 MiB
+// with 2 compute units and failed at 440 MiB.
+inline constexpr std::uint64_t kKernelBuildAddressBytes = std::uint64_t(768) << 20;
+inline constexpr std::uint64_t kAddressBytesPerComputeUnit = std::uint64_t(72) << 20;
+
+// Throws Error(Exit::bad_input) when the soft address-space limit is below `need` bytes for `what`.
+inline void check_address_space(std::string_view what, std::uint64_t need) {
+    rlimit lim{};
+    if (getrlimit(RLIMIT_AS, &lim) != 0 || lim.rlim_cur == RLIM_INFINITY || lim.rlim_cur >= need)
+        return;
+    bad_input("the address-space limit (ulimit -v) is " + mib_text(lim.rlim_cur) + ", but " +
+              std::string(what) + " needs at least " + mib_text(need) +
+              " (raise it with ulimit -v " + std::to_string((need + 1023) / 1024) + ")");
 }
 
 // Throws Error(Exit::bad_input) when `what`, an image of width x height, is over max_pixels.

@@ -11,6 +11,7 @@
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/kernel_source.hpp"
+#include "bounce/core/limits.hpp"
 
 namespace bounce {
 
@@ -333,6 +334,9 @@ cl::Program Runtime::program(std::string_view family, std::string_view extra_opt
     std::lock_guard lock(mutex_);
     auto key = std::make_pair(src.text, options);
     if (auto it = programs_.find(key); it != programs_.end()) return it->second;
+    check_address_space("building " + src.origin,
+                        kKernelBuildAddressBytes +
+                            kAddressBytesPerComputeUnit * std::uint64_t(info_.compute_units));
 
     cl::Program program;
     ProgramBuild record{src.family, options, 0, KernelCache::unknown};

@@ -78,7 +78,8 @@ struct Scene {
 struct SceneOptions {
     std::uintmax_t max_file_bytes = std::uintmax_t(64) << 20;  // the scene JSON
     std::size_t max_triangles = 50'000'000;                    // all meshes together
-    std::uintmax_t max_obj_bytes = std::uintmax_t(2) << 30;    // each OBJ file
+    std::uintmax_t max_obj_bytes = std::uintmax_t(2) << 30;    // each OBJ file's text
+    std::uintmax_t max_mesh_bytes = std::uintmax_t(4) << 30;   // reading each OBJ file
     std::vector<std::string> extra_top_keys, extra_shape_keys;
 };
 
@@ -88,6 +89,7 @@ inline SceneOptions scene_options(const ResourceLimits& limits) {
     SceneOptions o;
     o.max_file_bytes = limits.max_json_bytes();
     o.max_obj_bytes = limits.max_obj_bytes();
+    o.max_mesh_bytes = limits.max_buffer_bytes;
     o.max_triangles = std::size_t(std::min<std::uint64_t>(limits.max_triangles, SIZE_MAX));
     return o;
 }

@@ -29,13 +29,15 @@ inline constexpr std::size_t kMaxFaceVertices = 256;
 struct Limits {
     std::uintmax_t max_scene_bytes;  // the JSON file
     std::size_t max_triangles;       // all meshes of a scene together
-    std::uintmax_t max_obj_bytes;    // each OBJ file
+    std::uintmax_t max_obj_bytes;    // each OBJ file's text
+    std::uintmax_t max_mesh_bytes;   // reading each OBJ file (limits.hpp: obj_load_bytes)
     int max_depth = 64;              // JSON nesting; a scene needs 6 levels
 
     explicit Limits(const SceneOptions& o)
         : max_scene_bytes(o.max_file_bytes),
           max_triangles(o.max_triangles),
-          max_obj_bytes(o.max_obj_bytes) {}
+          max_obj_bytes(o.max_obj_bytes),
+          max_mesh_bytes(o.max_mesh_bytes) {}
 };
 
 // The shortest text that reads back as the same double ("-1", "1e+400" is impossible here).

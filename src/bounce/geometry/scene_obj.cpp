@@ -4,7 +4,10 @@
 
 #include <charconv>
 #include <cmath>
+#include <istream>
 #include <limits>
+#include <sstream>
+#include <streambuf>
 #include <string_view>
 #include <system_error>
 
@@ -127,6 +130,23 @@ ObjCounts check_obj(std::string_view text, const std::string& name, std::size_t 
     return counts;
 }
 
+// A read-only stream buffer over the OBJ text, so that tinyobjloader reads it without a copy.
+struct TextBuf : std::streambuf {
+    explicit TextBuf(std::string& text) { setg(text.data(), text.data(), text.data() + text.size()); }
+};
+
+// Refuses a mesh whose loading would take more than `budget` bytes of memory, from the counts of
+// its lines, before tinyobjloader allocates anything (docs/ROBUSTNESS.md, "Limits").
+void check_obj_memory(const std::string& name, std::size_t text_bytes, const ObjCounts& counts,
+                      std::uintmax_t budget) {
+    const std::uintmax_t need = obj_load_bytes(text_bytes, counts.vertices, counts.triangles);
+    if (need > budget)
+        bad_input(name + ": reading its " + std::to_string(counts.triangles) + " triangles and " +
+                  std::to_string(counts.vertices) + " vertices needs about " + mib_text(need) +
+                  " of memory, over the limit of " + mib_text(budget) +
+                  raise_hint("--max-buffer-mb N"));
+}
+
 }  // namespace
 
 TriangleMesh load_obj_limited(const std::filesystem::path& file, const Limits& limits,
@@ -142,27 +162,39 @@ TriangleMesh load_obj_limited(const std::filesystem::path& file, const Limits& l
     std::string text = read_capped(file, limits.max_obj_bytes, "a Wavefront OBJ file");
     ObjCounts counts = check_obj(text, name, max_triangles, limits.max_triangles);
 
-    tinyobj::ObjReaderConfig config;
-    config.triangulate = true;
-    config.vertex_color = false;
-    tinyobj::ObjReader reader;
-    // From the text already read and checked; an empty material text: materials are not used,
-    // and a missing .mtl file only leaves a warning, which is dropped.
-    if (!reader.ParseFromString(text, "", config)) {
-        std::string err = reader.Error();
-        while (!err.empty() && (err.back() == '\n' || err.back() == '.')) err.pop_back();
-        bad_input(name + ": " + (err.empty() ? "not a Wavefront OBJ file" : err));
+    check_obj_memory(name, text.size(), counts, limits.max_mesh_bytes);
+
+    // tinyobjloader reads the text in place through a stream over it (ObjReader::ParseFromString
+    // would copy it); an empty material stream: materials are not used, and a missing .mtl file
+    // only leaves a warning, which is dropped.
+    tinyobj::attrib_t attrib;
+    std::vector<tinyobj::shape_t> shapes;
+    {
+        TextBuf text_buf(text);
+        std::istream obj_in(&text_buf);
+        std::stringbuf mtl_buf;
+        std::istream mtl_in(&mtl_buf);
+        tinyobj::MaterialStreamReader mtl(mtl_in);
+        std::vector<tinyobj::material_t> materials;
+        std::string warn, err;
+        if (!tinyobj::LoadObj(&attrib, &shapes, &materials, &warn, &err, &obj_in, &mtl,
+                              /*triangulate=*/true, /*default_vcols_fallback=*/false)) {
+            while (!err.empty() && (err.back() == '\n' || err.back() == '.')) err.pop_back();
+            bad_input(name + ": " + (err.empty() ? "not a Wavefront OBJ file" : err));
+        }
     }
     text = {};
 
-    const auto& v = reader.GetAttrib().vertices;
-    if (v.size() != 3 * counts.vertices)  // the two readers disagree on the lines: say so
-        bad_input(name + ": read " + std::to_string(v.size() / 3) + " vertices where " +
-                  std::to_string(counts.vertices) + " vertex lines were found");
+    if (attrib.vertices.size() != 3 * counts.vertices)  // the two readers disagree on the lines
+        bad_input(name + ": read " + std::to_string(attrib.vertices.size() / 3) +
+                  " vertices where " + std::to_string(counts.vertices) +
+                  " vertex lines were found");
+    // Each of tinyobjloader's arrays is released as soon as the mesh has what it held.
     TriangleMesh mesh;
-    mesh.positions.assign(v.begin(), v.end());
+    mesh.positions = std::move(attrib.vertices);
+    attrib = {};
     mesh.indices.reserve(3 * counts.triangles);
-    for (const auto& shape : reader.GetShapes()) {
+    for (auto& shape : shapes) {
         const auto& idx = shape.mesh.indices;
         std::size_t at = 0;
         for (auto n : shape.mesh.num_face_vertices) {
@@ -177,6 +209,7 @@ TriangleMesh load_obj_limited(const std::filesystem::path& file, const Limits& l
                 }
             at += n;
         }
+        shape = {};
     }
     if (mesh.indices.empty()) bad_input(name + ": no triangles left after triangulation");
     return mesh;
