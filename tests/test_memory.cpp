@@ -74,13 +74,15 @@ TEST_CASE("limits: an OBJ whose reading would take more than --max-buffer-mb is 
     std::ofstream(dir / "grid.json") << R"({"shapes": [{"type": "mesh", "obj": "grid.obj"}]})";
     const std::vector<float> rays{0.5f, 0.5f, 0, 0, 0, 1};
     bounce::write_npy_f32(dir / "r.npy", rays, 1, 6);
-    const std::string args =
-        "intersect --scene " + dir / "grid.json" + " --rays " + dir / "r.npy" + " -o " + dir / "h.npy";
+    const std::string args = "intersect --scene " + dir / "grid.json" + " --rays " + dir / "r.npy" +
+                             " -o " + dir / "h.npy";
     const auto small = run(args + " --max-buffer-mb 1");
     INFO(small.output);
     CHECK(small.code == 3);
-    CHECK(contains(small.output, "grid.obj: reading its 20000 triangles and 10201 vertices needs about"));
-    CHECK(contains(small.output, "over the limit of 1.00 MiB (raise the limit with --max-buffer-mb N)"));
+    CHECK(contains(small.output,
+                   "grid.obj: reading its 20000 triangles and 10201 vertices needs about"));
+    CHECK(contains(small.output,
+                   "over the limit of 1.00 MiB (raise the limit with --max-buffer-mb N)"));
     const std::uint64_t need = bounce::obj_load_bytes(g.bytes, g.vertices, g.triangles);
     CHECK(contains(small.output, "needs about " + bounce::mib_text(need)));
     const auto enough = run(args + " --max-buffer-mb " + std::to_string((need >> 20) + 1));
@@ -104,8 +106,8 @@ TEST_CASE("memory: the peak of a run with an OBJ mesh stays within the mesh's es
     REQUIRE(code_big == 0);
     const std::uint64_t estimate = bounce::obj_load_bytes(big.bytes, big.vertices, big.triangles) -
                                    bounce::obj_load_bytes(one.bytes, one.vertices, one.triangles);
-    INFO("peak " << peak_one << " bytes with 2 triangles, " << peak_big << " with "
-                 << big.triangles << "; the estimate adds " << estimate);
+    INFO("peak " << peak_one << " bytes with 2 triangles, " << peak_big << " with " << big.triangles
+                 << "; the estimate adds " << estimate);
     CHECK(peak_big <= peak_one + estimate);
 }
 

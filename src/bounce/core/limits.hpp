@@ -6,11 +6,12 @@
 // docs/ROBUSTNESS.md lists where each limit applies.
 #pragma once
 
+#include <sys/resource.h>
+
 #include <cstdint>
 #include <cstdio>
 #include <string>
 #include <string_view>
-#include <sys/resource.h>
 
 #include "bounce/core/error.hpp"
 
@@ -66,9 +67,9 @@ inline std::string mib_text(std::uint64_t bytes) {
 }
 
 // The address space (`ulimit -v`, RLIMIT_AS) that building the kernels with PoCL takes: LLVM's
-// compiler, and for each compute unit a worker thread's stack and malloc arena. Below it PoCL aborts
-// or deadlocks on its error path, so Runtime::program refuses first. Builds here passed at 683 MiB
-// with 2 compute units and failed at 440 MiB.
+// compiler, and for each compute unit a worker thread's stack and malloc arena. Below it PoCL
+// aborts or deadlocks on its error path, so Runtime::program refuses first. Builds here passed at
+// 683 MiB with 2 compute units and failed at 440 MiB.
 inline constexpr std::uint64_t kKernelBuildAddressBytes = std::uint64_t(768) << 20;
 inline constexpr std::uint64_t kAddressBytesPerComputeUnit = std::uint64_t(72) << 20;
 

@@ -132,7 +132,9 @@ ObjCounts check_obj(std::string_view text, const std::string& name, std::size_t 
 
 // A read-only stream buffer over the OBJ text, so that tinyobjloader reads it without a copy.
 struct TextBuf : std::streambuf {
-    explicit TextBuf(std::string& text) { setg(text.data(), text.data(), text.data() + text.size()); }
+    explicit TextBuf(std::string& text) {
+        setg(text.data(), text.data(), text.data() + text.size());
+    }
 };
 
 // Refuses a mesh whose loading would take more than `budget` bytes of memory, from the counts of

@@ -1,9 +1,9 @@
 #include "bounce/render/sky_map.hpp"
 
+#include <Imath/half.h>
 #include <OpenEXR/ImfChannelList.h>
 #include <OpenEXR/ImfFrameBuffer.h>
 #include <OpenEXR/ImfHeader.h>
-#include <Imath/half.h>
 #include <OpenEXR/ImfOutputFile.h>
 
 #include <algorithm>
@@ -58,7 +58,8 @@ Dir sky(const Dir& d) {
         const double m = smoothstep(-0.15, 0.15, a);
         const Dir dark{0.12, 0.1, 0.08}, light{0.45, 0.42, 0.38}, haze{0.7, 0.68, 0.62};
         const double h = std::exp(y * 12);
-        for (int k = 0; k < 3; ++k) c[k] = (1 - h) * (dark[k] + m * (light[k] - dark[k])) + h * haze[k];
+        for (int k = 0; k < 3; ++k)
+            c[k] = (1 - h) * (dark[k] + m * (light[k] - dark[k])) + h * haze[k];
     }
     // The sun: a disc of half a degree radius (times 4, so the map resolves it) and its glow.
     const double cs = dot(d, sun);
@@ -78,7 +79,8 @@ std::vector<float> procedural_sky(int width, int height) {
         const double lat = (0.5 - double(row) / (height - 1)) * pi;
         for (int col = 0; col < width; ++col) {
             const double lon = (0.5 - double(col) / (width - 1)) * 2 * pi;
-            const Dir d{std::cos(lat) * std::sin(lon), std::sin(lat), std::cos(lat) * std::cos(lon)};
+            const Dir d{std::cos(lat) * std::sin(lon), std::sin(lat),
+                        std::cos(lat) * std::cos(lon)};
             const Dir c = sky(d);
             for (int k = 0; k < 3; ++k)
                 rgb[3 * (std::size_t(row) * width + col) + k] = float(std::max(c[k], 0.0));
