@@ -14,6 +14,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <limits>
 #include <random>
 #include <string>
@@ -97,10 +98,10 @@ struct Interrupted {
     std::string stderr_text;
 };
 
-Interrupted interrupt_after_progress(const std::vector<std::string>& args,
-                                     const std::string& marker, int sig = SIGINT,
-                                     std::chrono::seconds limit = std::chrono::seconds(240)) {
-    Interrupted r;
+// Starts `bounce <args>` with `env` (VAR=value) set over this environment and BOUNCE_PROGRESS=1,
+// stdout to /dev/null and stderr into a pipe whose reading end `stderr_fd` receives.
+pid_t spawn_bounce(const std::vector<std::string>& args, const std::vector<std::string>& env,
+                   int& stderr_fd) {
     int fds[2];
     REQUIRE(::pipe(fds) == 0);
     posix_spawn_file_actions_t fa;
@@ -109,9 +110,15 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
     posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
     posix_spawn_file_actions_addclose(&fa, fds[0]);
     posix_spawn_file_actions_addclose(&fa, fds[1]);
-    std::vector<std::string> env_text{"BOUNCE_PROGRESS=1"};
+    std::vector<std::string> env_text = env;
+    env_text.emplace_back("BOUNCE_PROGRESS=1");
+    const auto overridden = [&](const char* e) {
+        for (const auto& mine : env_text)
+            if (std::strncmp(e, mine.c_str(), mine.find('=') + 1) == 0) return true;
+        return false;
+    };
     for (char** e = environ; *e; ++e)
-        if (std::strncmp(*e, "BOUNCE_PROGRESS=", 16) != 0) env_text.emplace_back(*e);
+        if (!overridden(*e)) env_text.emplace_back(*e);
     std::vector<char*> envp, argv;
     for (auto& e : env_text) envp.push_back(e.data());
     envp.push_back(nullptr);
@@ -124,7 +131,19 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
     posix_spawn_file_actions_destroy(&fa);
     ::close(fds[1]);
     REQUIRE(spawned == 0);
+    stderr_fd = fds[0];
+    return pid;
+}
 
+// Runs `bounce <args>` (spawn_bounce) and sends it `sig` once `now(pid, stderr so far)` says so,
+// asked every few milliseconds until then. Bounded: a child that neither ends nor is signalled
+// within `limit` is killed and the result says so.
+Interrupted signal_when(const std::vector<std::string>& args, const std::vector<std::string>& env,
+                        int sig, const std::function<bool(pid_t, const std::string&)>& now,
+                        std::chrono::seconds limit = std::chrono::seconds(240)) {
+    Interrupted r;
+    int fd = -1;
+    const pid_t pid = spawn_bounce(args, env, fd);
     const auto deadline = std::chrono::steady_clock::now() + limit;
     for (;;) {
         const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
@@ -135,23 +154,40 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
             ::kill(pid, SIGKILL);
             break;
         }
-        pollfd p{fds[0], POLLIN, 0};
-        if (::poll(&p, 1, int(std::min<long long>(left, 1000))) <= 0) continue;
-        char buf[4096];
-        const ssize_t got = ::read(fds[0], buf, sizeof buf);
-        if (got < 0 && errno == EINTR) continue;
-        if (got <= 0) break;  // EOF: the child is done with stderr
-        r.stderr_text.append(buf, std::size_t(got));
-        if (!r.signalled && contains(r.stderr_text, marker)) {
+        if (!r.signalled && now(pid, r.stderr_text)) {
             ::kill(pid, sig);
             r.signalled = true;
         }
+        pollfd p{fd, POLLIN, 0};
+        if (::poll(&p, 1, int(std::min<long long>(left, r.signalled ? 1000 : 2))) <= 0) continue;
+        char buf[4096];
+        const ssize_t got = ::read(fd, buf, sizeof buf);
+        if (got < 0 && errno == EINTR) continue;
+        if (got <= 0) break;  // EOF: the child is done with stderr
+        r.stderr_text.append(buf, std::size_t(got));
     }
-    ::close(fds[0]);
+    ::close(fd);
     int status = 0;
     REQUIRE(::waitpid(pid, &status, 0) == pid);
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
     return r;
+}
+
+// The child sent `sig` once its first progress line (`marker`) appeared on stderr.
+Interrupted interrupt_after_progress(const std::vector<std::string>& args,
+                                     const std::string& marker, int sig = SIGINT) {
+    return signal_when(args, {}, sig,
+                       [&](pid_t, const std::string& text) { return contains(text, marker); });
+}
+
+// Whether `pid` has taken SIGINT over (blocked or caught it): it has reached main(), where bounce
+// does so first.
+bool took_sigint(pid_t pid) {
+    std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+    for (std::string line; std::getline(in, line);)
+        if (line.rfind("SigBlk:", 0) == 0 || line.rfind("SigCgt:", 0) == 0)
+            if ((std::stoull(line.substr(7), nullptr, 16) >> (SIGINT - 1)) & 1) return true;
+    return false;
 }
 
 // The render of the interrupt tests: long enough (256 passes) that no machine finishes it
@@ -954,5 +990,78 @@ TEST_CASE("an EXR whose data window has a negative size is refused naming the fi
             CHECK(e.code() == Exit::bad_input);
             CHECK_THAT(e.what(), Catch::StartsWith(dir / "neg.exr: "));
         }
+    }
+}
+
+// ---- signals ------------------------------------------------------------------------------------
+
+namespace {
+
+// d.npy and n.npy of `rays` seeded rays and a previous out.npy in `dir`; returns out.npy's bytes.
+std::string reflect_files(const TempDir& dir, std::size_t rays) {
+    std::vector<float> d, n;
+    random_rays(rays, bounce::test::seed(), d, n);
+    bounce::write_npy_f32(dir / "d.npy", d, rays, 3);
+    bounce::write_npy_f32(dir / "n.npy", n, rays, 3);
+    const std::string previous = "previous output: must survive";
+    write_bytes(dir / "out.npy", previous);
+    return previous;
+}
+
+}  // namespace
+
+TEST_CASE("a signal during the kernel build: exit 128 + N, the previous output intact",
+          "[robustness][interrupt][cli][npy]") {
+    // PoCL's compiler (LLVM) writes temporary files into the kernel cache and would delete them
+    // from a signal handler of its own; the signal is sent as the first of them appears in a
+    // fresh cache directory, or 100 ms after bounce reached main() if none is seen.
+    TempDir dir;
+    const std::string previous = reflect_files(dir, 4096);
+    const auto before = dir.entries();
+    for (const int sig : {SIGINT, SIGTERM}) {
+        TempDir cache;
+        const std::string cache_dir = cache.path.string();
+        std::chrono::steady_clock::time_point in_main{};
+        const Interrupted r = signal_when(
+            {"reflect", "--dirs", dir / "d.npy", "--normals", dir / "n.npy", "-o", dir / "out.npy"},
+            {"POCL_CACHE_DIR=" + cache_dir}, sig, [&](pid_t pid, const std::string&) {
+                if (in_main == std::chrono::steady_clock::time_point{}) {
+                    if (took_sigint(pid)) in_main = std::chrono::steady_clock::now();
+                    return false;
+                }
+                std::error_code ec;
+                for (const auto& e : fs::directory_iterator(cache_dir, ec))
+                    if (e.path().extension() == ".tmp") return true;
+                return std::chrono::steady_clock::now() - in_main > std::chrono::milliseconds(100);
+            });
+        INFO(sig << ": " << r.stderr_text);
+        REQUIRE(!r.timed_out);
+        REQUIRE(r.signalled);
+        CHECK(r.code == 128 + sig);
+        CHECK(!contains(r.stderr_text, "kernel build failed"));
+        CHECK(read_bytes(dir / "out.npy") == previous);
+        CHECK(dir.entries() == before);
+    }
+}
+
+TEST_CASE("SIGHUP, SIGQUIT and SIGPIPE stop a run as SIGINT does: exit 128 + N, no output",
+          "[robustness][interrupt][cli][npy]") {
+    TempDir dir;
+    const std::string previous = reflect_files(dir, 1 << 18);
+    const auto before = dir.entries();
+    for (const auto& [sig, name] : {std::pair{SIGHUP, "SIGHUP"}, std::pair{SIGQUIT, "SIGQUIT"},
+                                    std::pair{SIGPIPE, "SIGPIPE"}}) {
+        // 16-ray chunks: 16384 of them, seconds of work on any machine.
+        const Interrupted r =
+            interrupt_after_progress({"reflect", "--chunk", "16", "--dirs", dir / "d.npy",
+                                      "--normals", dir / "n.npy", "-o", dir / "out.npy"},
+                                     "reflect ", sig);
+        INFO(name << ": " << r.stderr_text);
+        REQUIRE(!r.timed_out);
+        REQUIRE(r.signalled);
+        CHECK(r.code == 128 + sig);
+        CHECK(contains(r.stderr_text, std::string("reflect interrupted by ") + name + " after "));
+        CHECK(read_bytes(dir / "out.npy") == previous);
+        CHECK(dir.entries() == before);
     }
 }

@@ -103,6 +103,7 @@ int run(const IntersectArgs& a) {
         if (out) out->release(first, count);
     }
     progress_clear();
+    check_interrupt("intersect", "before writing" + output_note(out ? a.output : std::string()));
     if (out) out->commit();
 
     const auto mrays = [](std::size_t rays, double s) { return s > 0 ? double(rays) / s / 1e6 : 0; };

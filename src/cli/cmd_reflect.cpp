@@ -248,6 +248,7 @@ int run_npy(const ReflectArgs& a, Reflector& reflector, Progress& progress) {
         n.release(first, count);
         out.release(first, count);
     }
+    check_interrupt("reflect", "before writing" + output_note(a.output));
     out.commit();
     progress_clear();
     print_stats(" (" + a.dirs + ", " + a.normals + " -> " + a.output + ")", reflector, total);
@@ -271,6 +272,7 @@ int run_exr(const ReflectArgs& a, Reflector& reflector) {
     ReflectStats s = reflector.reflect(d.xyz, n.xyz, r);
     ExrWriteOptions wo;
     wo.pixel = a.half ? ExrPixel::half : ExrPixel::float32;
+    check_interrupt("reflect", "before writing" + output_note(a.output));
     write_exr_vectors(a.output, "R", d.width, d.height, r, wo);
     progress_clear();
     print_stats(" (" + a.dirs + " layer " + a.dir_layer + ", " + a.normals + " layer " +

@@ -28,8 +28,10 @@ Command add_render(CLI::App& app);
 // --max-depth-limit, --max-triangles; docs/ROBUSTNESS.md), read into `limits`.
 void add_limit_options(CLI::App& cmd, ResourceLimits& limits);
 
-// SIGINT and SIGTERM set a flag (and restore the default action, so that a second one ends the
-// process at once); the commands poll it between stages through check_interrupt().
+// SIGHUP, SIGINT, SIGQUIT, SIGPIPE and SIGTERM (those not ignored on entry) are blocked in every
+// thread and taken by a thread of their own: the first sets a flag, a second ends the process at
+// once, its temporary files removed. The commands poll the flag between stages through
+// check_interrupt(); main() exits with 128 + the signal. Called first in main(), before any thread.
 void install_interrupt_handlers();
 int interrupt_signal();  // the signal received, 0 when none
 // Throws Error(Exit::interrupted, "<what> interrupted <how_far>") once a signal has arrived.

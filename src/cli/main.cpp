@@ -1,7 +1,9 @@
 // bounce: batch mirror reflection R = D - 2(D.N)N with OpenCL kernels on PoCL's CPU device.
+#include <pthread.h>
 #include <signal.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
@@ -10,38 +12,99 @@
 #include <iomanip>
 #include <iostream>
 #include <map>
+#include <thread>
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/runtime.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "commands.hpp"
 
 namespace bounce::cli {
 
 namespace {
 
-volatile std::sig_atomic_t g_signal = 0;
+// The signals that stop a run cleanly. Each is blocked in every thread (the mask is set before
+// any thread starts, and threads inherit it) and taken by one thread in sigwait(), so that no
+// handler ever runs inside a library: LLVM, inside PoCL's kernel build, installs its own handlers
+// for these signals, and they delete the compiler's temporary files before passing the signal on,
+// failing the build ("unable to rename temporary ..."). No system call sees EINTR either.
+constexpr int kStopSignals[] = {SIGHUP, SIGINT, SIGQUIT, SIGPIPE, SIGTERM};
 
-extern "C" void on_interrupt(int sig) { g_signal = sig; }
+std::atomic<int> g_signal{0};
+sigset_t g_stop_set;
+
+// The first signal only sets the flag; a second one ends the process at once, as the default
+// action does, after removing the temporary files of the outputs.
+void take_signals() {
+    for (;;) {
+        int sig = 0;
+        if (sigwait(&g_stop_set, &sig) != 0) continue;
+        int none = 0;
+        if (g_signal.compare_exchange_strong(none, sig)) continue;
+        remove_temporary_files();
+        std::signal(sig, SIG_DFL);
+        sigset_t one;
+        sigemptyset(&one);
+        sigaddset(&one, sig);
+        pthread_sigmask(SIG_UNBLOCK, &one, nullptr);
+        ::raise(sig);
+        std::_Exit(128 + sig);
+    }
+}
+
+const char* signal_name(int sig) {
+    switch (sig) {
+        case SIGHUP:
+            return "SIGHUP";
+        case SIGINT:
+            return "SIGINT";
+        case SIGQUIT:
+            return "SIGQUIT";
+        case SIGPIPE:
+            return "SIGPIPE";
+        default:
+            return "SIGTERM";
+    }
+}
 
 }  // namespace
 
 void install_interrupt_handlers() {
-    struct sigaction sa {};
-    sa.sa_handler = on_interrupt;
-    sigemptyset(&sa.sa_mask);
-    // SA_RESETHAND: the default action is back as the handler runs, so a second signal ends the
-    // process as usual; SA_RESTART: no system call of OpenCL's or ours fails with EINTR.
-    sa.sa_flags = SA_RESETHAND | SA_RESTART;
-    sigaction(SIGINT, &sa, nullptr);
-    sigaction(SIGTERM, &sa, nullptr);
+    sigemptyset(&g_stop_set);
+    for (const int sig : kStopSignals) {
+        // nohup's SIGHUP stays ignored. The others are taken whatever their disposition on entry:
+        // a shell's background job inherits SIGINT ignored, and `kill -INT` still stops it.
+        struct sigaction old {};
+        if (sig == SIGHUP && sigaction(sig, nullptr, &old) == 0 && old.sa_handler == SIG_IGN)
+            continue;
+        sigaddset(&g_stop_set, sig);
+    }
+    pthread_sigmask(SIG_BLOCK, &g_stop_set, nullptr);
+    std::thread(take_signals).detach();
 }
 
-int interrupt_signal() { return g_signal; }
+int interrupt_signal() {
+    if (const int sig = g_signal.load()) return sig;
+    // A write to a closed pipe raises SIGPIPE in the writing thread, where it stays pending (the
+    // signal thread cannot take it): taken here, it stops the run like the others.
+    sigset_t pending;
+    if (sigismember(&g_stop_set, SIGPIPE) == 1 && sigpending(&pending) == 0 &&
+        sigismember(&pending, SIGPIPE) == 1) {
+        sigset_t pipe;
+        sigemptyset(&pipe);
+        sigaddset(&pipe, SIGPIPE);
+        const timespec now{0, 0};
+        if (sigtimedwait(&pipe, nullptr, &now) == SIGPIPE) {
+            int none = 0;
+            g_signal.compare_exchange_strong(none, SIGPIPE);
+        }
+    }
+    return g_signal.load();
+}
 
 void check_interrupt(const std::string& what, const std::string& how_far) {
-    if (const int sig = g_signal)
-        throw Error(Exit::interrupted, what + " interrupted by " +
-                                           (sig == SIGINT ? "SIGINT" : "SIGTERM") +
+    if (const int sig = interrupt_signal())
+        throw Error(Exit::interrupted, what + " interrupted by " + signal_name(sig) +
                                            (how_far.empty() ? "" : " " + how_far));
 }
 
@@ -122,6 +185,8 @@ Command add_devices(CLI::App& app) {
 
 int main(int argc, char** argv) {
     using namespace bounce;
+    // Before anything else (and before any thread starts): a signal from here on stops the run.
+    cli::install_interrupt_handlers();
     CLI::App app{"bounce: batch mirror reflection R = D - 2(D.N)N on OpenCL devices (PoCL CPU)"};
     app.require_subcommand(1);
     app.set_version_flag("--version", "bounce 0.1.0");
@@ -138,16 +203,27 @@ int main(int argc, char** argv) {
         // cannot be used: exit 3, as for any bad input (CLI11's own codes are 100 and up).
         return app.exit(e) == 0 ? 0 : int(Exit::bad_input);
     }
-    cli::install_interrupt_handlers();
     try {
         for (auto* sub : app.get_subcommands())
-            if (auto it = runs.find(sub); it != runs.end()) return it->second();
+            if (auto it = runs.find(sub); it != runs.end()) {
+                const int code = it->second();
+                // A signal after the command's last check: its outputs are whole, and the exit
+                // code still says that it was signalled.
+                if (const int sig = cli::interrupt_signal()) {
+                    std::cerr << "bounce: " << sub->get_name() << " received "
+                              << cli::signal_name(sig)
+                              << " as it finished; its output is complete\n";
+                    return 128 + sig;
+                }
+                return code;
+            }
         return 0;
     } catch (const Error& e) {
         if (e.code() == Exit::interrupted) {
             if (isatty(STDERR_FILENO)) std::cerr << "\n";  // below the progress line
             std::cerr << "bounce: " << e.what() << "\n";
-            return 128 + cli::interrupt_signal();  // 130 for SIGINT, 143 for SIGTERM
+            // 129 SIGHUP, 130 SIGINT, 131 SIGQUIT, 141 SIGPIPE, 143 SIGTERM
+            return 128 + cli::interrupt_signal();
         }
         std::cerr << "bounce: error: " << e.what() << "\n";
         return int(e.code());

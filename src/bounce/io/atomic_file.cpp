@@ -1,9 +1,11 @@
 #include "bounce/io/atomic_file.hpp"
 
 #include <fcntl.h>
+#include <limits.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstring>
 #include <random>
@@ -43,7 +45,40 @@ void sync_directory(const std::filesystem::path& dir) {
     ::close(fd);
 }
 
+// The temporaries remove_temporary_files() unlinks: fixed slots, claimed and released with atomic
+// operations only, so that a signal handler can read them at any moment.
+struct TempSlot {
+    std::atomic<int> state{0};  // 0 free, 1 being filled, 2 holds a temporary's path
+    char path[PATH_MAX];
+};
+constexpr int kTempSlots = 64;
+TempSlot g_temp_slots[kTempSlots];
+static_assert(std::atomic<int>::is_always_lock_free);
+
+int register_temporary(const std::filesystem::path& temp) {
+    const std::string& s = temp.native();
+    if (s.size() >= PATH_MAX) return -1;
+    for (int i = 0; i < kTempSlots; ++i) {
+        int free = 0;
+        if (!g_temp_slots[i].state.compare_exchange_strong(free, 1)) continue;
+        std::memcpy(g_temp_slots[i].path, s.c_str(), s.size() + 1);
+        g_temp_slots[i].state.store(2);
+        return i;
+    }
+    return -1;
+}
+
+void release_temporary(int& slot) {
+    if (slot >= 0) g_temp_slots[slot].state.store(0);
+    slot = -1;
+}
+
 }  // namespace
+
+void remove_temporary_files() noexcept {
+    for (auto& slot : g_temp_slots)
+        if (slot.state.load() == 2) ::unlink(slot.path);
+}
 
 AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)) {
     std::error_code ec;
@@ -57,7 +92,10 @@ AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)
     for (int attempt = 0; attempt < 100; ++attempt) {
         temp_ = dir / (stem + random_suffix());
         fd_ = ::open(temp_.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
-        if (fd_ >= 0) return;
+        if (fd_ >= 0) {
+            slot_ = register_temporary(temp_);
+            return;
+        }
         if (errno != EEXIST) break;
     }
     const int err = errno;
@@ -69,14 +107,17 @@ AtomicFile::AtomicFile(AtomicFile&& other) noexcept
     : target_(std::move(other.target_)),
       temp_(std::move(other.temp_)),
       fd_(other.fd_),
+      slot_(other.slot_),
       committed_(other.committed_) {
     other.fd_ = -1;
+    other.slot_ = -1;
     other.temp_.clear();
 }
 
 AtomicFile::~AtomicFile() {
     if (fd_ >= 0) ::close(fd_);
     if (!committed_ && !temp_.empty()) ::unlink(temp_.c_str());
+    release_temporary(slot_);
 }
 
 void AtomicFile::fail(const std::string& what, int err) const {
@@ -116,6 +157,7 @@ void AtomicFile::commit() {
     if (::rename(temp_.c_str(), target_.c_str()) != 0)
         fail("cannot rename " + temp_.string() + " over it", errno);
     committed_ = true;
+    release_temporary(slot_);
     sync_directory(directory_of(target_));
 }
 

@@ -41,8 +41,15 @@ class AtomicFile {
     std::filesystem::path target_;
     std::filesystem::path temp_;
     int fd_ = -1;
+    int slot_ = -1;  // where temp_ is registered for remove_temporary_files(), -1 for nowhere
     bool committed_ = false;
 };
+
+// Unlinks every temporary file that an AtomicFile or an OutputSet of this process holds now, for a
+// process about to end without unwinding: a fatal signal's handler (it is async-signal-safe) or a
+// second interrupt. The objects that held them must not be used afterwards. Up to 64 temporaries
+// at once are known to it (a run has at most a few outputs open).
+void remove_temporary_files() noexcept;
 
 // For writers that insist on opening a file by name (OpenEXR): `write(temp)` writes the temporary
 // path, in place (truncating, not replacing it), then the result is committed over `target`. If
