@@ -5,6 +5,7 @@
 #include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -23,6 +24,7 @@
 
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/exr_io.hpp"
 #include "bounce/io/image_out.hpp"
 #include "bounce/geometry/intersect.hpp"
@@ -653,7 +655,8 @@ TEST_CASE("an unwritable output is an io error (exit 5) and leaves nothing",
     auto png = run("render --width 8 --height 8 -o " + dir / "ok.exr --png " + dir / "no/x.png");
     INFO(png.output);
     CHECK(png.code == 5);
-    CHECK(dir.entries() == std::vector<std::string>{"ok.exr", "out.exr"});  // the EXR went first
+    // Every output is checked before any work: the EXR is not written either.
+    CHECK(dir.entries() == std::vector<std::string>{"out.exr"});
     bounce::write_npy_f32(dir / "d.npy", std::vector<float>(3, 0.5f), 1, 3);
     bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
     write_bytes(dir / "s.json", R"({"shapes": []})");
@@ -666,8 +669,81 @@ TEST_CASE("an unwritable output is an io error (exit 5) and leaves nothing",
     INFO(isect.output);
     CHECK(isect.code == 5);
     CHECK(contains(isect.output, "is a directory"));
-    CHECK(dir.entries() ==
-          std::vector<std::string>{"d.npy", "ok.exr", "out.exr", "r.npy", "s.json"});
+    CHECK(dir.entries() == std::vector<std::string>{"d.npy", "out.exr", "r.npy", "s.json"});
+}
+
+TEST_CASE("the outputs of a run: each checked before any is replaced, never one file twice",
+          "[robustness][atomic][cli]") {
+    TempDir dir;
+    const std::string render = "render --width 8 --height 8 --spp 1 -o ";
+    write_bytes(dir / "a.exr", "previous a");
+    auto nodir = run(render + dir / "a.exr --png " + dir / "nodir/a.png");
+    INFO(nodir.output);
+    CHECK(nodir.code == 5);
+    CHECK(read_bytes(dir / "a.exr") == "previous a");
+    // Two outputs naming one file, through the same name, another spelling or a hard link.
+    fs::create_hard_link(dir / "a.exr", dir / "link.png");
+    for (const std::string& png :
+         {dir / "a.exr", dir / "./a.exr", dir / "../" + dir.path.filename().string() + "/a.exr",
+          dir / "link.png"}) {
+        auto same = run(render + dir / "a.exr --png " + png);
+        INFO(png << ": " << same.output);
+        CHECK(same.code == 3);
+        CHECK(contains(same.output, "name the same file"));
+        CHECK(read_bytes(dir / "a.exr") == "previous a");
+    }
+    // An output replaces only a regular file: not a FIFO (it would block), a device or a link.
+    REQUIRE(::mkfifo((dir / "fifo.npy").c_str(), 0644) == 0);
+    fs::create_symlink(dir / "a.exr", dir / "sym.npy");
+    bounce::write_npy_f32(dir / "d.npy", std::vector<float>(3, 0.5f), 1, 3);
+    bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
+    write_bytes(dir / "s.json", R"({"shapes": []})");
+    const auto before = dir.entries();
+    const std::string reflect = "reflect --dirs " + dir / "d.npy" + " --normals " + dir / "d.npy";
+    const std::string intersect =
+        "intersect --scene " + dir / "s.json" + " --rays " + dir / "r.npy";
+    for (const auto& [args, expected] :
+         {std::pair{reflect + " -o " + dir / "fifo.npy", "is a FIFO"},
+          std::pair{intersect + " -o " + dir / "sym.npy", "is a symbolic link"},
+          std::pair{render + dir / "b.exr --png /dev/null", "is a character device"},
+          std::pair{std::string("bench reflect --sizes 1e3 --json ") + dir / "fifo.npy",
+                    "is a FIFO"}}) {
+        auto r = run(args);
+        INFO(args << ": " << r.output);
+        CHECK(r.code == 5);
+        CHECK(contains(r.output, expected));
+    }
+    CHECK(read_bytes(dir / "a.exr") == "previous a");
+    CHECK(fs::is_symlink(dir / "sym.npy"));
+    CHECK(dir.entries() == before);
+}
+
+TEST_CASE("OutputSet: nothing is renamed until every output is complete", "[robustness][atomic]") {
+    TempDir dir;
+    write_bytes(dir / "a.bin", "previous a");
+    const auto write = [](const std::string& path, const std::string& text) {
+        bounce::AtomicFile f(path);
+        f.write(std::as_bytes(std::span(text)));
+        f.commit();
+    };
+    try {
+        bounce::OutputSet outputs({{"-o", dir / "a.bin"}, {"--png", dir / "b.bin"}});
+        write(dir / "a.bin", "new a");
+        CHECK(read_bytes(dir / "a.bin") == "previous a");  // written, not yet renamed
+        throw Error(Exit::io, "the second output fails");
+    } catch (const Error&) {
+    }
+    CHECK(read_bytes(dir / "a.bin") == "previous a");
+    CHECK(dir.entries() == std::vector<std::string>{"a.bin"});
+    {
+        bounce::OutputSet outputs({{"-o", dir / "a.bin"}, {"--png", dir / "b.bin"}});
+        write(dir / "a.bin", "new a");
+        write(dir / "b.bin", "new b");
+        outputs.commit();
+    }
+    CHECK(read_bytes(dir / "a.bin") == "new a");
+    CHECK(read_bytes(dir / "b.bin") == "new b");
+    CHECK(dir.entries() == std::vector<std::string>{"a.bin", "b.bin"});
 }
 
 // ---- interrupts ---------------------------------------------------------------------------------

@@ -4,6 +4,7 @@
 #include <iostream>
 
 #include "bounce/core/error.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/reflect/reflect.hpp"
 #include "bounce/geometry/scene_gen.hpp"
 #include "commands.hpp"
@@ -16,12 +17,18 @@ namespace bounce::cli {
 
 namespace {
 
-// Writes the report to `path` with `write` when a path was given, and says so.
+// Writes the report to `path` with `write` when a path was given (its rename is left to the run's
+// OutputSet).
 template <class Report, class Write>
 void write_if_asked(const std::string& path, const Report& report, Write write) {
-    if (path.empty()) return;
-    write(path, report);
-    std::cerr << "wrote " << path << "\n";
+    if (!path.empty()) write(path, report);
+}
+
+// Publishes the run's outputs and names them.
+void commit_outputs(OutputSet& outputs, const std::vector<std::string>& paths) {
+    outputs.commit();
+    for (const auto& path : paths)
+        if (!path.empty()) std::cerr << "wrote " << path << "\n";
 }
 
 // The checked options run on the device asked for: the tables on stdout, the progress on stderr,
@@ -30,10 +37,12 @@ template <class Options, class RunBench, class Print, class WriteJson>
 int run_bench(const std::string& device, const Options& options, const std::string& json,
               RunBench run, Print print, WriteJson write_json) {
     bench::check_options(options);
+    OutputSet outputs({{"--json", json}});
     auto rt = Runtime::open(device);
     const auto report = run(*rt, options);
     print(std::cout, report);
     write_if_asked(json, report, write_json);
+    commit_outputs(outputs, {json});
     return 0;
 }
 
@@ -208,11 +217,13 @@ Command add_bench(CLI::App& app) {
                 opt.seed = o->seed;
                 if (!o->plot.empty() && opt.accuracy_rays == 0)
                     bad_input("--plot: the plot needs the error measurement (--accuracy-rays > 0)");
+                OutputSet outputs({{"--json", o->json}, {"--plot", o->plot}});
                 auto rt = Runtime::open(o->device);
                 auto report = bench::run_reflect_bench(*rt, opt, std::cerr);
                 bench::print_reflect_bench(std::cout, report);
                 write_if_asked(o->json, report, bench::write_reflect_bench_json);
                 write_if_asked(o->plot, report, bench::write_speed_error_svg);
+                commit_outputs(outputs, {o->json, o->plot});
                 return 0;
             }};
 }

@@ -12,6 +12,7 @@
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
 #include "bounce/geometry/intersect.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/npy.hpp"
 #include "bounce/geometry/scene.hpp"
 #include "commands.hpp"
@@ -49,6 +50,7 @@ int run(const IntersectArgs& a) {
     const std::size_t n = in.rows();
 
     Scene scene = load_scene(a.scene, scene_options(a.limits));
+    if (!a.output.empty()) check_output_target(a.output);  // before the work, not once it is done
     IntersectOptions opt;
     opt.chunk_rays = a.chunk;
     const auto runtime = Runtime::open(a.device);

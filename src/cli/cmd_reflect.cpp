@@ -12,6 +12,7 @@
 #include "bounce/accuracy/accuracy.hpp"
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/exr_io.hpp"
 #include "bounce/core/limits.hpp"
 #include "bounce/io/npy.hpp"
@@ -339,6 +340,7 @@ Command add_reflect(CLI::App& app) {
                     "reflect: --dirs, --normals and -o must be of one format (all .npy or all "
                     ".exr)");
             progress->output = a->output;
+            check_output_target(a->output);  // before the work, not only once it is done
             const auto runtime = Runtime::open(a->device);
             build_kernels(runtime, *a, opt, false);
             Reflector reflector(runtime, a->variant, opt);

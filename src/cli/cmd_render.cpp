@@ -11,6 +11,7 @@
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/limits.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/image_out.hpp"
 #include "bounce/render/render.hpp"
 #include "bounce/render/render_scene.hpp"
@@ -59,6 +60,8 @@ std::string how_far(double fraction, int spp, std::size_t rays) {
 int run(const RenderArgs& a) {
     // Everything the user gave is checked before any rendering starts.
     if (a.output.empty()) bad_input("render: an output file is required (-o FILE.exr)");
+    // Both outputs checked now, written to temporaries and renamed together at the end.
+    OutputSet outputs({{"-o", a.output}, {"--png", a.png}});
     const ResourceLimits& lim = a.limits;
     if (a.max_depth > lim.max_depth)
         bad_input("render: --max-depth " + std::to_string(a.max_depth) + " is over the limit of " +
@@ -120,6 +123,7 @@ int run(const RenderArgs& a) {
 
     write_render_exr(a.output, image, a.float32 ? ExrPixel::float32 : ExrPixel::half, a.aov);
     if (!a.png.empty()) write_render_png(a.png, image, a.exposure);
+    outputs.commit();
 
     // Mrays/s of each kind of ray in its intersect queries, and overall against the whole render.
     // The shadow rays are traced inside the shading kernel, so they have no time of their own:

@@ -73,7 +73,110 @@ void release_temporary(int& slot) {
     slot = -1;
 }
 
+thread_local OutputSet* t_open_set = nullptr;
+
+// What identifies the file `path` names: its device and inode where it exists (hard links and other
+// spellings agree), else its absolute, normalized path with links in its directories resolved.
+std::string same_file_key(const std::filesystem::path& path) {
+    struct stat st {};
+    if (::lstat(path.c_str(), &st) == 0)
+        return "inode " + std::to_string(st.st_dev) + ":" + std::to_string(st.st_ino);
+    std::error_code ec;
+    const auto canonical = std::filesystem::weakly_canonical(std::filesystem::absolute(path), ec);
+    return "path " + (ec ? path.lexically_normal().string() : canonical.string());
+}
+
+const char* kind_of(mode_t mode) {
+    if (S_ISDIR(mode)) return "a directory";
+    if (S_ISFIFO(mode)) return "a FIFO (named pipe)";
+    if (S_ISCHR(mode)) return "a character device";
+    if (S_ISBLK(mode)) return "a block device";
+    if (S_ISSOCK(mode)) return "a socket";
+    return "not a regular file";
+}
+
 }  // namespace
+
+void check_output_target(const std::filesystem::path& target) {
+    const std::string name = target.string();
+    struct stat st {};
+    if (::lstat(target.c_str(), &st) == 0 && !S_ISREG(st.st_mode)) {
+        if (S_ISDIR(st.st_mode))
+            throw Error(Exit::io, name + ": is a directory; expected a file name to write");
+        if (S_ISLNK(st.st_mode))
+            throw Error(Exit::io,
+                        name +
+                            ": is a symbolic link; an output replaces only a regular file "
+                            "(name the file it points to, or remove the link)");
+        throw Error(Exit::io, name + ": is " + kind_of(st.st_mode) +
+                                  "; an output replaces only a regular file");
+    }
+    const auto dir = directory_of(target);
+    struct stat dst {};
+    int err = 0;
+    if (::stat(dir.c_str(), &dst) != 0)
+        err = errno;
+    else if (!S_ISDIR(dst.st_mode))
+        err = ENOTDIR;
+    else if (::access(dir.c_str(), W_OK | X_OK) != 0)
+        err = errno;
+    if (err)
+        throw Error(Exit::io, name + ": cannot create a temporary file in " + dir.string() + " (" +
+                                  std::strerror(err) + ")");
+}
+
+OutputSet::OutputSet(const std::vector<Output>& outputs) {
+    std::vector<const Output*> named;
+    for (const auto& out : outputs) {
+        if (out.path.empty()) continue;
+        const std::string key = same_file_key(out.path);
+        for (std::size_t i = 0; i < keys_.size(); ++i)
+            if (keys_[i] == key)
+                throw Error(Exit::bad_input, named[i]->option + " " + named[i]->path.string() +
+                                                 " and " + out.option + " " + out.path.string() +
+                                                 " name the same file; each output needs a file "
+                                                 "of its own");
+        keys_.push_back(key);
+        named.push_back(&out);
+    }
+    for (const auto* out : named) check_output_target(out->path);
+    outer_ = t_open_set;
+    t_open_set = this;
+}
+
+OutputSet::~OutputSet() {
+    t_open_set = outer_;
+    for (auto& p : pending_) {
+        ::unlink(p.temp.c_str());
+        release_temporary(p.slot);
+    }
+}
+
+bool OutputSet::take(AtomicFile& file) {
+    const std::string key = same_file_key(file.target_);
+    bool ours = false;
+    for (const auto& k : keys_) ours = ours || k == key;
+    if (!ours) return false;
+    pending_.push_back({file.temp_, file.target_, file.slot_});
+    file.slot_ = -1;
+    file.temp_.clear();
+    file.committed_ = true;
+    return true;
+}
+
+void OutputSet::commit() {
+    std::vector<std::filesystem::path> dirs;
+    while (!pending_.empty()) {
+        Pending& p = pending_.front();
+        if (::rename(p.temp.c_str(), p.target.c_str()) != 0)
+            throw Error(Exit::io, p.target.string() + ": cannot rename " + p.temp.string() +
+                                      " over it (" + std::strerror(errno) + ")");
+        release_temporary(p.slot);
+        dirs.push_back(directory_of(p.target));
+        pending_.erase(pending_.begin());
+    }
+    for (const auto& dir : dirs) sync_directory(dir);
+}
 
 void remove_temporary_files() noexcept {
     for (auto& slot : g_temp_slots)
@@ -81,9 +184,7 @@ void remove_temporary_files() noexcept {
 }
 
 AtomicFile::AtomicFile(std::filesystem::path target) : target_(std::move(target)) {
-    std::error_code ec;
-    if (std::filesystem::is_directory(target_, ec))
-        throw Error(Exit::io, target_.string() + ": is a directory; expected a file name to write");
+    check_output_target(target_);
     const auto dir = directory_of(target_);
     // Built by appending: GCC 12 warns falsely (-Wrestrict, bug 105329) on "literal" + string&&.
     std::string stem = ".";
@@ -154,6 +255,7 @@ void AtomicFile::commit() {
     fd_ = -1;
     // close() reports deferred write errors on some file systems (NFS).
     if (::close(fd) != 0) fail("cannot close " + temp_.string(), errno);
+    if (t_open_set && t_open_set->take(*this)) return;
     if (::rename(temp_.c_str(), target_.c_str()) != 0)
         fail("cannot rename " + temp_.string() + " over it", errno);
     committed_ = true;

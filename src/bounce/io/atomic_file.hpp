@@ -7,13 +7,21 @@
 #include <filesystem>
 #include <functional>
 #include <span>
+#include <string>
+#include <vector>
 
 namespace bounce {
 
+// Refuses, with Error(Exit::io), a target that an output may not replace: an output replaces only a
+// regular file or creates one, never a directory, FIFO, device, socket or symbolic link (a link is
+// refused, not followed: name the file it points to); its directory must exist and be writable.
+void check_output_target(const std::filesystem::path& target);
+
 class AtomicFile {
   public:
-    // Creates `.<name>.tmp-XXXXXX` in the target's directory (a rename is atomic only within one
-    // file system), opened read-write so it can also be memory-mapped. Throws Error(Exit::io).
+    // Checks the target (check_output_target) and creates `.<name>.tmp-XXXXXX` in its directory (a
+    // rename is atomic only within one file system), opened read-write so it can also be
+    // memory-mapped. Throws Error(Exit::io).
     explicit AtomicFile(std::filesystem::path target);
     // Removes the temporary file unless commit() succeeded.
     ~AtomicFile();
@@ -28,6 +36,7 @@ class AtomicFile {
 
     // Flushes the data to disk, renames the temporary over the target and flushes the directory.
     // After a failed commit the target is untouched and the temporary is removed by the destructor.
+    // While an OutputSet holding the target is open in this thread, the rename is left to it.
     void commit();
 
     int fd() const { return fd_; }
@@ -36,6 +45,7 @@ class AtomicFile {
     const std::filesystem::path& temp_path() const { return temp_; }
 
   private:
+    friend class OutputSet;
     [[noreturn]] void fail(const std::string& what, int err) const;
 
     std::filesystem::path target_;
@@ -50,6 +60,41 @@ class AtomicFile {
 // second interrupt. The objects that held them must not be used afterwards. Up to 64 temporaries
 // at once are known to it (a run has at most a few outputs open).
 void remove_temporary_files() noexcept;
+
+// The outputs of one run, published together. Made before any work, it checks every output
+// (check_output_target) and refuses two that name one file (also through another spelling or a
+// hard link), with Error(Exit::bad_input). While it lives, an AtomicFile of one of its targets
+// committed in this thread is flushed and closed, and its rename left to commit(), which renames
+// them all once every one is complete: a run that fails writing its second output has replaced
+// none. Destroyed uncommitted, it removes the temporaries handed to it.
+class OutputSet {
+  public:
+    struct Output {
+        std::string option;          // how the user named it: "-o", "--png"
+        std::filesystem::path path;  // "" for an output not asked for
+    };
+    explicit OutputSet(const std::vector<Output>& outputs);
+    ~OutputSet();
+    OutputSet(const OutputSet&) = delete;
+    OutputSet& operator=(const OutputSet&) = delete;
+
+    // Renames every completed temporary over its target, in the order given, and flushes the
+    // directories. Throws Error(Exit::io).
+    void commit();
+
+  private:
+    friend class AtomicFile;
+    struct Pending {
+        std::filesystem::path temp, target;
+        int slot = -1;
+    };
+    // Takes over `file`'s flushed and closed temporary if its target is one of this set's.
+    bool take(AtomicFile& file);
+
+    std::vector<std::string> keys_;  // the file each output names, as same_file_key() gives it
+    std::vector<Pending> pending_;
+    OutputSet* outer_ = nullptr;  // the set open before this one in this thread
+};
 
 // For writers that insist on opening a file by name (OpenEXR): `write(temp)` writes the temporary
 // path, in place (truncating, not replacing it), then the result is committed over `target`. If
