@@ -5,7 +5,9 @@
 #include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -692,8 +694,16 @@ TEST_CASE("the outputs of a run: each checked before any is replaced, never one 
         CHECK(contains(same.output, "name the same file"));
         CHECK(read_bytes(dir / "a.exr") == "previous a");
     }
-    // An output replaces only a regular file: not a FIFO (it would block), a device or a link.
+    // An output replaces only a regular file: not a FIFO (it would block), a socket or a link. (No
+    // device: a build that renamed over /dev/null would replace it for the whole machine.)
     REQUIRE(::mkfifo((dir / "fifo.npy").c_str(), 0644) == 0);
+    const int sock = ::socket(AF_UNIX, SOCK_STREAM, 0);
+    REQUIRE(sock >= 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::strncpy(addr.sun_path, (dir / "sock.png").c_str(), sizeof addr.sun_path - 1);
+    REQUIRE(::bind(sock, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0);
+    ::close(sock);
     fs::create_symlink(dir / "a.exr", dir / "sym.npy");
     bounce::write_npy_f32(dir / "d.npy", std::vector<float>(3, 0.5f), 1, 3);
     bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
@@ -705,7 +715,7 @@ TEST_CASE("the outputs of a run: each checked before any is replaced, never one 
     for (const auto& [args, expected] :
          {std::pair{reflect + " -o " + dir / "fifo.npy", "is a FIFO"},
           std::pair{intersect + " -o " + dir / "sym.npy", "is a symbolic link"},
-          std::pair{render + dir / "b.exr --png /dev/null", "is a character device"},
+          std::pair{render + dir / "b.exr --png " + dir / "sock.png", "is a socket"},
           std::pair{std::string("bench reflect --sizes 1e3 --json ") + dir / "fifo.npy",
                     "is a FIFO"}}) {
         auto r = run(args);
