@@ -1151,3 +1151,22 @@ TEST_CASE("SIGHUP, SIGQUIT and SIGPIPE stop a run as SIGINT does: exit 128 + N, 
         CHECK(dir.entries() == before);
     }
 }
+
+TEST_CASE("a kernel cache PoCL cannot write is named, not taken for a missing PoCL or a bad kernel",
+          "[robustness][device][cli]") {
+    TempDir dir;
+    write_bytes(dir / "file", "not a directory");
+    // PoCL then refuses to load at all (as with a read-only $HOME) ...
+    auto platform = run("devices", "POCL_CACHE_DIR=" + dir / "file/kcache");
+    INFO(platform.output);
+    CHECK(platform.code == 2);
+    CHECK(contains(platform.output, "PoCL cannot write its kernel cache " + dir / "file/kcache"));
+    CHECK(contains(platform.output, "set POCL_CACHE_DIR to a writable directory"));
+    CHECK(!contains(platform.output, "apt-get install"));
+    // ... or fails every build with an empty log.
+    auto build = run("reflect --rays 1000", "POCL_CACHE_DIR=" + dir / "file");
+    INFO(build.output);
+    CHECK(build.code == 4);
+    CHECK(contains(build.output, "PoCL cannot write its kernel cache " + dir / "file" +
+                                     ": it is not a directory"));
+}

@@ -1,10 +1,15 @@
 #include "bounce/core/runtime.hpp"
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cctype>
+#include <cerrno>
 #include <charconv>
 #include <chrono>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <sstream>
 #include <thread>
@@ -25,12 +30,8 @@ const char* kNoOpenCl =
     "no OpenCL platform or device found: install PoCL's CPU device with "
     "`apt-get install pocl-opencl-icd` (or run scripts/install-deps.sh), then check `clinfo`";
 
-// PoCL's kernel cache directory, chosen as PoCL chooses it; "" for another implementation or with
-// the cache off.
-std::string pocl_kernel_cache_dir(const DeviceInfo& info) {
-    // "Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian ..."
-    if (lower(info.platform_name + " " + info.platform_version).find("pocl") == std::string::npos)
-        return {};
+// PoCL's kernel cache directory as PoCL chooses it from the environment; "" with the cache off.
+std::string pocl_cache_dir_from_env() {
     if (const char* off = std::getenv("POCL_KERNEL_CACHE"); off) {
         const std::string v = lower(off);
         if (v == "0" || v == "false" || v == "no" || v == "off") return {};
@@ -41,6 +42,43 @@ std::string pocl_kernel_cache_dir(const DeviceInfo& info) {
     if (const char* home = std::getenv("HOME"); home && *home)
         return std::string(home) + "/.cache/pocl/kcache";
     return {};
+}
+
+// PoCL's kernel cache directory, chosen as PoCL chooses it; "" for another implementation or with
+// the cache off.
+std::string pocl_kernel_cache_dir(const DeviceInfo& info) {
+    // "Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian ..."
+    if (lower(info.platform_name + " " + info.platform_version).find("pocl") == std::string::npos)
+        return {};
+    return pocl_cache_dir_from_env();
+}
+
+// What keeps PoCL from writing its kernel cache `dir`, found by doing what PoCL does (creating the
+// directory and a file in it), or "" when nothing does: PoCL then fails without saying why (no
+// platform at all, or a build with an empty log). Called on those failures only.
+std::string kernel_cache_problem(const std::string& dir) {
+    if (dir.empty()) return {};
+    namespace fs = std::filesystem;
+    std::error_code ec;
+    std::string why;
+    if (fs::exists(dir, ec) && !fs::is_directory(dir, ec)) {
+        why = "it is not a directory";
+    } else if (fs::create_directories(dir, ec); ec) {
+        why = ec.message();
+    } else {
+        const std::string probe = dir + "/.bounce-probe-" + std::to_string(::getpid());
+        const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0600);
+        if (fd < 0) {
+            why = std::strerror(errno);
+        } else {
+            ::close(fd);
+            ::unlink(probe.c_str());
+        }
+    }
+    if (why.empty()) return {};
+    for (char& c : why) c = char(std::tolower(static_cast<unsigned char>(c)));
+    return "PoCL cannot write its kernel cache " + dir + ": " + why +
+           "; set POCL_CACHE_DIR to a writable directory";
 }
 
 std::string device_list_text(const std::vector<DeviceInfo>& devices) {
@@ -154,6 +192,9 @@ std::vector<DeviceInfo> list_devices() {
     try {
         cl::Platform::get(&platforms);
     } catch (const cl::Error& e) {
+        // PoCL refuses to load when it cannot write its kernel cache: say so, not "install PoCL".
+        if (const std::string why = kernel_cache_problem(pocl_cache_dir_from_env()); !why.empty())
+            throw Error(Exit::no_device, "no OpenCL platform found: " + why);
         // The ICD loader reports "no platform" as CL_PLATFORM_NOT_FOUND_KHR.
         throw Error(Exit::no_device, std::string(kNoOpenCl) + " [" + cl_error_name(e.err()) + "]");
     }
@@ -193,7 +234,11 @@ std::vector<DeviceInfo> list_devices() {
     } catch (const cl::Error& e) {
         throw_cl_error(e, "listing OpenCL devices");
     }
-    if (out.empty()) throw Error(Exit::no_device, kNoOpenCl);
+    if (out.empty()) {
+        if (const std::string why = kernel_cache_problem(pocl_cache_dir_from_env()); !why.empty())
+            throw Error(Exit::no_device, "no OpenCL device found: " + why);
+        throw Error(Exit::no_device, kNoOpenCl);
+    }
     return out;
 }
 
@@ -324,6 +369,20 @@ cl::Buffer Runtime::buffer(cl_mem_flags flags, std::size_t bytes, void* host_ptr
     }
 }
 
+void Runtime::throw_build_failure(const std::string& origin, const std::string& options,
+                                  const std::string& log) const {
+    std::ostringstream msg;
+    msg << "kernel build failed: " << origin << "\n  device: " << info_.name
+        << "\n  options: " << options;
+    // PoCL's log holds no compiler message when it could not use its kernel cache.
+    const bool has_error = log.find("error") != std::string::npos;
+    if (const std::string why = has_error ? "" : kernel_cache_problem(kernel_cache_dir_);
+        !why.empty())
+        msg << "\n  " << why;
+    msg << "\n  build log:" << log;
+    throw Error(Exit::device_fault, msg.str());
+}
+
 cl::Program Runtime::program(std::string_view family, std::string_view extra_options) {
     KernelSource src = kernel_source(family);
     std::string extra(extra_options);
@@ -342,19 +401,13 @@ cl::Program Runtime::program(std::string_view family, std::string_view extra_opt
         program = cl::Program(context_, src.text);
         program.build(std::vector<cl::Device>{info_.device}, options.c_str());
     } catch (const cl::BuildError& e) {
-        std::ostringstream msg;
-        msg << "kernel build failed: " << src.origin << "\n  device: " << info_.name
-            << "\n  options: " << options << "\n  build log:";
-        for (const auto& [dev, log] : e.getBuildLog()) msg << "\n" << log;
-        throw Error(Exit::device_fault, msg.str());
+        std::string log;
+        for (const auto& [dev, text] : e.getBuildLog()) log += "\n" + text;
+        throw_build_failure(src.origin, options, log);
     } catch (const cl::Error& e) {
-        if (e.err() == CL_BUILD_PROGRAM_FAILURE) {
-            std::ostringstream msg;
-            msg << "kernel build failed: " << src.origin << "\n  device: " << info_.name
-                << "\n  options: " << options << "\n  build log:\n"
-                << program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(info_.device);
-            throw Error(Exit::device_fault, msg.str());
-        }
+        if (e.err() == CL_BUILD_PROGRAM_FAILURE)
+            throw_build_failure(src.origin, options,
+                                "\n" + program.getBuildInfo<CL_PROGRAM_BUILD_LOG>(info_.device));
         throw_cl_error(e, "building " + src.origin + " with options " + options);
     }
     record.seconds =

@@ -110,6 +110,11 @@ class Runtime : public std::enable_shared_from_this<Runtime> {
     std::uint64_t allocated_bytes() const { return allocated_->load(); }
 
   private:
+    // The build failure of program(): the file, the device, the options, what keeps PoCL from
+    // its kernel cache when the log holds no compiler error, and the log.
+    [[noreturn]] void throw_build_failure(const std::string& origin, const std::string& options,
+                                          const std::string& log) const;
+
     DeviceInfo info_;
     cl_ulong device_max_alloc_bytes_ = 0;  // what the device reports, before any budget
     std::uint64_t budget_ = 0;
