@@ -5,7 +5,9 @@
 #include <poll.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/socket.h>
 #include <sys/stat.h>
+#include <sys/un.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -24,6 +26,7 @@
 
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/exr_io.hpp"
 #include "bounce/io/image_out.hpp"
 #include "bounce/geometry/intersect.hpp"
@@ -99,12 +102,10 @@ struct Interrupted {
     std::string stderr_text;
 };
 
-// `act`, when given, is done in place of sending the signal.
-Interrupted interrupt_after_progress(const std::vector<std::string>& args,
-                                     const std::string& marker, int sig = SIGINT,
-                                     std::chrono::seconds limit = std::chrono::seconds(240),
-                                     const std::function<void()>& act = {}) {
-    Interrupted r;
+// Starts `bounce <args>` with `env` (VAR=value) set over this environment and BOUNCE_PROGRESS=1,
+// stdout to /dev/null and stderr into a pipe whose reading end `stderr_fd` receives.
+pid_t spawn_bounce(const std::vector<std::string>& args, const std::vector<std::string>& env,
+                   int& stderr_fd) {
     int fds[2];
     REQUIRE(::pipe(fds) == 0);
     posix_spawn_file_actions_t fa;
@@ -113,9 +114,15 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
     posix_spawn_file_actions_addopen(&fa, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
     posix_spawn_file_actions_addclose(&fa, fds[0]);
     posix_spawn_file_actions_addclose(&fa, fds[1]);
-    std::vector<std::string> env_text{"BOUNCE_PROGRESS=1"};
+    std::vector<std::string> env_text = env;
+    env_text.emplace_back("BOUNCE_PROGRESS=1");
+    const auto overridden = [&](const char* e) {
+        for (const auto& mine : env_text)
+            if (std::strncmp(e, mine.c_str(), mine.find('=') + 1) == 0) return true;
+        return false;
+    };
     for (char** e = environ; *e; ++e)
-        if (std::strncmp(*e, "BOUNCE_PROGRESS=", 16) != 0) env_text.emplace_back(*e);
+        if (!overridden(*e)) env_text.emplace_back(*e);
     std::vector<char*> envp, argv;
     for (auto& e : env_text) envp.push_back(e.data());
     envp.push_back(nullptr);
@@ -128,7 +135,21 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
     posix_spawn_file_actions_destroy(&fa);
     ::close(fds[1]);
     REQUIRE(spawned == 0);
+    stderr_fd = fds[0];
+    return pid;
+}
 
+// Runs `bounce <args>` (spawn_bounce) and sends it `sig` once `now(pid, stderr so far)` says so,
+// asked every few milliseconds until then. Bounded: a child that neither ends nor is signalled
+// within `limit` is killed and the result says so.
+// `act`, when given, is done in place of sending the signal.
+Interrupted signal_when(const std::vector<std::string>& args, const std::vector<std::string>& env,
+                        int sig, const std::function<bool(pid_t, const std::string&)>& now,
+                        std::chrono::seconds limit = std::chrono::seconds(240),
+                        const std::function<void()>& act = {}) {
+    Interrupted r;
+    int fd = -1;
+    const pid_t pid = spawn_bounce(args, env, fd);
     const auto deadline = std::chrono::steady_clock::now() + limit;
     for (;;) {
         const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(
@@ -139,26 +160,47 @@ Interrupted interrupt_after_progress(const std::vector<std::string>& args,
             ::kill(pid, SIGKILL);
             break;
         }
-        pollfd p{fds[0], POLLIN, 0};
-        if (::poll(&p, 1, int(std::min<long long>(left, 1000))) <= 0) continue;
-        char buf[4096];
-        const ssize_t got = ::read(fds[0], buf, sizeof buf);
-        if (got < 0 && errno == EINTR) continue;
-        if (got <= 0) break;  // EOF: the child is done with stderr
-        r.stderr_text.append(buf, std::size_t(got));
-        if (!r.signalled && contains(r.stderr_text, marker)) {
+        if (!r.signalled && now(pid, r.stderr_text)) {
             if (act)
                 act();
             else
                 ::kill(pid, sig);
             r.signalled = true;
         }
+        pollfd p{fd, POLLIN, 0};
+        if (::poll(&p, 1, int(std::min<long long>(left, r.signalled ? 1000 : 2))) <= 0) continue;
+        char buf[4096];
+        const ssize_t got = ::read(fd, buf, sizeof buf);
+        if (got < 0 && errno == EINTR) continue;
+        if (got <= 0) break;  // EOF: the child is done with stderr
+        r.stderr_text.append(buf, std::size_t(got));
     }
-    ::close(fds[0]);
+    ::close(fd);
     int status = 0;
     REQUIRE(::waitpid(pid, &status, 0) == pid);
     r.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
     return r;
+}
+
+// The child sent `sig` once its first progress line (`marker`) appeared on stderr.
+// `act`, when given, is done in place of sending the signal.
+Interrupted interrupt_after_progress(const std::vector<std::string>& args,
+                                     const std::string& marker, int sig = SIGINT,
+                                     std::chrono::seconds limit = std::chrono::seconds(240),
+                                     const std::function<void()>& act = {}) {
+    return signal_when(
+        args, {}, sig, [&](pid_t, const std::string& text) { return contains(text, marker); },
+        limit, act);
+}
+
+// Whether `pid` has taken SIGINT over (blocked or caught it): it has reached main(), where bounce
+// does so first.
+bool took_sigint(pid_t pid) {
+    std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+    for (std::string line; std::getline(in, line);)
+        if (line.rfind("SigBlk:", 0) == 0 || line.rfind("SigCgt:", 0) == 0)
+            if ((std::stoull(line.substr(7), nullptr, 16) >> (SIGINT - 1)) & 1) return true;
+    return false;
 }
 
 // The render of the interrupt tests: long enough (256 passes) that no machine finishes it
@@ -643,7 +685,8 @@ TEST_CASE("an unwritable output is an io error (exit 5) and leaves nothing",
     auto png = run("render --width 8 --height 8 -o " + dir / "ok.exr --png " + dir / "no/x.png");
     INFO(png.output);
     CHECK(png.code == 5);
-    CHECK(dir.entries() == std::vector<std::string>{"ok.exr", "out.exr"});  // the EXR went first
+    // Every output is checked before any work: the EXR is not written either.
+    CHECK(dir.entries() == std::vector<std::string>{"out.exr"});
     bounce::write_npy_f32(dir / "d.npy", std::vector<float>(3, 0.5f), 1, 3);
     bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
     write_bytes(dir / "s.json", R"({"shapes": []})");
@@ -656,8 +699,89 @@ TEST_CASE("an unwritable output is an io error (exit 5) and leaves nothing",
     INFO(isect.output);
     CHECK(isect.code == 5);
     CHECK(contains(isect.output, "is a directory"));
-    CHECK(dir.entries() ==
-          std::vector<std::string>{"d.npy", "ok.exr", "out.exr", "r.npy", "s.json"});
+    CHECK(dir.entries() == std::vector<std::string>{"d.npy", "out.exr", "r.npy", "s.json"});
+}
+
+TEST_CASE("the outputs of a run: each checked before any is replaced, never one file twice",
+          "[robustness][atomic][cli]") {
+    TempDir dir;
+    const std::string render = "render --width 8 --height 8 --spp 1 -o ";
+    write_bytes(dir / "a.exr", "previous a");
+    auto nodir = run(render + dir / "a.exr --png " + dir / "nodir/a.png");
+    INFO(nodir.output);
+    CHECK(nodir.code == 5);
+    CHECK(read_bytes(dir / "a.exr") == "previous a");
+    // Two outputs naming one file, through the same name, another spelling or a hard link.
+    fs::create_hard_link(dir / "a.exr", dir / "link.png");
+    for (const std::string& png :
+         {dir / "a.exr", dir / "./a.exr", dir / "../" + dir.path.filename().string() + "/a.exr",
+          dir / "link.png"}) {
+        auto same = run(render + dir / "a.exr --png " + png);
+        INFO(png << ": " << same.output);
+        CHECK(same.code == 3);
+        CHECK(contains(same.output, "name the same file"));
+        CHECK(read_bytes(dir / "a.exr") == "previous a");
+    }
+    // An output replaces only a regular file: not a FIFO (it would block), a socket or a link. (No
+    // device: a build that renamed over /dev/null would replace it for the whole machine.)
+    REQUIRE(::mkfifo((dir / "fifo.npy").c_str(), 0644) == 0);
+    const int sock = ::socket(AF_UNIX, SOCK_STREAM, 0);
+    REQUIRE(sock >= 0);
+    sockaddr_un addr{};
+    addr.sun_family = AF_UNIX;
+    std::strncpy(addr.sun_path, (dir / "sock.png").c_str(), sizeof addr.sun_path - 1);
+    REQUIRE(::bind(sock, reinterpret_cast<sockaddr*>(&addr), sizeof addr) == 0);
+    ::close(sock);
+    fs::create_symlink(dir / "a.exr", dir / "sym.npy");
+    bounce::write_npy_f32(dir / "d.npy", std::vector<float>(3, 0.5f), 1, 3);
+    bounce::write_npy_f32(dir / "r.npy", std::vector<float>(6, 0.5f), 1, 6);
+    write_bytes(dir / "s.json", R"({"shapes": []})");
+    const auto before = dir.entries();
+    const std::string reflect = "reflect --dirs " + dir / "d.npy" + " --normals " + dir / "d.npy";
+    const std::string intersect =
+        "intersect --scene " + dir / "s.json" + " --rays " + dir / "r.npy";
+    for (const auto& [args, expected] :
+         {std::pair{reflect + " -o " + dir / "fifo.npy", "is a FIFO"},
+          std::pair{intersect + " -o " + dir / "sym.npy", "is a symbolic link"},
+          std::pair{render + dir / "b.exr --png " + dir / "sock.png", "is a socket"},
+          std::pair{std::string("bench reflect --sizes 1e3 --json ") + dir / "fifo.npy",
+                    "is a FIFO"}}) {
+        auto r = run(args);
+        INFO(args << ": " << r.output);
+        CHECK(r.code == 5);
+        CHECK(contains(r.output, expected));
+    }
+    CHECK(read_bytes(dir / "a.exr") == "previous a");
+    CHECK(fs::is_symlink(dir / "sym.npy"));
+    CHECK(dir.entries() == before);
+}
+
+TEST_CASE("OutputSet: nothing is renamed until every output is complete", "[robustness][atomic]") {
+    TempDir dir;
+    write_bytes(dir / "a.bin", "previous a");
+    const auto write = [](const std::string& path, const std::string& text) {
+        bounce::AtomicFile f(path);
+        f.write(std::as_bytes(std::span(text)));
+        f.commit();
+    };
+    try {
+        bounce::OutputSet outputs({{"-o", dir / "a.bin"}, {"--png", dir / "b.bin"}});
+        write(dir / "a.bin", "new a");
+        CHECK(read_bytes(dir / "a.bin") == "previous a");  // written, not yet renamed
+        throw Error(Exit::io, "the second output fails");
+    } catch (const Error&) {
+    }
+    CHECK(read_bytes(dir / "a.bin") == "previous a");
+    CHECK(dir.entries() == std::vector<std::string>{"a.bin"});
+    {
+        bounce::OutputSet outputs({{"-o", dir / "a.bin"}, {"--png", dir / "b.bin"}});
+        write(dir / "a.bin", "new a");
+        write(dir / "b.bin", "new b");
+        outputs.commit();
+    }
+    CHECK(read_bytes(dir / "a.bin") == "new a");
+    CHECK(read_bytes(dir / "b.bin") == "new b");
+    CHECK(dir.entries() == std::vector<std::string>{"a.bin", "b.bin"});
 }
 
 // ---- interrupts ---------------------------------------------------------------------------------
@@ -1084,4 +1208,96 @@ TEST_CASE("an EXR whose data window has a negative size is refused naming the fi
             CHECK_THAT(e.what(), Catch::StartsWith(dir / "neg.exr: "));
         }
     }
+}
+
+// ---- signals ------------------------------------------------------------------------------------
+
+namespace {
+
+// d.npy and n.npy of `rays` seeded rays and a previous out.npy in `dir`; returns out.npy's bytes.
+std::string reflect_files(const TempDir& dir, std::size_t rays) {
+    std::vector<float> d, n;
+    random_rays(rays, bounce::test::seed(), d, n);
+    bounce::write_npy_f32(dir / "d.npy", d, rays, 3);
+    bounce::write_npy_f32(dir / "n.npy", n, rays, 3);
+    const std::string previous = "previous output: must survive";
+    write_bytes(dir / "out.npy", previous);
+    return previous;
+}
+
+}  // namespace
+
+TEST_CASE("a signal during the kernel build: exit 128 + N, the previous output intact",
+          "[robustness][interrupt][cli][npy]") {
+    // PoCL's compiler (LLVM) writes temporary files into the kernel cache and would delete them
+    // from a signal handler of its own; the signal is sent as the first of them appears in a
+    // fresh cache directory, or 100 ms after bounce reached main() if none is seen.
+    TempDir dir;
+    const std::string previous = reflect_files(dir, 4096);
+    const auto before = dir.entries();
+    for (const int sig : {SIGINT, SIGTERM}) {
+        TempDir cache;
+        const std::string cache_dir = cache.path.string();
+        std::chrono::steady_clock::time_point in_main{};
+        const Interrupted r = signal_when(
+            {"reflect", "--dirs", dir / "d.npy", "--normals", dir / "n.npy", "-o", dir / "out.npy"},
+            {"POCL_CACHE_DIR=" + cache_dir}, sig, [&](pid_t pid, const std::string&) {
+                if (in_main == std::chrono::steady_clock::time_point{}) {
+                    if (took_sigint(pid)) in_main = std::chrono::steady_clock::now();
+                    return false;
+                }
+                std::error_code ec;
+                for (const auto& e : fs::directory_iterator(cache_dir, ec))
+                    if (e.path().extension() == ".tmp") return true;
+                return std::chrono::steady_clock::now() - in_main > std::chrono::milliseconds(100);
+            });
+        INFO(sig << ": " << r.stderr_text);
+        REQUIRE(!r.timed_out);
+        REQUIRE(r.signalled);
+        CHECK(r.code == 128 + sig);
+        CHECK(!contains(r.stderr_text, "kernel build failed"));
+        CHECK(read_bytes(dir / "out.npy") == previous);
+        CHECK(dir.entries() == before);
+    }
+}
+
+TEST_CASE("SIGHUP, SIGQUIT and SIGPIPE stop a run as SIGINT does: exit 128 + N, no output",
+          "[robustness][interrupt][cli][npy]") {
+    TempDir dir;
+    const std::string previous = reflect_files(dir, 1 << 18);
+    const auto before = dir.entries();
+    for (const auto& [sig, name] : {std::pair{SIGHUP, "SIGHUP"}, std::pair{SIGQUIT, "SIGQUIT"},
+                                    std::pair{SIGPIPE, "SIGPIPE"}}) {
+        // 16-ray chunks: 16384 of them, seconds of work on any machine.
+        const Interrupted r =
+            interrupt_after_progress({"reflect", "--chunk", "16", "--dirs", dir / "d.npy",
+                                      "--normals", dir / "n.npy", "-o", dir / "out.npy"},
+                                     "reflect ", sig);
+        INFO(name << ": " << r.stderr_text);
+        REQUIRE(!r.timed_out);
+        REQUIRE(r.signalled);
+        CHECK(r.code == 128 + sig);
+        CHECK(contains(r.stderr_text, std::string("reflect interrupted by ") + name + " after "));
+        CHECK(read_bytes(dir / "out.npy") == previous);
+        CHECK(dir.entries() == before);
+    }
+}
+
+TEST_CASE("a kernel cache PoCL cannot write is named, not taken for a missing PoCL or a bad kernel",
+          "[robustness][device][cli]") {
+    TempDir dir;
+    write_bytes(dir / "file", "not a directory");
+    // PoCL then refuses to load at all (as with a read-only $HOME) ...
+    auto platform = run("devices", "POCL_CACHE_DIR=" + dir / "file/kcache");
+    INFO(platform.output);
+    CHECK(platform.code == 2);
+    CHECK(contains(platform.output, "PoCL cannot write its kernel cache " + dir / "file/kcache"));
+    CHECK(contains(platform.output, "set POCL_CACHE_DIR to a writable directory"));
+    CHECK(!contains(platform.output, "apt-get install"));
+    // ... or fails every build with an empty log.
+    auto build = run("reflect --rays 1000", "POCL_CACHE_DIR=" + dir / "file");
+    INFO(build.output);
+    CHECK(build.code == 4);
+    CHECK(contains(build.output, "PoCL cannot write its kernel cache " + dir / "file" +
+                                     ": it is not a directory"));
 }

@@ -12,6 +12,7 @@
 #include "bounce/accuracy/accuracy.hpp"
 #include "bounce/core/aligned.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/io/atomic_file.hpp"
 #include "bounce/io/exr_io.hpp"
 #include "bounce/core/limits.hpp"
 #include "bounce/io/npy.hpp"
@@ -251,6 +252,7 @@ int run_npy(const ReflectArgs& a, Reflector& reflector, Progress& progress) {
     // A file shortened within its last page reads zeros rather than faulting: compare sizes.
     d.require_unchanged();
     n.require_unchanged();
+    check_interrupt("reflect", "before writing" + output_note(a.output));
     out.commit();
     progress_clear();
     print_stats(" (" + a.dirs + ", " + a.normals + " -> " + a.output + ")", reflector, total);
@@ -274,6 +276,7 @@ int run_exr(const ReflectArgs& a, Reflector& reflector) {
     ReflectStats s = reflector.reflect(d.xyz, n.xyz, r);
     ExrWriteOptions wo;
     wo.pixel = a.half ? ExrPixel::half : ExrPixel::float32;
+    check_interrupt("reflect", "before writing" + output_note(a.output));
     write_exr_vectors(a.output, "R", d.width, d.height, r, wo);
     progress_clear();
     print_stats(" (" + a.dirs + " layer " + a.dir_layer + ", " + a.normals + " layer " +
@@ -342,6 +345,7 @@ Command add_reflect(CLI::App& app) {
                     "reflect: --dirs, --normals and -o must be of one format (all .npy or all "
                     ".exr)");
             progress->output = a->output;
+            check_output_target(a->output);  // before the work, not only once it is done
             const auto runtime = Runtime::open(a->device);
             build_kernels(runtime, *a, opt, false);
             Reflector reflector(runtime, a->variant, opt);

@@ -35,7 +35,7 @@ extern "C" void on_sigbus(int sig, siginfo_t* info, void*) {
         // si_code > 0: a fault the kernel raised, whose si_addr is the address touched (a SIGBUS
         // sent with kill(2) carries none).
         if (info->si_code > 0 && addr >= m.begin.load() && addr < m.end.load()) {
-            remove_open_temporaries();
+            remove_temporary_files();
             for (std::size_t done = 0; done < m.message_bytes;) {
                 const ssize_t n = ::write(STDERR_FILENO, m.message + done, m.message_bytes - done);
                 if (n <= 0) break;

@@ -45,7 +45,7 @@ class InputFile {
 // Registers [begin, begin + bytes) as a mapping of the input file `path`. If another process
 // truncates the file, touching a page past its new end raises SIGBUS, in whichever thread touched
 // it (an OpenCL worker reading the buffer in place, say); the handler this installs (once, for the
-// whole process) then removes every temporary output (remove_open_temporaries), writes
+// whole process) then removes every temporary output (remove_temporary_files), writes
 // "bounce: error: PATH: truncated while it was being read ..." to stderr and ends the process with
 // exit 3 (Exit::bad_input). A SIGBUS at any other address gets the action there was before.
 // Returns a handle for unregister_input_mapping, or -1 if the fixed table (16) is full.
