@@ -13,6 +13,7 @@
 #include <iostream>
 #include <map>
 #include <thread>
+#include <utility>
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/runtime.hpp"
@@ -53,18 +54,11 @@ void take_signals() {
 }
 
 const char* signal_name(int sig) {
-    switch (sig) {
-        case SIGHUP:
-            return "SIGHUP";
-        case SIGINT:
-            return "SIGINT";
-        case SIGQUIT:
-            return "SIGQUIT";
-        case SIGPIPE:
-            return "SIGPIPE";
-        default:
-            return "SIGTERM";
-    }
+    static constexpr std::pair<int, const char*> kNames[] = {
+        {SIGHUP, "SIGHUP"}, {SIGINT, "SIGINT"}, {SIGQUIT, "SIGQUIT"}, {SIGPIPE, "SIGPIPE"}};
+    for (const auto& [s, name] : kNames)
+        if (s == sig) return name;
+    return "SIGTERM";
 }
 
 }  // namespace

@@ -14,6 +14,7 @@
 #include <system_error>
 
 #include "bounce/core/error.hpp"
+#include "bounce/io/input_file.hpp"
 
 namespace bounce {
 
@@ -86,15 +87,6 @@ std::string same_file_key(const std::filesystem::path& path) {
     return "path " + (ec ? path.lexically_normal().string() : canonical.string());
 }
 
-const char* kind_of(mode_t mode) {
-    if (S_ISDIR(mode)) return "a directory";
-    if (S_ISFIFO(mode)) return "a FIFO (named pipe)";
-    if (S_ISCHR(mode)) return "a character device";
-    if (S_ISBLK(mode)) return "a block device";
-    if (S_ISSOCK(mode)) return "a socket";
-    return "not a regular file";
-}
-
 }  // namespace
 
 void check_output_target(const std::filesystem::path& target) {
@@ -108,7 +100,7 @@ void check_output_target(const std::filesystem::path& target) {
                         name +
                             ": is a symbolic link; an output replaces only a regular file "
                             "(name the file it points to, or remove the link)");
-        throw Error(Exit::io, name + ": is " + kind_of(st.st_mode) +
+        throw Error(Exit::io, name + ": is " + file_kind(st.st_mode) +
                                   "; an output replaces only a regular file");
     }
     const auto dir = directory_of(target);
