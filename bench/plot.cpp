@@ -120,8 +120,11 @@ std::string speed_error_svg(const ReflectBenchReport& rep) {
     if (hi - std::log10(emax) < 0.1) hi += 1;
     if (hi - lo < 2) hi += 1;
     if (!(smax > 0)) smax = 1;
-    const double ystep = nice_step(smax * 1.08, 6);
-    const double ytop = std::ceil(smax * 1.08 / ystep) * ystep;
+    double ystep = nice_step(smax * 1.08, 6);
+    double ytop = std::ceil(smax * 1.08 / ystep) * ystep;
+    // The tick loops below step by ystep: a speed so large or so small that the step is not
+    // positive and finite, or too fine to advance, gets one unit step instead of looping.
+    if (!(ystep > 0 && std::isfinite(ytop) && ytop / ystep < 1000)) ystep = 1, ytop = 1;
     auto X = [&](double err) {
         const double e = err > 0 ? std::log10(err) : lo;
         return L + (e - lo) / (hi - lo) * (R - L);
@@ -257,14 +260,16 @@ std::string speed_error_svg(const ReflectBenchReport& rep) {
     std::sort(labels.begin(), labels.end(),
               [](const Label& a, const Label& b) { return a.y < b.y; });
     for (std::size_t i = 0; i < labels.size(); ++i) {
-        for (bool moved = true; moved;) {
-            moved = false;
+        // Each pass only moves label i down; bounded, so that no measured value (a huge or
+        // non-finite speed, where adding 13 changes nothing) can keep it looping.
+        for (std::size_t pass = 0, moved = 1; moved && pass <= labels.size(); ++pass) {
+            moved = 0;
             for (std::size_t j = 0; j < i; ++j) {
                 const bool x_overlap = labels[i].x < labels[j].x + labels[j].width() &&
                                        labels[j].x < labels[i].x + labels[i].width();
                 if (x_overlap && std::fabs(labels[i].y - labels[j].y) < 13) {
                     labels[i].y = labels[j].y + 13;
-                    moved = true;
+                    moved = 1;
                 }
             }
         }
