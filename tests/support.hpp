@@ -21,7 +21,29 @@
 #include "bounce/core/error.hpp"
 #include "bounce/core/runtime.hpp"
 
+// BOUNCE_TEST_ASAN: defined where this translation unit (and so the whole BOUNCE_SANITIZE build,
+// the CLI the tests run included) is built with AddressSanitizer.
+#if defined(__SANITIZE_ADDRESS__)
+#define BOUNCE_TEST_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define BOUNCE_TEST_ASAN 1
+#endif
+#endif
+
 namespace bounce::test {
+
+// Whether the processes under test run under AddressSanitizer, whose shadow memory (1/8 of the
+// address space reserved up front, and of every page touched) makes resident-memory figures and
+// address-space limits meaningless: the tests of those skip there with this reason.
+#ifdef BOUNCE_TEST_ASAN
+inline constexpr bool kUnderAsan = true;
+#else
+inline constexpr bool kUnderAsan = false;
+#endif
+inline constexpr const char* kAsanSkip =
+    "skipped under AddressSanitizer: its shadow memory reserves terabytes of address space and "
+    "adds to every resident page";
 
 // The seed of random tests: $BOUNCE_TEST_SEED when set, else a fixed default, so that every run is
 // reproducible and a failure can be replayed with the seed it printed.

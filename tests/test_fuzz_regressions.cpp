@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "fuzz/entries.hpp"
+#include "support.hpp"  // BOUNCE_TEST_ASAN
 
 // The heap this process holds, and its peak, so that the out-of-memory findings are kept as tests
 // that fail when a reader allocates by what a header claims, not only under a fuzzer's memory
@@ -31,14 +32,6 @@ void count_alloc(std::size_t n) {
     }
 }
 }  // namespace
-
-#if defined(__SANITIZE_ADDRESS__)
-#define BOUNCE_TEST_ASAN 1
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-#define BOUNCE_TEST_ASAN 1
-#endif
-#endif
 
 #ifdef BOUNCE_TEST_ASAN
 // From the sanitizer runtime (clang's sanitizer/allocator_interface.h, which GCC does not ship).

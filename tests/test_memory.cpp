@@ -92,6 +92,10 @@ TEST_CASE("limits: an OBJ whose reading would take more than --max-buffer-mb is 
 
 TEST_CASE("memory: the peak of a run with an OBJ mesh stays within the mesh's estimate",
           "[robustness][limits][memory][cli]") {
+    if (bounce::test::kUnderAsan) {
+        WARN(bounce::test::kAsanSkip);
+        return;
+    }
     TempDir dir;
     const GridObj one = write_grid(dir / "one.obj", 1);
     const GridObj big = write_grid(dir / "big.obj", 400);  // 320,000 triangles
@@ -113,6 +117,10 @@ TEST_CASE("memory: the peak of a run with an OBJ mesh stays within the mesh's es
 
 TEST_CASE("an address-space limit too small for a kernel build is refused, not a hang",
           "[robustness][limits][memory][cli]") {
+    if (bounce::test::kUnderAsan) {
+        WARN(bounce::test::kAsanSkip);
+        return;
+    }
     // Under ulimit -v 450000 PoCL's LLVM runs out of memory while building, then aborts or
     // deadlocks in its own lock; the build is refused first. `timeout -s KILL` bounds a hang.
     TempDir dir;
