@@ -18,7 +18,7 @@ const char* const kNumpyPeerScript = R\"bounce_py(@BOUNCE_NUMPY_PEER_SOURCE@)bou
 ")
 
 add_library(bounce_bench STATIC reflect_bench.cpp peers.cpp error_stats.cpp numpy_peer.cpp plot.cpp
-                                intersect_bench.cpp report.cpp render_bench.cpp
+                                intersect_bench.cpp intersect_rays.cpp report.cpp render_bench.cpp
                                 "${CMAKE_CURRENT_BINARY_DIR}/numpy_peer_script.cpp")
 target_include_directories(bounce_bench PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(bounce_bench PUBLIC bounce OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)

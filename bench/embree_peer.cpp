@@ -64,6 +64,21 @@ void plane_bounds(const RTCBoundsFunctionArguments* args) {
     b->lower_z = p.point[2] - kPlaneReach, b->upper_z = p.point[2] + kPlaneReach;
 }
 
+// The plane's t along lane i of a ray packet, or NaN where it is outside the ray's interval.
+float plane_t(const Plane& p, RTCRayN* ray, unsigned N, unsigned i) {
+    const float ox = RTCRayN_org_x(ray, N, i), oy = RTCRayN_org_y(ray, N, i),
+                oz = RTCRayN_org_z(ray, N, i);
+    const float dx = RTCRayN_dir_x(ray, N, i), dy = RTCRayN_dir_y(ray, N, i),
+                dz = RTCRayN_dir_z(ray, N, i);
+    const float dn = dx * p.normal[0] + dy * p.normal[1] + dz * p.normal[2];
+    const float pn = (p.point[0] - ox) * p.normal[0] + (p.point[1] - oy) * p.normal[1] +
+                     (p.point[2] - oz) * p.normal[2];
+    const float t = pn / dn;
+    return t >= RTCRayN_tnear(ray, N, i) && t < RTCRayN_tfar(ray, N, i)
+               ? t
+               : std::numeric_limits<float>::quiet_NaN();
+}
+
 void plane_intersect(const RTCIntersectFunctionNArguments* args) {
     const auto* g = static_cast<const PlaneGeom*>(args->geometryUserPtr);
     const Plane& p = g->planes[args->primID];
@@ -73,15 +88,8 @@ void plane_intersect(const RTCIntersectFunctionNArguments* args) {
     const unsigned N = args->N;
     for (unsigned i = 0; i < N; ++i) {
         if (args->valid[i] != -1) continue;
-        const float ox = RTCRayN_org_x(ray, N, i), oy = RTCRayN_org_y(ray, N, i),
-                    oz = RTCRayN_org_z(ray, N, i);
-        const float dx = RTCRayN_dir_x(ray, N, i), dy = RTCRayN_dir_y(ray, N, i),
-                    dz = RTCRayN_dir_z(ray, N, i);
-        const float dn = dx * p.normal[0] + dy * p.normal[1] + dz * p.normal[2];
-        const float pn = (p.point[0] - ox) * p.normal[0] + (p.point[1] - oy) * p.normal[1] +
-                         (p.point[2] - oz) * p.normal[2];
-        const float t = pn / dn;
-        if (!(t >= RTCRayN_tnear(ray, N, i) && t < RTCRayN_tfar(ray, N, i))) continue;
+        const float t = plane_t(p, ray, N, i);
+        if (std::isnan(t)) continue;
         RTCRayN_tfar(ray, N, i) = t;
         RTCHitN_Ng_x(hit, N, i) = p.normal[0];
         RTCHitN_Ng_y(hit, N, i) = p.normal[1];
@@ -92,6 +100,16 @@ void plane_intersect(const RTCIntersectFunctionNArguments* args) {
         RTCHitN_geomID(hit, N, i) = args->geomID;
         RTCHitN_instID(hit, N, i, 0) = args->context->instID[0];
     }
+}
+
+// rtcOccluded's: an occluded lane gets tfar = -inf.
+void plane_occluded(const RTCOccludedFunctionNArguments* args) {
+    const auto* g = static_cast<const PlaneGeom*>(args->geometryUserPtr);
+    const Plane& p = g->planes[args->primID];
+    const unsigned N = args->N;
+    for (unsigned i = 0; i < N; ++i)
+        if (args->valid[i] == -1 && !std::isnan(plane_t(p, args->ray, N, i)))
+            RTCRayN_tfar(args->ray, N, i) = -std::numeric_limits<float>::infinity();
 }
 
 }  // namespace
@@ -118,9 +136,10 @@ struct EmbreePeer::Impl {
     }
 };
 
-EmbreePeer::EmbreePeer(const Scene& s) : impl_(std::make_unique<Impl>()) {
+EmbreePeer::EmbreePeer(const Scene& s, const std::string& config)
+    : impl_(std::make_unique<Impl>()) {
     Impl& m = *impl_;
-    m.device = rtcNewDevice(nullptr);
+    m.device = rtcNewDevice(config.empty() ? nullptr : config.c_str());
     if (!m.device)
         throw Error(Exit::device_fault, std::string("Embree peer: rtcNewDevice failed: ") +
                                             rtc_error_name(rtcGetDeviceError(nullptr)));
@@ -175,6 +194,7 @@ EmbreePeer::EmbreePeer(const Scene& s) : impl_(std::make_unique<Impl>()) {
         rtcSetGeometryUserData(g, &m.plane_geom);
         rtcSetGeometryBoundsFunction(g, plane_bounds, nullptr);
         rtcSetGeometryIntersectFunction(g, plane_intersect);
+        rtcSetGeometryOccludedFunction(g, plane_occluded);
         for (const Plane& p : s.planes) m.plane_prims.push_back(p.prim);
         check(m.device, "rtcNewGeometry (planes)");
         m.plane_geom.geom_id = attach(g, 0, &m.plane_prims);
@@ -223,77 +243,134 @@ void init_context(RTCIntersectContext& ctx, Coherence c) {
 
 }  // namespace
 
-void EmbreePeer::intersect16(std::span<const Ray> rays, std::span<Hit> hits, Coherence c) const {
-    const Impl& m = *impl_;
-    auto map = [&](unsigned g, unsigned p) { return m.prim(g, p); };
-    const std::ptrdiff_t packets = std::ptrdiff_t((rays.size() + 15) / 16);
-    const Ray* in = rays.data();
-    Hit* out = hits.data();
-    const std::size_t n = std::min(rays.size(), hits.size());
+namespace {
+
+// Packet p of `rays` (16 consecutive rays, the last packet masked) as an RTCRay16.
+void load16(RTCRay16& r, int* valid, const Ray* in, std::size_t base, std::size_t n) {
+    for (int k = 0; k < 16; ++k) {
+        const std::size_t i = base + k;
+        valid[k] = i < n ? -1 : 0;
+        const Ray& x = in[i < n ? i : n - 1];
+        r.org_x[k] = x.org[0], r.org_y[k] = x.org[1], r.org_z[k] = x.org[2];
+        r.dir_x[k] = x.dir[0], r.dir_y[k] = x.dir[1], r.dir_z[k] = x.dir[2];
+        r.tnear[k] = x.tmin, r.tfar[k] = x.tmax;
+        r.time[k] = 0, r.mask[k] = ~0u, r.id[k] = unsigned(k);
+        r.flags[k] = 0;
+    }
+}
+
+RTCRay rtc_ray(const Ray& x) {
+    RTCRay r;
+    r.org_x = x.org[0], r.org_y = x.org[1], r.org_z = x.org[2];
+    r.dir_x = x.dir[0], r.dir_y = x.dir[1], r.dir_z = x.dir[2];
+    r.tnear = x.tmin, r.tfar = x.tmax;
+    r.time = 0, r.mask = ~0u, r.id = 0, r.flags = 0;
+    return r;
+}
+
+// Runs trace(packet p, ctx, the packet's first ray) over the packets of n rays on all threads,
+// with Embree's floating-point modes, and a context with the coherence hint.
+template <class Trace>
+void for_packets(std::size_t n, Coherence c, Trace trace) {
+    const std::ptrdiff_t packets = std::ptrdiff_t((n + 15) / 16);
 #pragma omp parallel
     {
         const FlushDenormals ftz;
         RTCIntersectContext ctx;
         init_context(ctx, c);
-        alignas(64) RTCRayHit16 rh;
-        alignas(64) int valid[16];
 #pragma omp for schedule(dynamic, 16)
-        for (std::ptrdiff_t p = 0; p < packets; ++p) {
-            const std::size_t base = std::size_t(p) * 16;
-            for (int k = 0; k < 16; ++k) {
-                const std::size_t i = base + k;
-                valid[k] = i < n ? -1 : 0;
-                const Ray& r = in[i < n ? i : n - 1];
-                rh.ray.org_x[k] = r.org[0], rh.ray.org_y[k] = r.org[1], rh.ray.org_z[k] = r.org[2];
-                rh.ray.dir_x[k] = r.dir[0], rh.ray.dir_y[k] = r.dir[1], rh.ray.dir_z[k] = r.dir[2];
-                rh.ray.tnear[k] = r.tmin, rh.ray.tfar[k] = r.tmax;
-                rh.ray.time[k] = 0, rh.ray.mask[k] = ~0u, rh.ray.id[k] = unsigned(k);
-                rh.ray.flags[k] = 0;
-                rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
-                rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
-            }
-            rtcIntersect16(valid, m.scene, &ctx, &rh);
-            for (int k = 0; k < 16; ++k) {
-                const std::size_t i = base + k;
-                if (i >= n) break;
-                out[i] = to_hit(rh.ray.tfar[k], rh.hit.geomID[k], rh.hit.primID[k], rh.hit.u[k],
-                                rh.hit.v[k], map);
-            }
-        }
+        for (std::ptrdiff_t p = 0; p < packets; ++p) trace(ctx, std::size_t(p) * 16);
     }
 }
 
-void EmbreePeer::intersect1(std::span<const Ray> rays, std::span<Hit> hits, Coherence c) const {
-    const Impl& m = *impl_;
-    auto map = [&](unsigned g, unsigned p) { return m.prim(g, p); };
-    const std::ptrdiff_t n = std::ptrdiff_t(std::min(rays.size(), hits.size()));
-    const Ray* in = rays.data();
-    Hit* out = hits.data();
+// The same one ray at a time.
+template <class Trace>
+void for_rays(std::size_t n, Coherence c, Trace trace) {
 #pragma omp parallel
     {
         const FlushDenormals ftz;
         RTCIntersectContext ctx;
         init_context(ctx, c);
 #pragma omp for schedule(dynamic, 256)
-        for (std::ptrdiff_t i = 0; i < n; ++i) {
-            const Ray& r = in[i];
-            RTCRayHit rh;
-            rh.ray.org_x = r.org[0], rh.ray.org_y = r.org[1], rh.ray.org_z = r.org[2];
-            rh.ray.dir_x = r.dir[0], rh.ray.dir_y = r.dir[1], rh.ray.dir_z = r.dir[2];
-            rh.ray.tnear = r.tmin, rh.ray.tfar = r.tmax;
-            rh.ray.time = 0, rh.ray.mask = ~0u, rh.ray.id = 0, rh.ray.flags = 0;
-            rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
-            rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
-            rtcIntersect1(m.scene, &ctx, &rh);
-            out[i] = to_hit(rh.ray.tfar, rh.hit.geomID, rh.hit.primID, rh.hit.u, rh.hit.v, map);
-        }
+        for (std::ptrdiff_t i = 0; i < std::ptrdiff_t(n); ++i) trace(ctx, std::size_t(i));
     }
 }
 
-std::string EmbreePeer::version() {
+}  // namespace
+
+void EmbreePeer::intersect16(std::span<const Ray> rays, std::span<Hit> hits, Coherence c) const {
+    const Impl& m = *impl_;
+    auto map = [&](unsigned g, unsigned p) { return m.prim(g, p); };
+    const Ray* in = rays.data();
+    Hit* out = hits.data();
+    const std::size_t n = std::min(rays.size(), hits.size());
+    for_packets(n, c, [&](RTCIntersectContext& ctx, std::size_t base) {
+        alignas(64) RTCRayHit16 rh;
+        alignas(64) int valid[16];
+        load16(rh.ray, valid, in, base, n);
+        for (int k = 0; k < 16; ++k) {
+            rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+            rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+        }
+        rtcIntersect16(valid, m.scene, &ctx, &rh);
+        for (int k = 0; k < 16; ++k) {
+            const std::size_t i = base + k;
+            if (i >= n) break;
+            out[i] = to_hit(rh.ray.tfar[k], rh.hit.geomID[k], rh.hit.primID[k], rh.hit.u[k],
+                            rh.hit.v[k], map);
+        }
+    });
+}
+
+void EmbreePeer::intersect1(std::span<const Ray> rays, std::span<Hit> hits, Coherence c) const {
+    const Impl& m = *impl_;
+    auto map = [&](unsigned g, unsigned p) { return m.prim(g, p); };
+    const Ray* in = rays.data();
+    Hit* out = hits.data();
+    for_rays(std::min(rays.size(), hits.size()), c, [&](RTCIntersectContext& ctx, std::size_t i) {
+        RTCRayHit rh;
+        rh.ray = rtc_ray(in[i]);
+        rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+        rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+        rtcIntersect1(m.scene, &ctx, &rh);
+        out[i] = to_hit(rh.ray.tfar, rh.hit.geomID, rh.hit.primID, rh.hit.u, rh.hit.v, map);
+    });
+}
+
+// rtcOccluded sets tfar to -inf for a ray that meets anything.
+void EmbreePeer::occluded16(std::span<const Ray> rays, std::span<std::uint8_t> occluded,
+                            Coherence c) const {
+    const Impl& m = *impl_;
+    const Ray* in = rays.data();
+    std::uint8_t* out = occluded.data();
+    const std::size_t n = std::min(rays.size(), occluded.size());
+    for_packets(n, c, [&](RTCIntersectContext& ctx, std::size_t base) {
+        alignas(64) RTCRay16 r;
+        alignas(64) int valid[16];
+        load16(r, valid, in, base, n);
+        rtcOccluded16(valid, m.scene, &ctx, &r);
+        for (int k = 0; k < 16 && base + k < n; ++k)
+            out[base + k] = r.tfar[k] == -std::numeric_limits<float>::infinity();
+    });
+}
+
+void EmbreePeer::occluded1(std::span<const Ray> rays, std::span<std::uint8_t> occluded,
+                           Coherence c) const {
+    const Impl& m = *impl_;
+    const Ray* in = rays.data();
+    std::uint8_t* out = occluded.data();
+    for_rays(std::min(rays.size(), occluded.size()), c,
+             [&](RTCIntersectContext& ctx, std::size_t i) {
+                 RTCRay r = rtc_ray(in[i]);
+                 rtcOccluded1(m.scene, &ctx, &r);
+                 out[i] = r.tfar == -std::numeric_limits<float>::infinity();
+             });
+}
+
+std::string EmbreePeer::version(const std::string& config) {
     std::string v = "Embree " + std::to_string(RTC_VERSION_MAJOR) + "." +
                     std::to_string(RTC_VERSION_MINOR) + "." + std::to_string(RTC_VERSION_PATCH);
-    if (RTCDevice d = rtcNewDevice(nullptr)) {
+    if (RTCDevice d = rtcNewDevice(config.empty() ? nullptr : config.c_str())) {
         const long long tasking = rtcGetDeviceProperty(d, RTC_DEVICE_PROPERTY_TASKING_SYSTEM);
         v += tasking == 1 ? ", TBB tasking" : tasking == 0 ? ", internal tasking" : ", PPL tasking";
         v += rtcGetDeviceProperty(d, RTC_DEVICE_PROPERTY_NATIVE_RAY16_SUPPORTED)

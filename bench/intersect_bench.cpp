@@ -198,6 +198,25 @@ std::size_t Agreement::disagreements() const {
     return rays - of(HitClass::agree) - of(HitClass::tie);
 }
 
+namespace {
+
+// Counts ray i of class c with bounce's hit a and the peer's b.
+void tally(Agreement& g, HitClass c, std::size_t i, const Ray& ray, const Hit& a, const Hit& b,
+           std::size_t max_examples) {
+    ++g.count[int(c)];
+    if (c == HitClass::agree || c == HitClass::tie) return;
+    if (a.prim >= 0 && b.prim < 0) ++g.bounce_hit_peer_missed;
+    if (a.prim < 0 && b.prim >= 0) ++g.peer_hit_bounce_missed;
+    if (c == HitClass::self_hit) {
+        const bool bounce_nearer = b.prim < 0 || (a.prim >= 0 && a.t <= b.t);
+        ++(bounce_nearer ? g.self_hit_bounce : g.self_hit_peer);
+    }
+    if (c == HitClass::other && g.examples.size() < max_examples)
+        g.examples.push_back({i, ray, a, b});
+}
+
+}  // namespace
+
 Agreement compare_hits(const Scene& scene, std::span<const Ray> rays, std::span<const Hit> a,
                        std::span<const Hit> b, std::span<const std::int32_t> from_prim,
                        std::size_t max_examples) {
@@ -213,17 +232,38 @@ Agreement compare_hits(const Scene& scene, std::span<const Ray> rays, std::span<
             continue;
         }
         const std::int32_t from = from_prim.empty() ? -1 : from_prim[i];
-        const HitClass c = classify_hit(scene, rays[i], a[i], b[i], from);
-        ++g.count[int(c)];
-        if (c == HitClass::agree || c == HitClass::tie) continue;
-        if (a[i].prim >= 0 && b[i].prim < 0) ++g.bounce_hit_peer_missed;
-        if (a[i].prim < 0 && b[i].prim >= 0) ++g.peer_hit_bounce_missed;
-        if (c == HitClass::self_hit) {
-            const bool bounce_nearer = b[i].prim < 0 || (a[i].prim >= 0 && a[i].t <= b[i].t);
-            ++(bounce_nearer ? g.self_hit_bounce : g.self_hit_peer);
-        }
-        if (c == HitClass::other && g.examples.size() < max_examples)
-            g.examples.push_back({i, rays[i], a[i], b[i]});
+        tally(g, classify_hit(scene, rays[i], a[i], b[i], from), i, rays[i], a[i], b[i],
+              max_examples);
+    }
+    return g;
+}
+
+std::vector<std::size_t> differing_flags(std::span<const std::uint8_t> a,
+                                         std::span<const std::uint8_t> b) {
+    if (a.size() != b.size())
+        throw std::invalid_argument("differing_flags: one flag of each a ray");
+    std::vector<std::size_t> d;
+    for (std::size_t i = 0; i < a.size(); ++i)
+        if (a[i] != b[i]) d.push_back(i);
+    return d;
+}
+
+Agreement compare_occlusion(const Scene& scene, std::span<const Ray> rays,
+                            std::span<const std::size_t> differ, std::span<const Hit> a,
+                            std::span<const Hit> b, std::span<const std::int32_t> from_prim,
+                            std::size_t max_examples) {
+    if (a.size() != differ.size() || b.size() != differ.size() ||
+        (!from_prim.empty() && from_prim.size() != rays.size()))
+        throw std::invalid_argument("compare_occlusion: one hit of each a differing ray");
+    Agreement g;
+    g.rays = rays.size();
+    g.count[int(HitClass::agree)] = rays.size() - differ.size();
+    for (std::size_t k = 0; k < differ.size(); ++k) {
+        const std::size_t i = differ[k];
+        const std::int32_t from = from_prim.empty() ? -1 : from_prim[i];
+        HitClass c = classify_hit(scene, rays[i], a[k], b[k], from);
+        if (c == HitClass::agree || c == HitClass::tie) c = HitClass::other;
+        tally(g, c, i, rays[i], a[k], b[k], max_examples);
     }
     return g;
 }
@@ -232,19 +272,52 @@ Agreement compare_hits(const Scene& scene, std::span<const Ray> rays, std::span<
 // The bench.
 
 void check_options(const IntersectBenchOptions& opt) {
-    const auto& names = gen::bench_scene_names();
+    std::vector<std::string> names = gen::bench_scene_names();
+    for (const auto& m : mesh_scene_names()) names.push_back(m);
     for (const auto& s : opt.scenes)
         if (std::find(names.begin(), names.end(), s) == names.end()) {
             std::string list;
             for (const auto& n : names) list += (list.empty() ? "" : ", ") + n;
-            bad_input("--scenes: unknown scene '" + s + "'; expected one of " + list);
+            bad_input("--scenes: unknown scene '" + s + "'; expected one of " + list +
+                      " (--obj FILE for another mesh)");
         }
+    for (const auto& f : opt.objs) {
+        std::error_code ec;
+        if (!std::filesystem::is_regular_file(f, ec))
+            bad_input("--obj: " + f.string() + ": " +
+                      (std::filesystem::exists(f, ec) ? "not a regular file" : "no such file"));
+    }
     if (opt.width < 1 || opt.width > 16384) bad_input("--width: must be in [1, 16384]");
     if (opt.height < 1 || opt.height > 16384) bad_input("--height: must be in [1, 16384]");
     if (double(opt.width) * double(opt.height) > double(std::size_t(1) << 26))
         bad_input(
             "--width x --height: at most 2^26 rays (2 GiB of rays, 1 GiB of hits per tracer)");
     if (!(opt.timing.target_s > 0)) bad_input("--target-time: must be > 0 seconds");
+}
+
+std::vector<RayKind> ray_kinds(const IntersectBenchOptions& opt) {
+    return opt.rays.empty() ? all_ray_kinds() : opt.rays;
+}
+
+std::string embree_config(const std::string& opencl_device) {
+    const char* cpu = std::getenv("POCL_LLVM_CPU_NAME");
+    const bool avx2 = opencl_device.find("haswell") != std::string::npos ||
+                      (cpu && std::string_view(cpu) == "haswell") ||
+                      !__builtin_cpu_supports("avx512f");
+    return avx2 ? "isa=avx2" : "";
+}
+
+std::string embree_isa(const std::string& config) {
+    if (const auto p = config.find("isa="); p != std::string::npos)
+        return config.substr(p + 4, config.find(',', p) - (p + 4));
+    // Embree 3's AVX-512 ISA (avx512skx) needs F, DQ, CD, BW and VL.
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+        __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("avx512bw") &&
+        __builtin_cpu_supports("avx512vl"))
+        return "avx512";
+    if (__builtin_cpu_supports("avx2")) return "avx2";
+    if (__builtin_cpu_supports("avx")) return "avx";
+    return __builtin_cpu_supports("sse4.2") ? "sse4.2" : "sse2";
 }
 
 namespace {
@@ -259,78 +332,149 @@ std::size_t count_hits(std::span<const Hit> hits) {
         std::count_if(hits.begin(), hits.end(), [](const Hit& h) { return h.prim >= 0; }));
 }
 
-// Times bounce, Embree's packets and Embree's single rays on the same rays, interleaved, and
-// compares the hits. Returns bounce's hits (the secondary rays are spawned from them).
-aligned_vector<Hit> run_kind(KindResult& kr, Intersector& ix, const EmbreePeer* peer,
-                             const Scene& scene, std::span<const Ray> rays,
-                             std::span<const std::int32_t> from_prim, Coherence coherence,
-                             const IntersectBenchOptions& opt, std::ostream& log) {
-    kr.rays = rays.size();
-    aligned_vector<Hit> hits(rays.size()), h16, h1;
-    if (rays.empty()) return hits;
-    // bounce's wall time is what the rounds are timed by; the kernel time of the same calls is
-    // kept beside it (its first two entries are the warm-up and the probe).
+// The timed calls of one kind: bounce's, Embree's packets and Embree's single rays (empty where
+// not run).
+struct Runs {
+    std::function<IntersectStats()> bounce;
+    std::function<void()> embree16, embree1;
+};
+
+// Times the runs interleaved into kr (bounce's wall time is what the rounds are timed by; the
+// kernel time of the same calls is kept beside it, less the warm-up and the probe).
+void time_kind(KindResult& kr, const Runs& r, const IntersectBenchOptions& opt) {
     std::vector<double> kernel;
     std::vector<std::function<double()>> runs{[&] {
-        const IntersectStats s = ix.intersect(rays, hits, Query::closest);
+        const IntersectStats s = r.bounce();
         kernel.push_back(s.kernel_seconds);
         return s.wall_seconds;
     }};
-    if (peer) {
-        h16.resize(rays.size());
-        runs.push_back(
-            [&] { return wall_seconds([&] { peer->intersect16(rays, h16, coherence); }); });
-        if (opt.single_rays) {
-            h1.resize(rays.size());
-            runs.push_back(
-                [&] { return wall_seconds([&] { peer->intersect1(rays, h1, coherence); }); });
-        }
-    }
+    if (r.embree16) runs.push_back([&] { return wall_seconds(r.embree16); });
+    if (r.embree1) runs.push_back([&] { return wall_seconds(r.embree1); });
     const std::vector<Timing> t = measure_interleaved(runs, opt.timing);
     kernel.erase(kernel.begin(), kernel.begin() + std::min<std::size_t>(2, kernel.size()));
     kr.bounce_e2e_s = t[0].median_s;
     kr.bounce_e2e_min_s = t[0].min_s;
     kr.bounce_kernel_s = median_of(kernel);
     kr.bounce_repeats = t[0].repeats;
-    kr.bounce_hits = count_hits(hits);
-    char line[200];
-    std::snprintf(line, sizeof line,
-                  "  %-9s %9zu rays, %zu rounds: bounce %.1f Mrays/s kernel, %.1f end to end",
-                  kr.kind.c_str(), kr.rays, t[0].repeats, kr.bounce_kernel_mrays(),
-                  kr.bounce_e2e_mrays());
-    log << line;
-    if (peer) {
+    if (r.embree16) {
         kr.embree16_s = t[1].median_s;
         kr.embree16_min_s = t[1].min_s;
         kr.embree16_repeats = t[1].repeats;
+    }
+    if (r.embree1) {
+        kr.embree1_s = t[2].median_s;
+        kr.embree1_min_s = t[2].min_s;
+        kr.embree1_repeats = t[2].repeats;
+    }
+}
+
+void log_kind(const KindResult& kr, std::ostream& log) {
+    char line[240];
+    std::snprintf(line, sizeof line,
+                  "  %-9s %9zu rays, %zu rounds: bounce %.1f Mrays/s kernel, %.1f end to end",
+                  kr.kind.c_str(), kr.rays, kr.bounce_repeats, kr.bounce_kernel_mrays(),
+                  kr.bounce_e2e_mrays());
+    log << line;
+    if (kr.embree16_s > 0) log << fmt("; Embree packets %.1f", kr.embree16_mrays());
+    if (kr.embree1_s > 0) log << fmt(", single rays %.1f", kr.embree1_mrays());
+    if (kr.seeded) log << " (seed " << kr.seed << ")";
+    log << "\n";
+}
+
+// Closest hits: times bounce, Embree's packets and Embree's single rays on the same rays,
+// interleaved, and compares the hits. Returns bounce's hits.
+aligned_vector<Hit> run_closest(KindResult& kr, Intersector& ix, const EmbreePeer* peer,
+                                const Scene& scene, std::span<const Ray> rays,
+                                std::span<const std::int32_t> from_prim, Coherence coherence,
+                                const IntersectBenchOptions& opt, std::ostream& log) {
+    kr.rays = rays.size();
+    aligned_vector<Hit> hits(rays.size()), h16, h1;
+    if (rays.empty()) return hits;
+    Runs r{[&] { return ix.intersect(rays, hits, Query::closest); }, {}, {}};
+    if (peer) {
+        h16.resize(rays.size());
+        r.embree16 = [&] { peer->intersect16(rays, h16, coherence); };
+        if (opt.single_rays) {
+            h1.resize(rays.size());
+            r.embree1 = [&] { peer->intersect1(rays, h1, coherence); };
+        }
+    }
+    time_kind(kr, r, opt);
+    kr.bounce_hits = count_hits(hits);
+    if (peer) {
         kr.peer_hits = count_hits(h16);
         kr.agreement = compare_hits(scene, rays, hits, h16, from_prim);
         kr.compared = true;
-        std::snprintf(line, sizeof line, "; Embree packets %.1f", kr.embree16_mrays());
-        log << line;
-        if (opt.single_rays) {
-            kr.embree1_s = t[2].median_s;
-            kr.embree1_min_s = t[2].min_s;
-            kr.embree1_repeats = t[2].repeats;
+        if (opt.single_rays)
             kr.embree1_differs = compare_hits(scene, rays, h1, h16, from_prim, 0).disagreements();
-            std::snprintf(line, sizeof line, ", single rays %.1f", kr.embree1_mrays());
-            log << line;
-        }
     }
-    log << "\n";
+    log_kind(kr, log);
     return hits;
 }
 
+// Any hit: bounce's Intersector::occluded against Embree's rtcOccluded16 and rtcOccluded1. Where
+// the flags differ, both tracers' closest hits on those rays classify the difference.
+void run_shadow(KindResult& kr, Intersector& ix, const EmbreePeer* peer, const Scene& scene,
+                std::span<const Ray> rays, std::span<const std::int32_t> from_prim,
+                const IntersectBenchOptions& opt, std::ostream& log) {
+    kr.occlusion = true;
+    kr.rays = rays.size();
+    if (rays.empty()) return;
+    std::vector<std::uint8_t> flags(rays.size()), f16, f1;
+    const auto count = [](const std::vector<std::uint8_t>& f) {
+        return std::size_t(std::count(f.begin(), f.end(), std::uint8_t(1)));
+    };
+    Runs r{[&] { return ix.occluded(rays, flags); }, {}, {}};
+    if (peer) {
+        f16.resize(rays.size());
+        r.embree16 = [&] { peer->occluded16(rays, f16, Coherence::incoherent); };
+        if (opt.single_rays) {
+            f1.resize(rays.size());
+            r.embree1 = [&] { peer->occluded1(rays, f1, Coherence::incoherent); };
+        }
+    }
+    time_kind(kr, r, opt);
+    kr.bounce_hits = count(flags);
+    if (peer) {
+        kr.peer_hits = count(f16);
+        const std::vector<std::size_t> differ = differing_flags(flags, f16);
+        aligned_vector<Ray> sub(differ.size());
+        for (std::size_t k = 0; k < differ.size(); ++k) sub[k] = rays[differ[k]];
+        aligned_vector<Hit> hb(sub.size()), hp(sub.size());
+        if (!sub.empty()) {
+            ix.intersect(sub, hb, Query::closest);
+            peer->intersect16(sub, hp, Coherence::incoherent);
+        }
+        kr.agreement = compare_occlusion(scene, rays, differ, hb, hp, from_prim);
+        kr.compared = true;
+        if (opt.single_rays) kr.embree1_differs = differing_flags(f1, f16).size();
+    }
+    log_kind(kr, log);
+}
+
+bool wants(const std::vector<RayKind>& kinds, RayKind k) {
+    return std::find(kinds.begin(), kinds.end(), k) != kinds.end();
+}
+
+KindResult kind_result(RayKind k) {
+    KindResult kr;
+    kr.kind = ray_kind_name(k);
+    return kr;
+}
+
 void run_scene(IntersectBenchReport& rep, Runtime& rt, const gen::BenchScene& bs,
-               const IntersectBenchOptions& opt, std::ostream& log) {
+               const std::string& source, const IntersectBenchOptions& opt, std::ostream& log) {
     const Scene& scene = bs.scene;
     SceneResult sr;
     sr.name = bs.name;
+    sr.source = source;
     sr.primitives = scene.primitive_count();
     sr.spheres = scene.spheres.size();
     sr.triangles = scene.triangle_count();
     sr.width = opt.width;
     sr.height = opt.height;
+    sr.box = scene_box(scene);
+    sr.light = light_position(sr.box);
     log << "scene " << bs.name << ": " << sr.primitives << " primitives (" << sr.spheres
         << " spheres, " << sr.triangles << " triangles)\n";
 
@@ -341,13 +485,19 @@ void run_scene(IntersectBenchReport& rep, Runtime& rt, const gen::BenchScene& bs
         wall_seconds([&] { ix = std::make_unique<Intersector>(shared, scene, opt.intersect); });
     sr.bounce_build_s = ix->build_seconds();
     sr.bvh_nodes = ix->bvh_nodes();
+    sr.sah_cost = ix->bvh_stats().sah_cost;
+    const Intersector::TraceArgs ta = ix->trace_args();
+    sr.bvh_bytes = std::get<0>(ta.values).getInfo<CL_MEM_SIZE>() +
+                   std::get<1>(ta.values).getInfo<CL_MEM_SIZE>();
+    sr.bvh_bytes_per_prim = sr.primitives ? double(sr.bvh_bytes) / double(sr.primitives) : 0;
     sr.program_options = ix->program_options();
-    log << "  bounce BVH: " << sr.bvh_nodes << " nodes, built in " << sr.bounce_build_s << " s\n";
+    log << "  bounce BVH: " << sr.bvh_nodes << " nodes, " << sr.bvh_bytes << " bytes, SAH cost "
+        << sr.sah_cost << ", built in " << sr.bounce_build_s << " s\n";
 
     std::unique_ptr<EmbreePeer> peer;
     if (kHaveEmbree && opt.embree) {
         try {
-            peer = std::make_unique<EmbreePeer>(scene);
+            peer = std::make_unique<EmbreePeer>(scene, rep.embree_config);
             sr.embree_build_s = peer->build_seconds();
             log << "  Embree BVH: built in " << sr.embree_build_s << " s\n";
         } catch (const Error& e) {
@@ -356,21 +506,62 @@ void run_scene(IntersectBenchReport& rep, Runtime& rt, const gen::BenchScene& bs
         }
     }
 
-    const aligned_vector<Ray> primary = camera_rays(bs.camera, opt.width, opt.height);
-    KindResult kp;
-    kp.kind = "primary";
-    const aligned_vector<Hit> hits =
-        run_kind(kp, *ix, peer.get(), scene, primary, {}, Coherence::coherent, opt, log);
-    sr.kinds.push_back(std::move(kp));
-
-    aligned_vector<Ray> spawned(primary.size());
-    ix->spawn_reflected(primary, hits, spawned);
-    const Secondary sec = compact_secondary(spawned, hits);
-    KindResult ks;
-    ks.kind = "secondary";
-    ks.compacted = primary.size() - sec.rays.size();
-    run_kind(ks, *ix, peer.get(), scene, sec.rays, sec.from_prim, Coherence::incoherent, opt, log);
-    sr.kinds.push_back(std::move(ks));
+    const std::vector<RayKind> kinds = ray_kinds(opt);
+    const bool from_hits = wants(kinds, RayKind::camera) || wants(kinds, RayKind::mirror) ||
+                           wants(kinds, RayKind::diffuse) || wants(kinds, RayKind::shadow);
+    const aligned_vector<Ray> camera =
+        from_hits ? camera_rays(bs.camera, opt.width, opt.height) : aligned_vector<Ray>();
+    aligned_vector<Hit> hits(camera.size());
+    if (wants(kinds, RayKind::camera)) {
+        KindResult k = kind_result(RayKind::camera);
+        hits = run_closest(k, *ix, peer.get(), scene, camera, {}, Coherence::coherent, opt, log);
+        sr.kinds.push_back(std::move(k));
+    } else if (from_hits) {
+        ix->intersect(camera, hits, Query::closest);
+    }
+    // The rays that leave the camera hits all start where spawn_reflected puts the mirror rays.
+    Secondary mirror;
+    std::vector<SurfacePoint> at;
+    if (from_hits && kinds != std::vector<RayKind>{RayKind::camera}) {
+        aligned_vector<Ray> spawned(camera.size());
+        ix->spawn_reflected(camera, hits, spawned);
+        mirror = compact_secondary(spawned, hits);
+        at.resize(camera.size());
+        ix->surface(camera, hits, at);
+    }
+    if (wants(kinds, RayKind::mirror)) {
+        KindResult k = kind_result(RayKind::mirror);
+        k.compacted = camera.size() - mirror.rays.size();
+        run_closest(k, *ix, peer.get(), scene, mirror.rays, mirror.from_prim, Coherence::incoherent,
+                    opt, log);
+        sr.kinds.push_back(std::move(k));
+    }
+    if (wants(kinds, RayKind::diffuse)) {
+        KindResult k = kind_result(RayKind::diffuse);
+        k.seeded = true, k.seed = opt.ray_seed;
+        k.compacted = camera.size() - mirror.rays.size();
+        const aligned_vector<Ray> rays = diffuse_rays(mirror.rays, mirror.primary, at, k.seed);
+        run_closest(k, *ix, peer.get(), scene, rays, mirror.from_prim, Coherence::incoherent, opt,
+                    log);
+        sr.kinds.push_back(std::move(k));
+    }
+    if (wants(kinds, RayKind::random)) {
+        KindResult k = kind_result(RayKind::random);
+        k.seeded = true, k.seed = opt.ray_seed;
+        const aligned_vector<Ray> rays = random_rays(
+            grown(sr.box, 0.1), std::size_t(opt.width) * std::size_t(opt.height), k.seed);
+        run_closest(k, *ix, peer.get(), scene, rays, {}, Coherence::incoherent, opt, log);
+        sr.kinds.push_back(std::move(k));
+    }
+    if (wants(kinds, RayKind::shadow)) {
+        KindResult k = kind_result(RayKind::shadow);
+        const ShadowRays sh = shadow_rays(mirror.rays, mirror.primary, at, sr.light);
+        k.compacted = camera.size() - sh.rays.size();
+        std::vector<std::int32_t> from(sh.kept.size());
+        for (std::size_t i = 0; i < from.size(); ++i) from[i] = mirror.from_prim[sh.kept[i]];
+        run_shadow(k, *ix, peer.get(), scene, sh.rays, from, opt, log);
+        sr.kinds.push_back(std::move(k));
+    }
     rep.scenes.push_back(std::move(sr));
 }
 
@@ -387,7 +578,11 @@ IntersectBenchReport start_report(Runtime& rt, const IntersectBenchOptions& opt,
     } else if (!opt.embree) {
         rep.skips.push_back({"embree", "not asked for (--no-embree)"});
     } else {
-        rep.embree = EmbreePeer::version();
+        rep.embree_config = embree_config(rep.device);
+        rep.embree_isa = embree_isa(rep.embree_config);
+        rep.embree = EmbreePeer::version(rep.embree_config);
+        log << "embree: " << rep.embree << ", isa " << rep.embree_isa << " (rtcNewDevice(\""
+            << rep.embree_config << "\"))\n";
         if (!opt.single_rays)
             rep.skips.push_back({"embree-single", "not asked for (--no-single-rays)"});
     }
@@ -415,13 +610,39 @@ IntersectBenchReport run_intersect_bench(Runtime& rt, const IntersectBenchOption
     check_options(opt);
     const CpuSample cpu0 = cpu_sample();
     IntersectBenchReport rep = start_report(rt, opt, log);
-    const std::vector<std::string> names =
-        opt.scenes.empty() ? gen::bench_scene_names() : opt.scenes;
+    const double aspect = double(opt.width) / double(opt.height);
+    // The user's meshes are read first, so that a bad file stops the run before any timing.
+    std::vector<gen::BenchScene> user;
+    for (const auto& f : opt.objs)
+        user.push_back(mesh_bench_scene(f.filename().string(), f, aspect));
+    std::vector<std::string> names = opt.scenes;
+    if (names.empty() && opt.objs.empty()) {
+        names = gen::bench_scene_names();
+        for (const auto& m : mesh_scene_names()) names.push_back(m);
+    }
+    const std::filesystem::path dir = opt.mesh_dir.empty() ? default_mesh_dir() : opt.mesh_dir;
     for (const auto& name : names) {
+        const std::filesystem::path file = mesh_scene_file(name, dir);
+        if (!file.empty()) {
+            std::error_code ec;
+            if (!std::filesystem::is_regular_file(file, ec)) {
+                rep.skips.push_back({name, "no file " + file.string() +
+                                               " (--mesh-dir DIR or BOUNCE_MESH_DIR=DIR: where "
+                                               "the real meshes are)"});
+                log << "skip " << name << ": " << rep.skips.back().reason << "\n";
+                continue;
+            }
+            const gen::BenchScene bs = mesh_bench_scene(name, file, aspect);
+            run_guarded(rep, name, log, [&] { run_scene(rep, rt, bs, file.string(), opt, log); });
+            continue;
+        }
         // One scene in memory at a time: mesh-2m alone holds about 100 MB of geometry per tracer.
         const gen::BenchScene bs = gen::bench_scene(name, opt.seed);
-        run_guarded(rep, name, log, [&] { run_scene(rep, rt, bs, opt, log); });
+        run_guarded(rep, name, log, [&] { run_scene(rep, rt, bs, "generated", opt, log); });
     }
+    for (std::size_t i = 0; i < user.size(); ++i)
+        run_guarded(rep, user[i].name, log,
+                    [&] { run_scene(rep, rt, user[i], opt.objs[i].string(), opt, log); });
     rep.other_cpu_fraction = other_cpu_fraction(cpu0, cpu_sample());
     return rep;
 }
@@ -431,11 +652,12 @@ IntersectBenchReport run_intersect_bench(Runtime& rt, const IntersectBenchOption
                                          std::ostream& log) {
     IntersectBenchOptions o = opt;
     o.scenes.clear();
+    o.objs.clear();
     check_options(o);
     const CpuSample cpu0 = cpu_sample();
     IntersectBenchReport rep = start_report(rt, o, log);
     for (const auto& bs : scenes)
-        run_guarded(rep, bs.name, log, [&] { run_scene(rep, rt, bs, o, log); });
+        run_guarded(rep, bs.name, log, [&] { run_scene(rep, rt, bs, "given", o, log); });
     rep.other_cpu_fraction = other_cpu_fraction(cpu0, cpu_sample());
     return rep;
 }
@@ -457,16 +679,20 @@ void print_intersect_bench(std::ostream& out, const IntersectBenchReport& rep) {
     out << "peer:          "
         << (rep.embree.empty()
                 ? std::string("none")
-                : rep.embree +
-                      "; robust scene, high-quality build; rtcIntersect16 "
-                      "packets and rtcIntersect1 single rays over " +
+                : rep.embree + ", isa " + rep.embree_isa + " (rtcNewDevice(\"" + rep.embree_config +
+                      "\")); robust scene, high-quality build; rtcIntersect16 / rtcOccluded16 "
+                      "packets and rtcIntersect1 / rtcOccluded1 single rays over " +
                       std::to_string(rep.threads) + " OpenMP threads, built " + rep.peer_build)
         << "\n"
         << "date:          " << rep.date << "\n"
-        << "rays:          " << o.width << "x" << o.height
-        << " primary rays through the scene's camera in 4x4-pixel tiles (16 consecutive rays a "
-           "tile); secondary: their mirror reflections (Intersector::spawn_reflected), the empty "
-           "rays of missed primaries compacted out; the same float rays to every tracer\n"
+        << "rays:          camera: " << o.width << "x" << o.height
+        << " rays through the scene's camera in 4x4-pixel tiles (16 consecutive rays a tile); "
+           "mirror: their mirror reflections (Intersector::spawn_reflected); diffuse: from the "
+           "same origins, cosine-distributed about the normal; shadow: from the same origins "
+           "toward a point light 1.5 extents above the box's centre, any hit, hits facing away "
+           "from it left out; random: as many rays as camera ones, origins uniform in the scene's "
+           "box grown by 10%, directions uniform (diffuse and random: seed "
+        << o.ray_seed << "); the camera misses compacted out; the same float rays to every tracer\n"
         << "timing:        interleaved rounds (each round runs every tracer once, so that a "
            "passing load slows all alike) after a warm-up round, calibrated to "
         << fmt("%g", o.timing.target_s)
@@ -479,52 +705,60 @@ void print_intersect_bench(std::ostream& out, const IntersectBenchReport& rep) {
     out << "\n";
 
     out << "BVH builds\n";
-    std::snprintf(line, sizeof line, "%-16s %9s %8s %9s  %10s %10s %9s  %s\n", "scene", "prims",
-                  "spheres", "triangles", "bounce s", "setup s", "nodes", "Embree s");
+    std::snprintf(line, sizeof line, "%-16s %9s %8s %9s  %10s %10s %9s %8s %8s  %s\n", "scene",
+                  "prims", "spheres", "triangles", "bounce s", "setup s", "nodes", "B/prim", "SAH",
+                  "Embree s");
     out << line;
     for (const auto& s : rep.scenes) {
-        std::snprintf(line, sizeof line, "%-16s %9zu %8zu %9zu  %10.4f %10.4f %9zu  %s\n",
-                      s.name.c_str(), s.primitives, s.spheres, s.triangles, s.bounce_build_s,
-                      s.bounce_setup_s, s.bvh_nodes,
+        std::snprintf(line, sizeof line,
+                      "%-16s %9zu %8zu %9zu  %10.4f %10.4f %9zu %8.1f %8.2f  %s\n", s.name.c_str(),
+                      s.primitives, s.spheres, s.triangles, s.bounce_build_s, s.bounce_setup_s,
+                      s.bvh_nodes, s.bvh_bytes_per_prim, s.sah_cost,
                       s.embree_build_s > 0 ? fmt("%.4f", s.embree_build_s).c_str() : "-");
         out << line;
     }
     out << "  bounce s: host BVH build (Intersector::build_seconds); setup s: the whole "
-           "constructor (BVH, program, upload); Embree s: rtcCommitScene\n\n";
+           "constructor (BVH, program, upload); B/prim: bytes of the 4-wide nodes and leaf "
+           "blocks the traversal reads, per primitive (per triangle on meshes); SAH: the binary "
+           "tree's SAH cost (bvh_stats); Embree s: rtcCommitScene\n\n";
 
     out << "Mrays/s (medians)\n";
-    std::snprintf(line, sizeof line, "%-16s %-9s %9s %7s  %9s %9s  %9s %9s  %7s %7s %7s\n", "scene",
-                  "kind", "rays", "hit %", "bounce", "bounce", "embree-16", "embree-1", "x e16",
-                  "x e16", "x e16");
+    std::snprintf(line, sizeof line, "%-16s %-9s %9s %7s  %9s %9s  %9s %9s  %7s %7s %7s %7s\n",
+                  "scene", "kind", "rays", "hit %", "bounce", "bounce", "embree-16", "embree-1",
+                  "x e16", "x e16", "x e16", "x fast");
     out << line;
-    std::snprintf(line, sizeof line, "%-16s %-9s %9s %7s  %9s %9s  %9s %9s  %7s %7s %7s\n", "", "",
-                  "", "", "kernel", "e2e", "", "", "kernel", "e2e", "best");
+    std::snprintf(line, sizeof line, "%-16s %-9s %9s %7s  %9s %9s  %9s %9s  %7s %7s %7s %7s\n", "",
+                  "", "", "", "kernel", "e2e", "", "", "kernel", "e2e", "best", "e2e");
     out << line;
     for (const auto& s : rep.scenes)
         for (const auto& k : s.kinds) {
             std::snprintf(
-                line, sizeof line, "%-16s %-9s %9zu %7.1f  %9s %9s  %9s %9s  %7s %7s %7s\n",
+                line, sizeof line, "%-16s %-9s %9zu %7.1f  %9s %9s  %9s %9s  %7s %7s %7s %7s\n",
                 s.name.c_str(), k.kind.c_str(), k.rays,
                 k.rays ? 100.0 * double(k.bounce_hits) / double(k.rays) : 0.0,
                 mrays_str(k.bounce_kernel_mrays()).c_str(), mrays_str(k.bounce_e2e_mrays()).c_str(),
                 mrays_str(k.embree16_mrays()).c_str(), mrays_str(k.embree1_mrays()).c_str(),
                 ratio_str(k.ratio_kernel()).c_str(), ratio_str(k.ratio_e2e()).c_str(),
-                ratio_str(k.ratio_e2e_best()).c_str());
+                ratio_str(k.ratio_e2e_best()).c_str(), ratio_str(k.ratio_e2e_fastest()).c_str());
             out << line;
             if (k.compacted)
-                out << "  (" << k.compacted << " empty secondary rays of missed primaries left "
-                    << "out)\n";
+                out << "  (" << k.compacted
+                    << (k.occlusion ? " camera rays that missed or whose hit faces away from the "
+                                      "light left out)\n"
+                                    : " camera rays that missed left out)\n");
         }
     out << "  x e16: bounce's Mrays/s over Embree's 16-wide packets on the same rays, from the "
-           "medians (kernel, e2e) and from the best times (best, e2e); the target is e2e >= 1.00 "
-           "on every scene\n\n";
+           "medians (kernel, e2e) and from the best times (best, e2e); x fast: e2e over the "
+           "faster of Embree's packets and single rays (medians); hit %: shadow rays occluded; the "
+           "target is x fast >= 1.00 on every scene and kind\n\n";
 
     bool any = false;
     for (const auto& s : rep.scenes)
         for (const auto& k : s.kinds) any |= k.compared;
     if (any) {
         out << "Agreement with Embree's packets, ray by ray (t within " << fmt("%g", kAgreeRelT)
-            << " relative; classes in docs/BENCHMARKS.md)\n";
+            << " relative; shadow: the occlusion flags, a difference classified from both "
+               "tracers' closest hits; classes in docs/BENCHMARKS.md)\n";
         std::snprintf(line, sizeof line,
                       "%-16s %-9s %9s %9s %9s  %10s %7s %7s %9s %7s %8s  %8s %8s  %s\n", "scene",
                       "kind", "rays", "disagree", "ppm", "silhouette", "self-b", "self-e",
@@ -547,7 +781,8 @@ void print_intersect_bench(std::ostream& out, const IntersectBenchReport& rep) {
             }
         out << "  disagree: rays whose hits differ (hit against miss, or another prim or t); "
                "silhouette: the nearer hit's prim is grazed within the rounding band;\n"
-               "  self-b / self-e: a secondary ray re-hit the prim it left, in bounce / in Embree; "
+               "  self-b / self-e: a ray from a camera hit re-hit the prim it left, in bounce / in "
+               "Embree; "
                "ties: different prims at the same t (shared edges), not counted as disagreements;\n"
                "  b-only / e-only: hit against miss (bounce hit, Embree missed / the reverse); "
                "e1 vs e16: Embree's single rays against its own packets.\n";
@@ -596,10 +831,19 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
     const auto& o = rep.options;
     json j = run_json("intersect", rep);
     j["embree"] = rep.embree.empty() ? json(nullptr) : json(rep.embree);
+    j["embree_isa"] = rep.embree.empty() ? json(nullptr) : json(rep.embree_isa);
+    j["embree_config"] = rep.embree.empty() ? json(nullptr) : json(rep.embree_config);
     j["threads"] = rep.threads;
     j["date"] = rep.date;
     j["other_cpu_fraction"] = other_cpu_json(rep);
+    json kinds = json::array(), objs = json::array();
+    for (RayKind k : ray_kinds(o)) kinds.push_back(ray_kind_name(k));
+    for (const auto& f : o.objs) objs.push_back(f.string());
     j["options"] = {{"scenes", o.scenes},
+                    {"obj", objs},
+                    {"mesh_dir", (o.mesh_dir.empty() ? default_mesh_dir() : o.mesh_dir).string()},
+                    {"rays", kinds},
+                    {"ray_seed", o.ray_seed},
                     {"width", o.width},
                     {"height", o.height},
                     {"target_time_s", o.timing.target_s},
@@ -614,6 +858,7 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
     j["scenes"] = json::array();
     for (const auto& s : rep.scenes) {
         json x{{"name", s.name},
+               {"source", s.source},
                {"primitives", s.primitives},
                {"spheres", s.spheres},
                {"triangles", s.triangles},
@@ -622,11 +867,18 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
                {"bounce_build_s", s.bounce_build_s},
                {"bounce_setup_s", s.bounce_setup_s},
                {"bvh_nodes", s.bvh_nodes},
+               {"bvh_bytes", s.bvh_bytes},
+               {"bvh_bytes_per_primitive", s.bvh_bytes_per_prim},
+               {"sah_cost", s.sah_cost},
+               {"box", {{"lo", s.box.lo}, {"hi", s.box.hi}}},
+               {"light", s.light},
                {"program_options", s.program_options},
                {"embree_build_s", or_null(s.embree_build_s)},
                {"kinds", json::array()}};
         for (const auto& k : s.kinds) {
             json y{{"kind", k.kind},
+                   {"query", k.occlusion ? "occluded" : "closest"},
+                   {"seed", k.seeded ? json(k.seed) : json(nullptr)},
                    {"rays", k.rays},
                    {"compacted", k.compacted},
                    {"bounce_hits", k.bounce_hits},
@@ -658,6 +910,7 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
             y["vs_embree16_kernel"] = or_null(k.ratio_kernel());
             y["vs_embree16_end_to_end"] = or_null(k.ratio_e2e());
             y["vs_embree16_end_to_end_best"] = or_null(k.ratio_e2e_best());
+            y["vs_embree_fastest_end_to_end"] = or_null(k.ratio_e2e_fastest());
             if (k.compared) {
                 const Agreement& g = k.agreement;
                 json cls = json::object();
@@ -669,6 +922,7 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
                                   {"bounce", hit_json(e.bounce)},
                                   {"embree", hit_json(e.peer)}});
                 y["agreement"] = {{"against", "embree-16"},
+                                  {"compares", k.occlusion ? "occlusion" : "closest_hits"},
                                   {"rays", g.rays},
                                   {"disagreements", g.disagreements()},
                                   {"classes", cls},

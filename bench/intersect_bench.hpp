@@ -1,10 +1,13 @@
-// `bounce bench intersect`: primary camera rays (in 4x4-pixel tiles) and their mirror-reflected
-// secondary rays traced by bounce::Intersector on the bench scenes of bounce/geometry/scene_gen.hpp, beside
-// Embree 3 tracing the same rays in the same run with 16-wide packets and with single rays; the
-// BVH build times of both; and every ray whose hit disagrees with Embree's, classified.
+// `bounce bench intersect`: camera rays (in 4x4-pixel tiles), their mirror reflections, diffuse
+// rays from the camera hits, random rays through the scene's box and shadow rays toward a point
+// light (intersect_rays.hpp), traced by bounce::Intersector on the bench scenes of
+// bounce/geometry/scene_gen.hpp and on real meshes (OBJ files), beside Embree 3 tracing the same
+// rays in the same run with 16-wide packets and with single rays; the BVH build times and bounce's
+// BVH size; and every ray whose hit (or occlusion) disagrees with Embree's, classified.
 // docs/BENCHMARKS.md ("Batch intersect") describes every figure.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <filesystem>
@@ -15,10 +18,11 @@
 #include <vector>
 
 #include "bounce/core/aligned.hpp"
-#include "bounce/geometry/intersect.hpp"
 #include "bounce/core/runtime.hpp"
+#include "bounce/geometry/intersect.hpp"
 #include "bounce/geometry/scene.hpp"
 #include "bounce/geometry/scene_gen.hpp"
+#include "intersect_rays.hpp"
 #include "report.hpp"
 #include "timing.hpp"
 
@@ -114,26 +118,58 @@ Agreement compare_hits(const Scene& scene, std::span<const Ray> rays, std::span<
                        std::span<const Hit> peer, std::span<const std::int32_t> from_prim,
                        std::size_t max_examples = 8);
 
+// Any-hit rays: the indices where the occlusion flags differ.
+std::vector<std::size_t> differing_flags(std::span<const std::uint8_t> bounce,
+                                         std::span<const std::uint8_t> peer);
+// The agreement of occlusion flags: every ray outside `differ` agrees; ray differ[i] is classified
+// from both tracers' closest hits on it within its interval (bounce[i], peer[i]) as compare_hits
+// does, and where those closest hits agree or tie (the flags contradict them) it counts as other.
+Agreement compare_occlusion(const Scene& scene, std::span<const Ray> rays,
+                            std::span<const std::size_t> differ, std::span<const Hit> bounce,
+                            std::span<const Hit> peer, std::span<const std::int32_t> from_prim,
+                            std::size_t max_examples = 8);
+
 // ---------------------------------------------------------------------------------------------------
 // The bench.
 
 struct IntersectBenchOptions {
-    std::vector<std::string> scenes;  // empty: gen::bench_scene_names(), in that order
+    // Names of gen::bench_scene_names() and mesh_scene_names(). Empty: all of them in that order,
+    // or none where `objs` is not empty.
+    std::vector<std::string> scenes;
+    std::vector<std::filesystem::path> objs;  // user meshes, after `scenes`, named by file name
+    std::filesystem::path mesh_dir;           // of the named meshes; empty: default_mesh_dir()
+    std::vector<RayKind> rays;                // empty: all_ray_kinds()
     int width = 1920, height = 1080;
     TimingOptions timing{0.5};
     bool embree = true;          // the Embree peer (when built with it)
     bool single_rays = true;     // Embree's rtcIntersect1 besides its packets
     std::uint64_t seed = 1;      // gen::bench_scene's seed
+    std::uint64_t ray_seed = 1;  // of the diffuse and the random rays
     IntersectOptions intersect;  // bounce's chunk and leaf sizes
 };
-// Throws Error(Exit::bad_input) naming the option: an unknown scene, a size outside [1, 16384]
-// (or above 2^26 rays), a target time that is not positive.
+// Throws Error(Exit::bad_input) naming the option: an unknown scene, an --obj file that does not
+// exist, a size outside [1, 16384] (or above 2^26 rays), a target time that is not positive.
 void check_options(const IntersectBenchOptions& opt);
+// The kinds a run traces (opt.rays, or all).
+std::vector<RayKind> ray_kinds(const IntersectBenchOptions& opt);
+
+// The rtcNewDevice configuration for Embree on the ISA that PoCL compiled the kernels for:
+// "isa=avx2" where they are AVX2 (the OpenCL device's name says pthread-haswell, or
+// POCL_LLVM_CPU_NAME=haswell is set, or the CPU has no AVX-512F), else "" (Embree's best ISA).
+std::string embree_config(const std::string& opencl_device);
+// The ISA Embree runs with under `config`: the isa it names, else the best of the CPU's
+// (avx512, avx2, avx, sse4.2, sse2) that Embree 3 picks.
+std::string embree_isa(const std::string& config);
 
 struct KindResult {
-    std::string kind;           // "primary" or "secondary"
+    std::string kind;        // ray_kind_name: camera, mirror, diffuse, random, shadow
+    bool occlusion = false;  // shadow: any-hit flags (occluded), not closest hits
+    std::uint64_t seed = 0;  // diffuse, random: the generator's seed
+    bool seeded = false;
     std::size_t rays = 0;       // rays traced
-    std::size_t compacted = 0;  // secondary: empty rays of missed primaries left out
+    // mirror, diffuse: the camera rays that missed, left out; shadow: those and the hits whose
+    // surface faces away from the light
+    std::size_t compacted = 0;
     std::size_t bounce_hits = 0, peer_hits = 0;
     double bounce_kernel_s = 0;  // median of the kernels' profiling time of one intersect call
     double bounce_e2e_s = 0;     // median wall time of one Intersector::intersect call
@@ -154,6 +190,11 @@ struct KindResult {
     double embree1_mrays() const { return mrays(rays, embree1_s); }
     // bounce (end to end) over Embree's packets; 0 when Embree did not run.
     double ratio_e2e() const { return embree16_s > 0 ? embree16_s / bounce_e2e_s : 0; }
+    // bounce (end to end) over the faster of Embree's packets and single rays (medians).
+    double ratio_e2e_fastest() const {
+        const double e = embree1_s > 0 ? std::min(embree16_s, embree1_s) : embree16_s;
+        return e > 0 ? e / bounce_e2e_s : 0;
+    }
     double ratio_kernel() const { return embree16_s > 0 ? embree16_s / bounce_kernel_s : 0; }
     // The same ratio from the best times.
     double ratio_e2e_best() const {
@@ -163,11 +204,19 @@ struct KindResult {
 
 struct SceneResult {
     std::string name;
+    std::string source;  // "generated", or the OBJ file
     std::size_t primitives = 0, spheres = 0, triangles = 0;
     int width = 0, height = 0;
     double bounce_build_s = 0;  // Intersector::build_seconds (host BVH build)
     double bounce_setup_s = 0;  // the whole Intersector constructor (BVH, program, upload)
     std::size_t bvh_nodes = 0;
+    // What the traversal reads: the 4-wide nodes and the leaf blocks (Intersector::trace_args()'
+    // buffers), in bytes, and per primitive (per triangle on a mesh scene).
+    std::size_t bvh_bytes = 0;
+    double bvh_bytes_per_prim = 0;
+    double sah_cost = 0;  // Intersector::bvh_stats().sah_cost
+    Box box;              // scene_box
+    Float3 light{};       // light_position(box): the shadow rays' light
     std::string program_options;
     double embree_build_s = 0;  // rtcCommitScene; 0: Embree did not run
     std::vector<KindResult> kinds;
@@ -182,6 +231,7 @@ struct IntersectSkip {
 // threads are the OpenMP threads of the Embree trace loops), and every figure.
 struct IntersectBenchReport : RunInfo {
     std::string embree;  // EmbreePeer::version(), or "" when it did not run
+    std::string embree_config, embree_isa;  // embree_config(device), embree_isa(that)
     IntersectBenchOptions options;
     std::vector<SceneResult> scenes;
     std::vector<IntersectSkip> skips;

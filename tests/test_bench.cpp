@@ -698,19 +698,38 @@ TEST_CASE("bench intersect on tiny images: every figure, the table, the JSON key
     CHECK(s.primitives == 4);
     CHECK(s.spheres == 2);
     CHECK(s.triangles == 2);
-    REQUIRE(s.kinds.size() == 2);
+    REQUIRE(s.kinds.size() == 5);
     const KindResult& p = s.kinds[0];
     const KindResult& r = s.kinds[1];
-    CHECK(p.kind == "primary");
-    CHECK(r.kind == "secondary");
+    CHECK(p.kind == "camera");
+    CHECK(r.kind == "mirror");
+    CHECK(s.kinds[2].kind == "diffuse");
+    CHECK(s.kinds[3].kind == "random");
+    CHECK(s.kinds[4].kind == "shadow");
     CHECK(p.rays == 32 * 18);
     CHECK(p.compacted == 0);
-    // Every primary hit spawns one secondary ray; the misses' empty rays are left out.
+    // Every camera hit spawns one mirror ray and one diffuse ray; the misses are left out.
     CHECK(r.rays == p.bounce_hits);
     CHECK(r.rays + r.compacted == p.rays);
+    CHECK(s.kinds[2].rays == r.rays);
+    CHECK(s.kinds[3].rays == p.rays);
+    CHECK(s.kinds[4].rays <= r.rays);
+    CHECK(s.kinds[4].rays + s.kinds[4].compacted == p.rays);
+    CHECK(s.kinds[4].occlusion);
+    CHECK(s.kinds[2].seeded);
+    CHECK(s.kinds[2].seed == opt.ray_seed);
     CHECK(p.bounce_hits > 0);
     CHECK(p.bounce_hits < p.rays);  // the camera sees sky too
-    for (const KindResult* k : {&p, &r}) {
+    CHECK(s.bvh_bytes > 0);
+    CHECK(s.bvh_bytes_per_prim == double(s.bvh_bytes) / 4);
+    CHECK(s.sah_cost > 0);
+    for (const auto& k : s.kinds) {
+        INFO(k.kind);
+        CHECK(k.bounce_e2e_s > 0);
+        if (kHaveEmbree)
+            CHECK(k.ratio_e2e_fastest() == std::min(k.embree16_s, k.embree1_s) / k.bounce_e2e_s);
+    }
+    for (const KindResult* k : {&p, &r, &s.kinds[2], &s.kinds[3], &s.kinds[4]}) {
         INFO(k->kind);
         CHECK(k->bounce_e2e_s > 0);
         CHECK(k->bounce_repeats >= 3);
@@ -727,8 +746,8 @@ TEST_CASE("bench intersect on tiny images: every figure, the table, the JSON key
         for (std::size_t c : g.count) sum += c;
         CHECK(sum == g.rays);
         // Four well-separated shapes seen from 12 units: nothing the classes do not explain, and
-        // no secondary ray of bounce's re-hits its own surface. (Embree's may: rays leaving the
-        // quad start exactly on its plane, where the error bound and so the offset are 0, and
+        // no ray of bounce's from a camera hit re-hits its own surface. (Embree's may: rays leaving
+        // the quad start exactly on its plane, where the error bound and so the offset are 0, and
         // Embree's interval includes t = tmin = 0.)
         CHECK(g.of(HitClass::other) == 0);
         CHECK(g.self_hit_bounce == 0);
@@ -764,16 +783,30 @@ TEST_CASE("bench intersect on tiny images: every figure, the table, the JSON key
             CHECK(j.contains(key));
         CHECK(j["bench"] == "intersect");
         CHECK(j["date"] == rep.date);
+        for (const char* key : {"embree_isa", "embree_config"}) CHECK(j.contains(key));
+        for (const char* key : {"rays", "ray_seed", "obj", "mesh_dir"})
+            CHECK(j["options"].contains(key));
+        CHECK(j["options"]["rays"] ==
+              nlohmann::json{"camera", "mirror", "diffuse", "random", "shadow"});
+        if (kHaveEmbree) CHECK(j["embree_isa"] == rep.embree_isa);
         REQUIRE(j["scenes"].size() == 1);
         const auto& js = j["scenes"][0];
-        for (const char* key : {"name", "primitives", "triangles", "bounce_build_s",
-                                "embree_build_s", "bvh_nodes", "program_options", "kinds"})
+        for (const char* key :
+             {"name", "source", "primitives", "triangles", "bounce_build_s", "embree_build_s",
+              "bvh_nodes", "bvh_bytes", "bvh_bytes_per_primitive", "sah_cost", "box", "light",
+              "program_options", "kinds"})
             CHECK(js.contains(key));
-        REQUIRE(js["kinds"].size() == 2);
+        CHECK(js["bvh_bytes"] == s.bvh_bytes);
+        REQUIRE(js["kinds"].size() == 5);
+        CHECK(js["kinds"][2]["seed"] == opt.ray_seed);
+        CHECK(js["kinds"][0]["seed"].is_null());
+        CHECK(js["kinds"][4]["query"] == "occluded");
+        CHECK(js["kinds"][1]["query"] == "closest");
         for (const auto& k : js["kinds"]) {
             for (const char* key :
-                 {"kind", "rays", "bounce_kernel_mrays_per_s", "bounce_end_to_end_mrays_per_s",
-                  "peers", "vs_embree16_kernel", "vs_embree16_end_to_end", "agreement"})
+                 {"kind", "query", "seed", "rays", "bounce_kernel_mrays_per_s",
+                  "bounce_end_to_end_mrays_per_s", "peers", "vs_embree16_kernel",
+                  "vs_embree16_end_to_end", "vs_embree_fastest_end_to_end", "agreement"})
                 CHECK(k.contains(key));
             if (!kHaveEmbree) continue;
             REQUIRE(k["peers"].size() == 2);
@@ -781,6 +814,8 @@ TEST_CASE("bench intersect on tiny images: every figure, the table, the JSON key
             CHECK(k["peers"][1]["name"] == "embree-1");
             for (const char* cls : {"agree", "tie", "silhouette", "self-hit", "t-differs", "other"})
                 CHECK(k["agreement"]["classes"].contains(cls));
+            CHECK(k["agreement"]["compares"] ==
+                  (k["kind"] == "shadow" ? "occlusion" : "closest_hits"));
         }
     }
 }
@@ -798,9 +833,372 @@ TEST_CASE("bench intersect runs a named bench scene", "[bench][intersect]") {
     REQUIRE(rep.scenes.size() == 1);
     CHECK(rep.scenes[0].name == "spheres-10");
     CHECK(rep.scenes[0].spheres == 10);
-    REQUIRE(rep.scenes[0].kinds.size() == 2);
+    REQUIRE(rep.scenes[0].kinds.size() == 5);
     CHECK(rep.scenes[0].kinds[0].rays == 16 * 9);
     CHECK(rep.scenes[0].kinds[0].embree1_s == 0);  // not asked for
+}
+
+namespace {
+
+double dot3(const float* a, const float* b) {
+    return double(a[0]) * b[0] + double(a[1]) * b[1] + double(a[2]) * b[2];
+}
+
+// A ground quad y = 0 over [-4, 4]^2 (prims 0 and 1, facing +y) and a sphere of radius 1 above its
+// centre (prim 2): the shadow rays' light, straight above, is hidden from the ground under it.
+Scene ground_and_sphere() {
+    Scene s;
+    TriangleMesh m;
+    m.positions = {-4, 0, -4, -4, 0, 4, 4, 0, 4, 4, 0, -4};
+    m.indices = {0, 1, 2, 0, 2, 3};
+    s.add_mesh(std::move(m));
+    s.add_sphere({0, 1.5f, 0}, 1);
+    return s;
+}
+
+void write_file(const fs::path& p, const std::string& text) {
+    std::ofstream f(p, std::ios::binary);
+    f << text;
+}
+
+// A tetrahedron: 4 vertices, 4 triangles.
+const char* const kTetraObj =
+    "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n";
+
+}  // namespace
+
+TEST_CASE("bench intersect: the ray generators' distributions, seeded", "[bench][intersect]") {
+    const std::uint64_t seed = test::seed();
+    INFO(test::seed_text());
+    SECTION(
+        "diffuse: unit directions, cosine-weighted about each normal, from the mirror origins") {
+        // Normals in every octant and along the axes; mirror rays with arbitrary origins.
+        constexpr std::size_t n = 40'000;
+        std::vector<SurfacePoint> at(8);
+        const float normals[8][3] = {{0, 0, 1},
+                                     {0, -1, 0},
+                                     {1, 0, 0},
+                                     {0.6f, 0.8f, 0},
+                                     {-0.48f, 0.6f, 0.64f},
+                                     {0, 0, -1},
+                                     {0.36f, -0.48f, -0.8f},
+                                     {-1, 0, 0}};
+        for (std::size_t k = 0; k < 8; ++k) {
+            at[k].prim = std::int32_t(k);
+            for (int a = 0; a < 3; ++a) at[k].n[a] = normals[k][a];
+        }
+        aligned_vector<Ray> mirror(n);
+        std::vector<std::uint32_t> primary(n);
+        for (std::size_t i = 0; i < n; ++i) {
+            mirror[i] = ray(float(i), -2, 0.5f, 0, 0, 1);
+            mirror[i].tmin = 0.25f;
+            primary[i] = std::uint32_t(i % 8);
+        }
+        const auto rays = diffuse_rays(mirror, primary, at, seed);
+        REQUIRE(rays.size() == n);
+        double sum_cos[8] = {}, sum_cos2 = 0;
+        for (std::size_t i = 0; i < n; ++i) {
+            const Ray& r = rays[i];
+            CHECK(std::fabs(std::sqrt(dot3(r.dir, r.dir)) - 1) <= 4 * 0x1p-24);
+            const double c = dot3(r.dir, at[primary[i]].n);
+            CHECK(c >= -1e-6);  // the hemisphere the normal faces
+            sum_cos[i % 8] += c;
+            sum_cos2 += c * c;
+            CHECK(r.org[0] == mirror[i].org[0]);
+            CHECK(r.org[1] == -2);
+            CHECK(r.tmin == 0.25f);
+            CHECK(r.tmax == kInf);
+        }
+        // E[cos] = 2/3 (standard deviation of cos: sqrt(1/18) = 0.236; 5000 rays a normal: 0.0033
+        // a mean), E[cos^2] = 1/2.
+        for (double s : sum_cos)
+            CHECK_THAT(s / (n / 8.0), Catch::Matchers::WithinAbs(2.0 / 3, 0.015));
+        CHECK_THAT(sum_cos2 / n, Catch::Matchers::WithinAbs(0.5, 0.01));
+        // The same seed gives the same rays; another seed others.
+        const auto again = diffuse_rays(mirror, primary, at, seed);
+        CHECK(std::memcmp(again.data(), rays.data(), n * sizeof(Ray)) == 0);
+        const auto other = diffuse_rays(mirror, primary, at, seed + 1);
+        CHECK(std::memcmp(other.data(), rays.data(), n * sizeof(Ray)) != 0);
+    }
+    SECTION(
+        "random: origins in the box grown by 10%, filling it; directions uniform on the sphere") {
+        const Box box{{-1, 2, 10}, {3, 2.5, 11}};
+        const Box g = grown(box, 0.1);
+        CHECK(g.lo[0] == -1.2);
+        CHECK(g.hi[1] == 2.525);
+        CHECK_THAT(g.hi[2] - g.lo[2], WithinRel(1.1, 1e-12));
+        constexpr std::size_t n = 100'000;
+        const auto rays = random_rays(g, n, seed);
+        REQUIRE(rays.size() == n);
+        double mean[3] = {}, sq[3] = {}, lo[3] = {1e9, 1e9, 1e9}, hi[3] = {-1e9, -1e9, -1e9};
+        std::size_t outside_box = 0;
+        for (const Ray& r : rays) {
+            CHECK(std::fabs(std::sqrt(dot3(r.dir, r.dir)) - 1) <= 4 * 0x1p-24);
+            CHECK(r.tmin == 0);
+            CHECK(r.tmax == kInf);
+            bool out = false;
+            for (int a = 0; a < 3; ++a) {
+                CHECK(r.org[a] >= float(g.lo[a]));
+                CHECK(r.org[a] <= float(g.hi[a]));
+                out |= r.org[a] < box.lo[a] || r.org[a] > box.hi[a];
+                lo[a] = std::min(lo[a], double(r.org[a])),
+                hi[a] = std::max(hi[a], double(r.org[a]));
+                mean[a] += r.dir[a], sq[a] += double(r.dir[a]) * r.dir[a];
+            }
+            outside_box += out;
+        }
+        // Uniform directions: each component has mean 0 and mean square 1/3.
+        for (int a = 0; a < 3; ++a) {
+            CHECK_THAT(mean[a] / n, Catch::Matchers::WithinAbs(0, 0.01));
+            CHECK_THAT(sq[a] / n, Catch::Matchers::WithinAbs(1.0 / 3, 0.01));
+            // The origins reach the grown box's faces.
+            CHECK(lo[a] - g.lo[a] < 0.01 * (g.hi[a] - g.lo[a]));
+            CHECK(g.hi[a] - hi[a] < 0.01 * (g.hi[a] - g.lo[a]));
+        }
+        // The share outside the original box: 1 - (1/1.1)^3 = 0.249.
+        CHECK_THAT(double(outside_box) / n, Catch::Matchers::WithinAbs(1 - 1 / 1.331, 0.01));
+        const auto again = random_rays(g, n, seed);
+        CHECK(std::memcmp(again.data(), rays.data(), n * sizeof(Ray)) == 0);
+        CHECK(std::memcmp(random_rays(g, n, seed + 1).data(), rays.data(), n * sizeof(Ray)) != 0);
+    }
+    SECTION("the box, the light, the shadow rays and the framing camera") {
+        const Scene s = ground_and_sphere();
+        const Box b = scene_box(s);
+        CHECK(b.lo == std::array<double, 3>{-4, 0, -4});
+        CHECK(b.hi == std::array<double, 3>{4, 2.5, 4});
+        CHECK(b.extent() == 8);
+        const Float3 light = light_position(b);
+        CHECK(light == Float3{0, 1.25f + 12, 0});
+        CHECK_THROWS_AS(scene_box(Scene{}), bounce::Error);
+        // Two surface points facing +y, one facing -y (the light behind it: left out).
+        std::vector<SurfacePoint> at(3);
+        for (int k = 0; k < 3; ++k) {
+            at[k].prim = k;
+            at[k].p[0] = float(k), at[k].p[1] = 0, at[k].p[2] = 0;
+            at[k].n[0] = 0, at[k].n[1] = k == 2 ? -1.0f : 1.0f, at[k].n[2] = 0;
+        }
+        const std::vector<Ray> mirror{ray(0, 1e-6f, 0, 0, 1, 0), ray(1, 1e-6f, 0, 0, 1, 0),
+                                      ray(2, -1e-6f, 0, 0, -1, 0)};
+        const std::vector<std::uint32_t> primary{0, 1, 2};
+        const ShadowRays sh = shadow_rays(mirror, primary, at, light);
+        REQUIRE(sh.rays.size() == 2);
+        CHECK(sh.kept == std::vector<std::uint32_t>{0, 1});
+        for (std::size_t i = 0; i < 2; ++i) {
+            const Ray& r = sh.rays[i];
+            CHECK(r.org[0] == mirror[i].org[0]);
+            CHECK(r.org[1] == mirror[i].org[1]);
+            CHECK(std::fabs(std::sqrt(dot3(r.dir, r.dir)) - 1) <= 4 * 0x1p-24);
+            // org + tmax dir stops just short of the light.
+            const double end_y = double(r.org[1]) + double(r.tmax) * r.dir[1];
+            CHECK(end_y < double(light[1]));
+            CHECK(end_y > double(light[1]) * (1 - 2e-4));
+        }
+        // The framing camera: every corner of the box in the image, one on its border.
+        for (double aspect : {1.0, 16.0 / 9, 0.5}) {
+            INFO("aspect " << aspect);
+            const gen::Camera cam = framing_camera(b, aspect);
+            const double tan_y = std::tan(double(cam.vfov_degrees) * M_PI / 360);
+            double far = 0;
+            for (int i = 0; i < 8; ++i) {
+                const double c[3] = {i & 1 ? b.hi[0] : b.lo[0], i & 2 ? b.hi[1] : b.lo[1],
+                                     i & 4 ? b.hi[2] : b.lo[2]};
+                // The corner's ray through the camera: its pixel coordinates from camera_rays'
+                // frame.
+                double f[3], d[3];
+                for (int a = 0; a < 3; ++a)
+                    f[a] = cam.look_at[a] - cam.eye[a], d[a] = c[a] - cam.eye[a];
+                const double fl = std::sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);
+                for (double& x : f) x /= fl;
+                double rt[3] = {f[1] * 0 - f[2] * 1, f[2] * 0 - f[0] * 0, f[0] * 1 - f[1] * 0};
+                const double rl = std::sqrt(rt[0] * rt[0] + rt[1] * rt[1] + rt[2] * rt[2]);
+                for (double& x : rt) x /= rl;
+                const double up[3] = {rt[1] * f[2] - rt[2] * f[1], rt[2] * f[0] - rt[0] * f[2],
+                                      rt[0] * f[1] - rt[1] * f[0]};
+                const double depth = d[0] * f[0] + d[1] * f[1] + d[2] * f[2];
+                REQUIRE(depth > 0);
+                const double x =
+                    (d[0] * rt[0] + d[1] * rt[1] + d[2] * rt[2]) / (depth * tan_y * aspect);
+                const double y = (d[0] * up[0] + d[1] * up[1] + d[2] * up[2]) / (depth * tan_y);
+                CHECK(std::fabs(x) <= 1 + 1e-5);
+                CHECK(std::fabs(y) <= 1 + 1e-5);
+                far = std::max({far, std::fabs(x), std::fabs(y)});
+            }
+            CHECK(far > 1 - 1e-5);  // the box fills the image
+        }
+    }
+}
+
+TEST_CASE("bench intersect: --rays parses the kinds and names an unknown one",
+          "[bench][intersect]") {
+    CHECK(parse_ray_kinds("camera,mirror,diffuse,random,shadow") == all_ray_kinds());
+    CHECK(all_ray_kinds().size() == 5);
+    // Any order, each once: the run's order.
+    CHECK(parse_ray_kinds("shadow,camera") ==
+          std::vector<RayKind>{RayKind::camera, RayKind::shadow});
+    CHECK(parse_ray_kinds("random") == std::vector<RayKind>{RayKind::random});
+    for (const char* bad : {"camera,bogus", "", "camera,", "primary", "Camera"}) {
+        INFO("--rays '" << bad << "'");
+        const std::string unknown = std::string(bad).substr(
+            std::string(bad).find(',') == std::string::npos ? 0 : std::string(bad).find(',') + 1);
+        test::require_bad_input(
+            [&] { parse_ray_kinds(bad); },
+            {"--rays", "'" + unknown + "'", "camera, mirror, diffuse, random, shadow"});
+    }
+    IntersectBenchOptions o;
+    CHECK(ray_kinds(o) == all_ray_kinds());
+    o.rays = {RayKind::mirror};
+    CHECK(ray_kinds(o) == std::vector<RayKind>{RayKind::mirror});
+}
+
+TEST_CASE("bench intersect: Embree's ISA follows the kernels'", "[bench][intersect]") {
+    CHECK(embree_config("pthread-haswell-AMD EPYC") == "isa=avx2");
+    CHECK(embree_isa("isa=avx2") == "avx2");
+    CHECK(embree_isa("threads=2,isa=sse4.2") == "sse4.2");
+    const std::string best = embree_isa("");
+    CHECK((best == "avx512" || best == "avx2" || best == "avx" || best == "sse4.2" ||
+           best == "sse2"));
+    if (!__builtin_cpu_supports("avx512f")) CHECK(embree_config("pthread-znver3") == "isa=avx2");
+}
+
+TEST_CASE("bench intersect: --obj and the named meshes, found, absent or bad",
+          "[bench][intersect]") {
+    TempDir dir;
+    IntersectBenchOptions opt;
+    opt.width = 16, opt.height = 16;
+    opt.timing = {0.005, 3, 5};
+    opt.rays = {RayKind::camera};
+    opt.single_rays = false;
+    SECTION("a missing --obj file is an error naming it, before anything runs") {
+        opt.objs = {dir.path / "nope.obj"};
+        test::require_bad_input([&] { check_options(opt); }, {"--obj", "nope.obj", "no such file"});
+        std::ostringstream log;
+        test::require_bad_input([&] { run_intersect_bench(*test::runtime(), opt, log); },
+                                {"--obj", "nope.obj"});
+        opt.objs = {dir.path};
+        test::require_bad_input([&] { check_options(opt); }, {"--obj", "not a regular file"});
+    }
+    SECTION("a bad --obj file gives the OBJ reader's error with the file and line") {
+        write_file(dir.path / "bad.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n");
+        write_file(dir.path / "good.obj", kTetraObj);
+        opt.objs = {dir.path / "good.obj", dir.path / "bad.obj"};
+        CHECK_NOTHROW(check_options(opt));
+        std::ostringstream log;
+        test::require_bad_input([&] { run_intersect_bench(*test::runtime(), opt, log); },
+                                {"bad.obj", ":4"});
+        write_file(dir.path / "empty.obj", "v 0 0 0\n");
+        opt.objs = {dir.path / "empty.obj"};
+        test::require_bad_input([&] { run_intersect_bench(*test::runtime(), opt, log); },
+                                {"empty.obj", "no faces"});
+    }
+    SECTION("a good --obj file runs alone, named by its file") {
+        write_file(dir.path / "tetra.obj", kTetraObj);
+        opt.objs = {dir.path / "tetra.obj"};
+        std::ostringstream log;
+        const IntersectBenchReport rep = run_intersect_bench(*test::runtime(), opt, log);
+        INFO(log.str());
+        REQUIRE(rep.scenes.size() == 1);
+        CHECK(rep.scenes[0].name == "tetra.obj");
+        CHECK(rep.scenes[0].source == (dir.path / "tetra.obj").string());
+        CHECK(rep.scenes[0].triangles == 4);
+        REQUIRE(rep.scenes[0].kinds.size() == 1);
+        // The framing camera sees the mesh.
+        CHECK(rep.scenes[0].kinds[0].bounce_hits > 0);
+    }
+    SECTION("a named mesh is read from --mesh-dir, and skipped with the reason where absent") {
+        write_file(dir.path / "teapot.obj", kTetraObj);
+        opt.mesh_dir = dir.path;
+        opt.scenes = {"teapot", "bunny"};
+        CHECK(mesh_scene_file("bunny", dir.path) == dir.path / "stanford-bunny.obj");
+        CHECK(mesh_scene_file("mesh-2m", dir.path).empty());
+        std::ostringstream log;
+        const IntersectBenchReport rep = run_intersect_bench(*test::runtime(), opt, log);
+        INFO(log.str());
+        REQUIRE(rep.scenes.size() == 1);
+        CHECK(rep.scenes[0].name == "teapot");
+        CHECK(rep.scenes[0].triangles == 4);
+        const auto skip = std::find_if(rep.skips.begin(), rep.skips.end(),
+                                       [](const IntersectSkip& x) { return x.what == "bunny"; });
+        REQUIRE(skip != rep.skips.end());
+        CHECK_THAT(skip->reason, Catch::Contains("stanford-bunny.obj"));
+        CHECK_THAT(log.str(), Catch::Contains("skip bunny"));
+        // The mesh names are valid scene names; others still are not.
+        opt.scenes = {"sponza", "teapots"};
+        test::require_bad_input([&] { check_options(opt); }, {"'teapots'", "sponza", "--obj"});
+    }
+}
+
+TEST_CASE("bench intersect: shadow rays are occluded exactly where the closest hit is within tmax",
+          "[bench][intersect]") {
+    const Scene s = ground_and_sphere();
+    Intersector ix(test::runtime(), s);
+    const gen::Camera cam{{0, 7, 9}, {0, 0.5f, 0}, {0, 1, 0}, 50};
+    const auto camera = camera_rays(cam, 48, 32);
+    aligned_vector<Hit> hits(camera.size());
+    ix.intersect(camera, hits);
+    aligned_vector<Ray> spawned(camera.size());
+    ix.spawn_reflected(camera, hits, spawned);
+    const Secondary mirror = compact_secondary(spawned, hits);
+    std::vector<SurfacePoint> at(camera.size());
+    ix.surface(camera, hits, at);
+    const ShadowRays sh =
+        shadow_rays(mirror.rays, mirror.primary, at, light_position(scene_box(s)));
+    REQUIRE(sh.rays.size() > 100);
+    std::vector<std::uint8_t> flags(sh.rays.size());
+    ix.occluded(sh.rays, flags);
+    aligned_vector<Hit> closest(sh.rays.size());
+    ix.intersect(sh.rays, closest);
+    std::size_t occluded = 0;
+    for (std::size_t i = 0; i < flags.size(); ++i) {
+        INFO("shadow ray " << i);
+        CHECK(flags[i] == (closest[i].prim >= 0 ? 1 : 0));
+        if (closest[i].prim >= 0) CHECK(closest[i].t <= sh.rays[i].tmax);
+        occluded += flags[i];
+    }
+    // The sphere's shadow falls on the ground the camera sees; the rest of the ground is lit.
+    CHECK(occluded > 0);
+    CHECK(occluded < flags.size());
+    if (kHaveEmbree) {
+        const EmbreePeer peer(s, "isa=avx2");
+        std::vector<std::uint8_t> f16(flags.size()), f1(flags.size());
+        peer.occluded16(sh.rays, f16, Coherence::incoherent);
+        peer.occluded1(sh.rays, f1, Coherence::incoherent);
+        // The ground's points are exact, so their error bound and offset are 0: Embree, whose
+        // interval includes t = tmin = 0, may find the ground itself there; the bench classes
+        // that a self-hit. Nothing else differs.
+        const std::vector<std::size_t> differ = differing_flags(flags, f16);
+        std::vector<Hit> hb(differ.size()), hp(differ.size());
+        aligned_vector<Ray> sub(differ.size());
+        for (std::size_t k = 0; k < differ.size(); ++k) sub[k] = sh.rays[differ[k]];
+        peer.intersect16(sub, hp, Coherence::incoherent);
+        for (std::size_t k = 0; k < differ.size(); ++k) hb[k] = closest[differ[k]];
+        std::vector<std::int32_t> from(sh.kept.size());
+        for (std::size_t i = 0; i < from.size(); ++i) from[i] = mirror.from_prim[sh.kept[i]];
+        const Agreement g = compare_occlusion(s, sh.rays, differ, hb, hp, from);
+        INFO(differ.size() << " flags differ");
+        CHECK(g.self_hit_peer == g.disagreements());
+        CHECK(g.self_hit_bounce == 0);
+        CHECK(differing_flags(f1, f16).empty());
+    }
+
+    SECTION("compare_occlusion classifies the rays whose flags differ from their closest hits") {
+        std::vector<std::uint8_t> other = flags;
+        // Flip one occluded ray (the peer missed: hit against miss, not grazing: other) and one
+        // lit ray whose closest hits agree (the flags contradict them: other).
+        const auto hit_i = std::size_t(std::find(flags.begin(), flags.end(), 1) - flags.begin());
+        const auto lit_i = std::size_t(std::find(flags.begin(), flags.end(), 0) - flags.begin());
+        other[hit_i] = 0, other[lit_i] = 1;
+        const std::vector<std::size_t> differ = differing_flags(flags, other);
+        REQUIRE(differ == std::vector<std::size_t>{std::min(hit_i, lit_i), std::max(hit_i, lit_i)});
+        std::vector<Hit> a, b;
+        for (std::size_t i : differ)
+            a.push_back(closest[i]), b.push_back(i == hit_i ? kMiss : closest[i]);
+        const Agreement g = compare_occlusion(s, sh.rays, differ, a, b, {});
+        CHECK(g.rays == flags.size());
+        CHECK(g.of(HitClass::agree) == flags.size() - 2);
+        CHECK(g.disagreements() == 2);
+        CHECK(g.of(HitClass::other) + g.of(HitClass::silhouette) == 2);
+        CHECK(g.bounce_hit_peer_missed == 1);
+    }
 }
 
 namespace {

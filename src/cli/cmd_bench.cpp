@@ -41,22 +41,38 @@ int run_bench(const std::string& device, const Options& options, const std::stri
 Run add_bench_intersect(CLI::App& bench) {
     auto* cmd = bench.add_subcommand(
         "intersect",
-        "Primary camera rays and their mirror reflections on the bench scenes, traced by bounce "
-        "beside Embree 3 (16-wide packets and single rays) on the same rays in the same run, with "
-        "BVH build times and every disagreeing ray classified");
+        "Camera, mirror, diffuse, random and shadow rays on the bench scenes and real meshes, "
+        "traced by bounce beside Embree 3 (16-wide packets and single rays) on the same rays in "
+        "the same run, with BVH build times and sizes and every disagreeing ray classified");
     struct Opts {
         std::string device;
         bench::IntersectBenchOptions bench;
         bool no_embree = false, no_single = false;
-        std::string json;
+        std::string json, rays;
     };
     auto o = std::make_shared<Opts>();
     o->bench.timing.target_s = 0.5;
-    std::string names;
+    std::string names, kinds;
     for (const auto& n : gen::bench_scene_names()) names += (names.empty() ? "" : ", ") + n;
+    for (const auto& n : bench::mesh_scene_names()) names += ", " + n;
+    for (const auto k : bench::all_ray_kinds())
+        kinds += (kinds.empty() ? "" : ",") + std::string(bench::ray_kind_name(k));
     cmd->add_option("--device", o->device,
                     "Device index or name substring (default: $BOUNCE_DEVICE, first CPU)");
-    cmd->add_option("--scenes", o->bench.scenes, "Scenes to trace: " + names + " (default: all)");
+    cmd->add_option("--scenes", o->bench.scenes,
+                    "Scenes to trace: " + names +
+                        " (default: all, or none with --obj; a real mesh whose file is absent is "
+                        "skipped with the reason)");
+    cmd->add_option("--obj", o->bench.objs, "A Wavefront OBJ mesh to trace too (repeatable)")
+        ->type_name("FILE");
+    cmd->add_option("--mesh-dir", o->bench.mesh_dir,
+                    "Where teapot.obj, stanford-bunny.obj and sponza-dabrovic.obj are")
+        ->default_str("$BOUNCE_MESH_DIR, else ../shared/meshes")
+        ->type_name("DIR");
+    cmd->add_option("--rays", o->rays, "Ray kinds, comma-separated: " + kinds + " (default: all)")
+        ->type_name("KINDS");
+    cmd->add_option("--ray-seed", o->bench.ray_seed, "Seed of the diffuse and the random rays")
+        ->capture_default_str();
     cmd->add_option("--width", o->bench.width, "Image width in pixels (rays per row)")
         ->capture_default_str();
     cmd->add_option("--height", o->bench.height, "Image height in pixels")->capture_default_str();
@@ -72,6 +88,7 @@ Run add_bench_intersect(CLI::App& bench) {
                   "Skip Embree's single rays (rtcIntersect1), keep its packets");
     cmd->add_option("--json", o->json, "Write every figure as JSON to FILE")->type_name("FILE");
     return [o] {
+        if (!o->rays.empty()) o->bench.rays = bench::parse_ray_kinds(o->rays);
         o->bench.embree = !o->no_embree;
         o->bench.single_rays = !o->no_single;
         return run_bench(
