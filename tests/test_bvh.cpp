@@ -1,5 +1,5 @@
-// The host BVH (src/bounce/geometry/bvh.hpp): structural invariants on random, degenerate and tiny inputs.
-// The traversal over it is checked against brute force in tests/test_intersect.cpp.
+// The host BVH (src/bounce/geometry/bvh.hpp): structural invariants on random, degenerate and tiny
+// inputs. The traversal over it is checked against brute force in tests/test_intersect.cpp.
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -8,8 +8,8 @@
 #include <string>
 #include <vector>
 
-#include "bounce/geometry/bvh.hpp"
 #include "bounce/core/error.hpp"
+#include "bounce/geometry/bvh.hpp"
 #include "support.hpp"
 
 using namespace bounce;
@@ -275,6 +275,46 @@ TEST_CASE("BVH over random boxes keeps every invariant", "[bvh]") {
     check_bvh(bvh, boxes, leaf);
     // A SAH tree over uniformly scattered small boxes is shallow: far from the median fallback.
     CHECK(bvh.stats.max_depth < kBvhMedianDepth);
+}
+
+TEST_CASE("BVH: the same tree whatever the number of build threads", "[bvh]") {
+    // 300,000 boxes: above the size from which a range is binned in parallel chunks and subtrees
+    // get threads of their own. One in four is snapped to a grid with zeros in it, so that bins
+    // and halves hold equal bounds (and zeros) whose merge order could show. Every 12,500th is
+    // long, the extreme of its bins: where the chunks of the first split meet (for 2, 3 or 8
+    // chunks), a box lost or counted twice at a seam changes the tree.
+    const auto seed = test::seed();
+    INFO(test::seed_text());
+    std::mt19937_64 rng(seed);
+    std::vector<Box3f> boxes(300'000);
+    for (std::size_t i = 0; i < boxes.size(); ++i) {
+        boxes[i] = random_box(rng, 100);
+        if (i % 4 == 0)
+            for (int a = 0; a < 3; ++a) {
+                boxes[i].lo[a] = std::floor(boxes[i].lo[a] / 25) * 25;
+                boxes[i].hi[a] = std::max(boxes[i].hi[a], boxes[i].lo[a]);
+            }
+        if (i % 12'500 == 0) boxes[i].lo[i / 12'500 % 3] -= 150;
+    }
+    BvhOptions o;
+    o.leaf_size = 8;
+    o.threads = 1;
+    const Bvh serial = build_bvh(boxes, o);
+    const Bvh4 serial4 = collapse_bvh4(serial);
+    for (std::size_t threads : {std::size_t(2), std::size_t(3), std::size_t(8), std::size_t(0)}) {
+        INFO("threads " << threads);
+        o.threads = threads;
+        const Bvh par = build_bvh(boxes, o);
+        check_bvh(par, boxes, 8);
+        const Bvh4 par4 = collapse_bvh4(par);
+        CHECK(par.order == serial.order);
+        CHECK(par.stats.sah_cost == serial.stats.sah_cost);
+        CHECK(par.stats.max_depth == serial.stats.max_depth);
+        REQUIRE(par4.nodes.size() == serial4.nodes.size());
+        CHECK(par4.root == serial4.root);
+        CHECK(std::memcmp(par4.nodes.data(), serial4.nodes.data(),
+                          par4.nodes.size() * sizeof(Bvh4Node)) == 0);
+    }
 }
 
 TEST_CASE("BVH when every centroid is the same", "[bvh]") {

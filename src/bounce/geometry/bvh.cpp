@@ -9,6 +9,11 @@
 #include <future>
 #include <limits>
 #include <string>
+#include <thread>
+
+#ifdef __SSE2__
+#include <emmintrin.h>
+#endif
 
 #include "bounce/core/error.hpp"
 
@@ -21,6 +26,11 @@ constexpr int kMaxBins = 64;
 // levels: 2^kSpawnDepth threads at most).
 constexpr std::size_t kSpawnPrims = 32 * 1024;
 constexpr std::size_t kSpawnDepth = 4;
+// Ranges of at least this many primitives are binned in up to kMaxBinChunks parallel chunks (one
+// a hardware thread): the top levels, where one range holds most primitives, would otherwise run
+// on one core.
+constexpr std::size_t kParallelBinPrims = 256 * 1024;
+constexpr std::size_t kMaxBinChunks = 8;
 
 struct Aabb {
     float lo[3] = {INFINITY, INFINITY, INFINITY};
@@ -46,18 +56,38 @@ struct Aabb {
     Box3f box() const { return {{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}}; }
 };
 
+// An SAH bin: the union of the boxes whose centroid falls in it, and their count. The children of
+// a split are unions of bins, so their boxes come from the bins without another pass over the
+// primitives (min and max are exact, in any order).
+struct Bin {
+    Aabb box;
+    std::size_t count = 0;
+    void grow(const Bin& b) {
+        box.grow(b.box);
+        count += b.count;
+    }
+};
+using AxisBins = std::array<std::array<Bin, kMaxBins>, 3>;
+
 struct Builder {
     std::span<const Box3f> boxes;
-    std::vector<float> centroid;  // 3 per primitive
+    std::vector<float> centroid;  // 3 per primitive, and one float of padding
     std::vector<std::uint32_t>& order;
     std::vector<BvhNode>& nodes;
     std::atomic<std::uint32_t> next_node{0};
     BvhOptions opt;
+    std::size_t threads = 1;  // opt.threads resolved
 
     struct Result {
         std::uint32_t ref = 0;
         std::size_t depth = 0, leaves = 0, max_leaf = 0;
         double cost = 0;  // SAH cost of the subtree, times its box's half area
+    };
+    // A node's two halves: order[begin, mid) and order[mid, end), and their boxes.
+    struct Halves {
+        std::size_t mid = 0;
+        int axis = 0;
+        Aabb box[2];
     };
 
     int bin_of(float c, float lo, float scale) const {
@@ -81,48 +111,32 @@ struct Builder {
 
         Aabb cb;  // centroid bounds
         for (std::size_t i = begin; i < end; ++i) cb.grow(&centroid[3 * order[i]]);
-
-        std::size_t mid = begin;
-        int axis = 0;
+        Halves h;
         {
             float extent = 0;
             for (int a = 0; a < 3; ++a)
-                if (cb.hi[a] - cb.lo[a] > extent) extent = cb.hi[a] - cb.lo[a], axis = a;
+                if (cb.hi[a] - cb.lo[a] > extent) extent = cb.hi[a] - cb.lo[a], h.axis = a;
             const bool binnable = extent > 0 && std::isfinite(extent) && depth < kBvhMedianDepth;
-            bool split = false;
-            if (binnable) split = sah_split(begin, end, cb, axis, mid);
-            if (!split) {
-                // Object median along the widest centroid axis (or by index when every centroid is
-                // the same): always two non-empty halves, so the depth stays logarithmic.
-                mid = begin + n / 2;
-                std::nth_element(order.begin() + begin, order.begin() + mid, order.begin() + end,
-                                 [&](std::uint32_t a, std::uint32_t b) {
-                                     return centroid[3 * a + axis] < centroid[3 * b + axis];
-                                 });
-            }
+            if (!(binnable && sah_split(begin, end, cb, h))) median_split(begin, end, h);
         }
-
-        Aabb lb, rb;
-        for (std::size_t i = begin; i < mid; ++i) lb.grow(boxes[order[i]]);
-        for (std::size_t i = mid; i < end; ++i) rb.grow(boxes[order[i]]);
 
         const std::uint32_t index = next_node.fetch_add(1);
         Result l, r;
-        if (n >= kSpawnPrims && depth < kSpawnDepth) {
-            auto left =
-                std::async(std::launch::async, [&] { return build(begin, mid, lb, depth + 1); });
-            r = build(mid, end, rb, depth + 1);
+        if (threads > 1 && n >= kSpawnPrims && depth < kSpawnDepth) {
+            auto left = std::async(std::launch::async,
+                                   [&] { return build(begin, h.mid, h.box[0], depth + 1); });
+            r = build(h.mid, end, h.box[1], depth + 1);
             l = left.get();
         } else {
-            l = build(begin, mid, lb, depth + 1);
-            r = build(mid, end, rb, depth + 1);
+            l = build(begin, h.mid, h.box[0], depth + 1);
+            r = build(h.mid, end, h.box[1], depth + 1);
         }
         BvhNode& node = nodes[index];
-        node.child_box[0] = lb.box();
-        node.child_box[1] = rb.box();
+        node.child_box[0] = h.box[0].box();
+        node.child_box[1] = h.box[1].box();
         node.child[0] = l.ref;
         node.child[1] = r.ref;
-        node.axis = std::uint32_t(axis);
+        node.axis = std::uint32_t(h.axis);
         node.pad = 0;
 
         Result out;
@@ -134,29 +148,108 @@ struct Builder {
         return out;
     }
 
-    // Binned SAH over all three axes (Wald 2007). On success partitions order[begin, end) at
-    // `mid` and sets `axis`; returns false when every candidate leaves one side empty.
-    bool sah_split(std::size_t begin, std::size_t end, const Aabb& cb, int& axis,
-                   std::size_t& mid) {
+    // Object median along h.axis (or by index when every centroid is the same): always two
+    // non-empty halves, so the depth stays logarithmic.
+    void median_split(std::size_t begin, std::size_t end, Halves& h) {
+        h.mid = begin + (end - begin) / 2;
+        const int axis = h.axis;
+        std::nth_element(order.begin() + begin, order.begin() + h.mid, order.begin() + end,
+                         [&](std::uint32_t a, std::uint32_t b) {
+                             return centroid[3 * a + axis] < centroid[3 * b + axis];
+                         });
+        for (std::size_t i = begin; i < h.mid; ++i) h.box[0].grow(boxes[order[i]]);
+        for (std::size_t i = h.mid; i < end; ++i) h.box[1].grow(boxes[order[i]]);
+    }
+
+    // Bins order[begin, end) on all three axes into `bins` (empty on entry). The innermost loop
+    // of the build (three quarters of its instructions): with SSE2 each primitive's three bin
+    // indices are one vector computation and each bin's box grows by one min and one max of four
+    // lanes (the fourth ignored), into local accumulators copied to `bins` at the end. The bins
+    // are the scalar loop's: the same index arithmetic, min and max exact.
+    void bin_range(std::size_t begin, std::size_t end, const Aabb& cb, const float scale[3],
+                   AxisBins& bins) const {
+#ifdef __SSE2__
         const int nb = opt.bins;
-        struct Bin {
-            Aabb box;
-            std::size_t count = 0;
-        };
-        Bin bins[3][kMaxBins];
+        __m128 lo[3][kMaxBins], hi[3][kMaxBins];
+        std::uint32_t count[3][kMaxBins] = {};
+        for (int a = 0; a < 3; ++a)
+            for (int k = 0; k < nb; ++k)
+                lo[a][k] = _mm_set1_ps(INFINITY), hi[a][k] = _mm_set1_ps(-INFINITY);
+        const __m128 cb_lo = _mm_setr_ps(cb.lo[0], cb.lo[1], cb.lo[2], 0),
+                     sc = _mm_setr_ps(scale[0], scale[1], scale[2], 0);
+        alignas(16) std::int32_t k[4];
+        for (std::size_t i = begin; i < end; ++i) {
+            const std::uint32_t p = order[i];
+            // centroid is padded by one float, so the fourth lane of the last one is readable.
+            const __m128 c = _mm_loadu_ps(&centroid[3 * p]);
+            _mm_store_si128(reinterpret_cast<__m128i*>(k),
+                            _mm_cvttps_epi32(_mm_mul_ps(_mm_sub_ps(c, cb_lo), sc)));
+            // lo xyz and hi x; then lo z, hi xyz moved to lanes 0..2 (hi z again in lane 3).
+            const __m128 blo = _mm_loadu_ps(boxes[p].lo);
+            const __m128 bhi =
+                _mm_shuffle_ps(_mm_loadu_ps(&boxes[p].lo[2]), _mm_loadu_ps(&boxes[p].lo[2]),
+                               _MM_SHUFFLE(3, 3, 2, 1));
+            for (int a = 0; a < 3; ++a) {
+                const int b = std::clamp(k[a], 0, nb - 1);
+                lo[a][b] = _mm_min_ps(blo, lo[a][b]);
+                hi[a][b] = _mm_max_ps(bhi, hi[a][b]);
+                ++count[a][b];
+            }
+        }
+        for (int a = 0; a < 3; ++a)
+            for (int b = 0; b < nb; ++b) {
+                if (count[a][b] == 0) continue;
+                alignas(16) float l[4], h[4];
+                _mm_store_ps(l, lo[a][b]);
+                _mm_store_ps(h, hi[a][b]);
+                Bin& out = bins[std::size_t(a)][std::size_t(b)];
+                out.box.grow(Box3f{{l[0], l[1], l[2]}, {h[0], h[1], h[2]}});
+                out.count += count[a][b];
+            }
+#else
+        for (std::size_t i = begin; i < end; ++i) {
+            const std::uint32_t p = order[i];
+            for (int a = 0; a < 3; ++a) {
+                Bin& b = bins[a][std::size_t(bin_of(centroid[3 * p + a], cb.lo[a], scale[a]))];
+                b.box.grow(boxes[p]);
+                ++b.count;
+            }
+        }
+#endif
+    }
+
+    // Binned SAH over all three axes (Wald 2007). On success partitions order[begin, end) into
+    // h's halves; returns false when every candidate leaves one side empty. A large range is
+    // binned in parallel chunks whose bins are then merged (the same bins: unions and counts).
+    bool sah_split(std::size_t begin, std::size_t end, const Aabb& cb, Halves& h) {
+        const int nb = opt.bins;
         float scale[3];
         for (int a = 0; a < 3; ++a) {
             const float e = cb.hi[a] - cb.lo[a];
             scale[a] = e > 0 ? float(nb) / e : 0;
         }
-        for (std::size_t i = begin; i < end; ++i) {
-            const std::uint32_t p = order[i];
-            for (int a = 0; a < 3; ++a) {
-                Bin& b = bins[a][bin_of(centroid[3 * p + a], cb.lo[a], scale[a])];
-                b.box.grow(boxes[p]);
-                ++b.count;
-            }
+        const std::size_t n = end - begin;
+        const std::size_t chunks =
+            n >= kParallelBinPrims ? std::min<std::size_t>(kMaxBinChunks, threads) : 1;
+        AxisBins serial;
+        std::vector<AxisBins> part(chunks > 1 ? chunks : 0);
+        if (chunks == 1) {
+            bin_range(begin, end, cb, scale, serial);
+        } else {
+            std::vector<std::future<void>> jobs;
+            for (std::size_t c = 1; c < chunks; ++c)
+                jobs.push_back(std::async(std::launch::async, [&, c] {
+                    bin_range(begin + n * c / chunks, begin + n * (c + 1) / chunks, cb, scale,
+                              part[c]);
+                }));
+            bin_range(begin, begin + n / chunks, cb, scale, part[0]);
+            for (auto& j : jobs) j.get();
+            for (std::size_t c = 1; c < chunks; ++c)
+                for (int a = 0; a < 3; ++a)
+                    for (int k = 0; k < nb; ++k) part[0][a][k].grow(part[c][a][k]);
         }
+        const AxisBins& bins = chunks == 1 ? serial : part[0];
+
         double best = std::numeric_limits<double>::infinity();
         int best_axis = -1, best_bin = 0;
         for (int a = 0; a < 3; ++a) {
@@ -184,13 +277,18 @@ struct Builder {
         }
         if (best_axis < 0) return false;
         // n > leaf_size here, so a leaf is not an option: the best split is always taken.
-        axis = best_axis;
+        const int axis = best_axis;
         const float lo = cb.lo[axis], s = scale[axis];
         auto it = std::partition(order.begin() + begin, order.begin() + end, [&](std::uint32_t p) {
             return bin_of(centroid[3 * p + axis], lo, s) < best_bin;
         });
-        mid = std::size_t(it - order.begin());
-        return mid > begin && mid < end;
+        h.mid = std::size_t(it - order.begin());
+        if (!(h.mid > begin && h.mid < end)) return false;
+        h.axis = axis;
+        Bin side[2];
+        for (int k = 0; k < nb; ++k) side[k < best_bin ? 0 : 1].grow(bins[axis][k]);
+        for (int k = 0; k < 2; ++k) h.box[k] = side[k].box;
+        return true;
     }
 };
 
@@ -359,7 +457,8 @@ Bvh build_bvh(std::span<const Box3f> boxes, const BvhOptions& options) {
     for (std::size_t i = 0; i < n; ++i) bvh.order[i] = std::uint32_t(i);
     if (n == 0) return bvh;
 
-    Builder b{boxes, std::vector<float>(3 * n), bvh.order, bvh.nodes, {}, options};
+    // One float more than the centroids: bin_range loads each as four lanes.
+    Builder b{boxes, std::vector<float>(3 * n + 1), bvh.order, bvh.nodes, {}, options};
     Aabb all;
     for (std::size_t i = 0; i < n; ++i) {
         const Box3f& x = boxes[i];
@@ -373,6 +472,8 @@ Bvh build_bvh(std::span<const Box3f> boxes, const BvhOptions& options) {
         all.grow(x);
     }
     bvh.nodes.resize(std::max<std::size_t>(1, n - 1));  // a binary tree over n leaves or fewer
+    b.threads = options.threads ? options.threads
+                                : std::max<std::size_t>(1, std::thread::hardware_concurrency());
     const auto r = b.build(0, n, all, 0);
     bvh.nodes.resize(b.next_node.load());
     bvh.nodes.shrink_to_fit();

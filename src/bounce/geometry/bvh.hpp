@@ -56,6 +56,9 @@ struct BvhOptions {
     std::size_t leaf_size = 4;  // most primitives per leaf, 1..kBvhMaxLeafSize
     int bins = 32;              // SAH bins per axis over the centroid bounds
     float traversal_cost = 1;   // SAH cost of one node visit, in primitive tests
+    // Threads of the build: 0 for one a hardware thread, 1 for none besides the caller's. The
+    // tree is the same whatever the count (the same splits; collapse_bvh4 numbers the nodes).
+    std::size_t threads = 0;
 };
 
 struct BvhStats {
