@@ -56,11 +56,45 @@ struct Aabb {
     Box3f box() const { return {{lo[0], lo[1], lo[2]}, {hi[0], hi[1], hi[2]}}; }
 };
 
+// The box of an SAH bin. With SSE2 two 4-lane vectors (lane 3 unused): a primitive's box grows
+// it by one min and one max. Min and max keep the box they grow on ties (the scalar
+// std::min(acc, x) order), so the bounds are those of the scalar code, zeros' signs included.
+#ifdef __SSE2__
+struct BinBox {
+    __m128 lo = _mm_set1_ps(INFINITY), hi = _mm_set1_ps(-INFINITY);
+    void grow(const BinBox& b) {
+        lo = _mm_min_ps(b.lo, lo);
+        hi = _mm_max_ps(b.hi, hi);
+    }
+    void grow(const Box3f& b) {
+        // lo xyz (and hi x); then lo z, hi xyz, moved to lanes 0..2: every load inside b.
+        lo = _mm_min_ps(_mm_loadu_ps(b.lo), lo);
+        const __m128 h = _mm_loadu_ps(&b.lo[2]);
+        hi = _mm_max_ps(_mm_shuffle_ps(h, h, _MM_SHUFFLE(3, 3, 2, 1)), hi);
+    }
+    Aabb aabb() const {
+        alignas(16) float l[4], h[4];
+        _mm_store_ps(l, lo);
+        _mm_store_ps(h, hi);
+        Aabb a;
+        for (int k = 0; k < 3; ++k) a.lo[k] = l[k], a.hi[k] = h[k];
+        return a;
+    }
+};
+#else
+struct BinBox {
+    Aabb box;
+    void grow(const BinBox& b) { box.grow(b.box); }
+    void grow(const Box3f& b) { box.grow(b); }
+    Aabb aabb() const { return box; }
+};
+#endif
+
 // An SAH bin: the union of the boxes whose centroid falls in it, and their count. The children of
 // a split are unions of bins, so their boxes come from the bins without another pass over the
 // primitives (min and max are exact, in any order).
 struct Bin {
-    Aabb box;
+    BinBox box;
     std::size_t count = 0;
     void grow(const Bin& b) {
         box.grow(b.box);
@@ -161,20 +195,13 @@ struct Builder {
         for (std::size_t i = h.mid; i < end; ++i) h.box[1].grow(boxes[order[i]]);
     }
 
-    // Bins order[begin, end) on all three axes into `bins` (empty on entry). The innermost loop
-    // of the build (three quarters of its instructions): with SSE2 each primitive's three bin
-    // indices are one vector computation and each bin's box grows by one min and one max of four
-    // lanes (the fourth ignored), into local accumulators copied to `bins` at the end. The bins
-    // are the scalar loop's: the same index arithmetic, min and max exact.
+    // Bins order[begin, end) on all three axes into `bins` (empty on entry): the innermost loop
+    // of the build. With SSE2 a primitive's three bin indices are one vector computation (the
+    // same arithmetic as bin_of).
     void bin_range(std::size_t begin, std::size_t end, const Aabb& cb, const float scale[3],
                    AxisBins& bins) const {
 #ifdef __SSE2__
         const int nb = opt.bins;
-        __m128 lo[3][kMaxBins], hi[3][kMaxBins];
-        std::uint32_t count[3][kMaxBins] = {};
-        for (int a = 0; a < 3; ++a)
-            for (int k = 0; k < nb; ++k)
-                lo[a][k] = _mm_set1_ps(INFINITY), hi[a][k] = _mm_set1_ps(-INFINITY);
         const __m128 cb_lo = _mm_setr_ps(cb.lo[0], cb.lo[1], cb.lo[2], 0),
                      sc = _mm_setr_ps(scale[0], scale[1], scale[2], 0);
         alignas(16) std::int32_t k[4];
@@ -184,28 +211,12 @@ struct Builder {
             const __m128 c = _mm_loadu_ps(&centroid[3 * p]);
             _mm_store_si128(reinterpret_cast<__m128i*>(k),
                             _mm_cvttps_epi32(_mm_mul_ps(_mm_sub_ps(c, cb_lo), sc)));
-            // lo xyz and hi x; then lo z, hi xyz moved to lanes 0..2 (hi z again in lane 3).
-            const __m128 blo = _mm_loadu_ps(boxes[p].lo);
-            const __m128 bhi =
-                _mm_shuffle_ps(_mm_loadu_ps(&boxes[p].lo[2]), _mm_loadu_ps(&boxes[p].lo[2]),
-                               _MM_SHUFFLE(3, 3, 2, 1));
             for (int a = 0; a < 3; ++a) {
-                const int b = std::clamp(k[a], 0, nb - 1);
-                lo[a][b] = _mm_min_ps(blo, lo[a][b]);
-                hi[a][b] = _mm_max_ps(bhi, hi[a][b]);
-                ++count[a][b];
+                Bin& b = bins[std::size_t(a)][std::size_t(std::clamp(k[a], 0, nb - 1))];
+                b.box.grow(boxes[p]);
+                ++b.count;
             }
         }
-        for (int a = 0; a < 3; ++a)
-            for (int b = 0; b < nb; ++b) {
-                if (count[a][b] == 0) continue;
-                alignas(16) float l[4], h[4];
-                _mm_store_ps(l, lo[a][b]);
-                _mm_store_ps(h, hi[a][b]);
-                Bin& out = bins[std::size_t(a)][std::size_t(b)];
-                out.box.grow(Box3f{{l[0], l[1], l[2]}, {h[0], h[1], h[2]}});
-                out.count += count[a][b];
-            }
 #else
         for (std::size_t i = begin; i < end; ++i) {
             const std::uint32_t p = order[i];
@@ -256,22 +267,22 @@ struct Builder {
             if (scale[a] == 0) continue;
             double right_area[kMaxBins];
             std::size_t right_count[kMaxBins];
-            Aabb acc;
+            BinBox acc;
             std::size_t cnt = 0;
             for (int k = nb - 1; k > 0; --k) {
                 acc.grow(bins[a][k].box);
                 cnt += bins[a][k].count;
-                right_area[k] = acc.half_area();
+                right_area[k] = acc.aabb().half_area();
                 right_count[k] = cnt;
             }
-            acc = Aabb();
+            acc = BinBox();
             cnt = 0;
             for (int k = 1; k < nb; ++k) {  // split between bins k-1 and k
                 acc.grow(bins[a][k - 1].box);
                 cnt += bins[a][k - 1].count;
                 if (cnt == 0 || right_count[k] == 0) continue;
                 const double c =
-                    acc.half_area() * double(cnt) + right_area[k] * double(right_count[k]);
+                    acc.aabb().half_area() * double(cnt) + right_area[k] * double(right_count[k]);
                 if (c < best) best = c, best_axis = a, best_bin = k;
             }
         }
@@ -287,7 +298,7 @@ struct Builder {
         h.axis = axis;
         Bin side[2];
         for (int k = 0; k < nb; ++k) side[k < best_bin ? 0 : 1].grow(bins[axis][k]);
-        for (int k = 0; k < 2; ++k) h.box[k] = side[k].box;
+        for (int k = 0; k < 2; ++k) h.box[k] = side[k].box.aabb();
         return true;
     }
 };
