@@ -58,6 +58,7 @@ add_library(bounce
   src/bounce/geometry/scene_gen.cpp
   src/bounce/geometry/bvh.cpp
   src/bounce/geometry/intersect.cpp
+  src/bounce/geometry/ray_order.cpp
   src/bounce/render/render_scene.cpp
   src/bounce/render/render.cpp
   "${embedded}")

@@ -14,6 +14,7 @@
 #include <cinttypes>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <sstream>
@@ -23,9 +24,10 @@
 #include "bounce/core/error.hpp"
 #include "bounce/core/splitmix64.hpp"
 #include "bounce/geometry/intersect.hpp"
-#include "bounce/reference/reference.hpp"
+#include "bounce/geometry/ray_order.hpp"
 #include "bounce/geometry/scene.hpp"
 #include "bounce/geometry/scene_gen.hpp"
+#include "bounce/reference/reference.hpp"
 #include "support.hpp"
 
 using namespace bounce;
@@ -977,4 +979,215 @@ TEST_CASE("spawned rays never re-hit their surface and shadow rays are not false
             }
         }
     }
+}
+
+// ---- coherent ray order (IntersectOptions::order, src/bounce/geometry/ray_order.hpp) ------------
+namespace {
+
+// Diffuse-like rays: from the hits of `rays` (their spawned origins, offset off the surface),
+// cosine-distributed about the normal on the side the ray came from; misses keep their empty ray.
+std::vector<Ray> diffuse_rays(Intersector& isect, const std::vector<Ray>& rays,
+                              std::uint64_t seed) {
+    const std::vector<Hit> hits = trace(isect, rays);
+    std::vector<SurfacePoint> sp(rays.size());
+    std::vector<Ray> out(rays.size());
+    isect.surface(rays, hits, sp);
+    isect.spawn_reflected(rays, hits, out);
+    Rng g(seed);
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        if (sp[i].prim < 0) continue;
+        const auto u = g.unit();
+        double d[3];
+        for (int a = 0; a < 3; ++a) d[a] = u[a] + sp[i].n[a];
+        out[i].dir[0] = float(d[0]), out[i].dir[1] = float(d[1]), out[i].dir[2] = float(d[2]);
+    }
+    return out;
+}
+
+// The first index where two result arrays differ in their bytes, or n.
+template <class T>
+std::size_t first_difference(const std::vector<T>& a, const std::vector<T>& b) {
+    for (std::size_t i = 0; i < a.size(); ++i)
+        if (std::memcmp(&a[i], &b[i], sizeof(T)) != 0) return i;
+    return a.size();
+}
+
+IntersectOptions ordered(RayOrder order) {
+    IntersectOptions o;
+    o.order = order;
+    return o;
+}
+
+// Traces `rays` as given and in coherent order (closest, any, occluded) and compares: closest hits
+// and occlusion flags byte for byte, any-hit queries on hit or miss (which of a ray's hits an
+// any-hit query reports depends on its packet).
+void check_orders(const Scene& scene, const std::vector<Ray>& rays, const std::string& what) {
+    Intersector given(test::runtime(), scene, ordered(RayOrder::as_given));
+    Intersector sorted(test::runtime(), scene, ordered(RayOrder::coherent));
+    for (Query q : {Query::closest, Query::any}) {
+        std::vector<Hit> a(rays.size(), Hit{-1, -2, -1, -1}), b = a;
+        const IntersectStats sa = given.intersect(rays, a, q), sb = sorted.intersect(rays, b, q);
+        CHECK(!sa.reordered);
+        CHECK(sb.reordered);
+        CHECK(sa.hits == sb.hits);
+        Failures f;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            const bool same = q == Query::closest ? std::memcmp(&a[i], &b[i], sizeof(Hit)) == 0
+                                                  : (a[i].prim >= 0) == (b[i].prim >= 0);
+            if (!same)
+                f.add(i, rays[i],
+                      "as given " + hit_text(a[i]) + "\n    coherent " + hit_text(b[i]));
+        }
+        std::printf("[intersect] order %s (%s): %zu rays, %zu hits, %zu differ\n", what.c_str(),
+                    q == Query::closest ? "closest" : "any", rays.size(), sa.hits, f.count);
+        CHECK_NO_FAILURES(
+            f, what + (q == Query::closest ? " (closest, bit for bit)" : " (any, hit or miss)") +
+                   ": coherent order vs as given");
+        if (q == Query::closest) check_bitwise(scene, rays, b, 2048, what + ", coherent order");
+    }
+    std::vector<std::uint8_t> fa(rays.size(), 2), fb = fa;
+    given.occluded(rays, fa);
+    CHECK(sorted.occluded(rays, fb).reordered);
+    const std::size_t d = first_difference(fa, fb);
+    INFO(seed_text() << "\n"
+                     << what << ": occlusion flags, first difference at ray " << d
+                     << (d < rays.size() ? ": " + ray_text(rays[d]) : std::string()));
+    CHECK(d == rays.size());
+}
+
+}  // namespace
+
+TEST_CASE("coherent order sorts by the key, stably, as a permutation", "[intersect][order]") {
+    // No device. The key's octant is its top 3 bits: sorted rays go octant by octant, and within
+    // equal keys in input order.
+    std::vector<Ray> rays = random_rays(std::size_t(1) << 16, stream(70));
+    for (std::size_t i = 0; i < 64; ++i) rays[i].org[0] = std::numeric_limits<float>::quiet_NaN();
+    for (const RayKeySpec& spec : {default_ray_key(), origin_ray_key(),
+                                   direction_then_origin_ray_key(), interleaved_ray_key()}) {
+        for (unsigned threads : {1u, 2u}) {
+            CoherentOrder order;
+            order.sort(rays, spec, threads);
+            REQUIRE(order.size() == rays.size());
+            std::vector<std::uint8_t> seen(rays.size());
+            std::size_t bad = 0;
+            int last_octant = -1;
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                const std::uint32_t k = order.index(i);
+                bad += k >= rays.size() || seen[k]++;
+                const Ray& r = rays[k];
+                const int octant = std::signbit(r.dir[0]) | std::signbit(r.dir[1]) << 1 |
+                                   std::signbit(r.dir[2]) << 2;
+                bad += octant < last_octant;
+                last_octant = octant;
+            }
+            INFO(spec.bits.size() << "-bit key, " << threads << " threads");
+            CHECK(bad == 0);
+            // gather then scatter is the identity
+            std::vector<Ray> g(rays.size()), back(rays.size());
+            order.gather(rays, g);
+            std::vector<Hit> h(rays.size()), hb(rays.size());
+            for (std::size_t i = 0; i < h.size(); ++i) h[i] = Hit{float(i), std::int32_t(i), 0, 0};
+            std::vector<Hit> hs(rays.size());
+            for (std::size_t i = 0; i < h.size(); ++i) hs[i] = h[order.index(i)];
+            order.scatter<Hit>(hs, hb);
+            CHECK(first_difference(h, hb) == h.size());
+            CHECK(std::memcmp(&g[0], &rays[order.index(0)], sizeof(Ray)) == 0);
+        }
+    }
+}
+
+TEST_CASE("coherent order gives the hits of the given order bit for bit",
+          "[intersect][kernel][order]") {
+    // Seeded random rays (origins in the box, random directions) and diffuse-like rays off the
+    // hits, on a triangle mesh scene and a sphere scene; more rays than one thread's share of the
+    // sort (ray_order.cpp kParallelRays), in several chunks.
+    const std::size_t n = std::size_t(1) << 16;
+    Scene torus = gen::closed(20'000, gen::Placement{2, {0.5f, -0.25f, 1}});
+    Scene spheres = gen::spheres(1000, 7);
+    struct Case {
+        std::string name;
+        const Scene* scene;
+        double box;
+    };
+    for (const Case& c :
+         {Case{"closed 20k-triangle torus", &torus, 3}, Case{"1000 spheres", &spheres, 40}}) {
+        DYNAMIC_SECTION(c.name) {
+            const std::vector<Ray> rays = random_rays(n, stream(71), c.box);
+            check_orders(*c.scene, rays, c.name + ", random rays");
+            Intersector isect(test::runtime(), *c.scene, ordered(RayOrder::as_given));
+            const std::vector<Ray> diffuse =
+                diffuse_rays(isect, aimed_rays(*c.scene, n, stream(72), c.box), stream(73));
+            check_orders(*c.scene, diffuse, c.name + ", diffuse rays");
+        }
+    }
+    SECTION("mixed scene, chunks of 1024 rays") {
+        const Scene scene = mixed_scene(stream(1));
+        IntersectOptions o = ordered(RayOrder::coherent);
+        o.chunk_rays = 1024;
+        Intersector small(test::runtime(), scene, o),
+            given(test::runtime(), scene, ordered(RayOrder::as_given));
+        const std::vector<Ray> rays = random_rays(20'000, stream(74));
+        const std::vector<Hit> a = trace(given, rays), b = trace(small, rays);
+        const std::size_t d = first_difference(a, b);
+        INFO(seed_text() << "\nfirst difference at ray " << d
+                         << (d < a.size() ? ": " + ray_text(rays[d]) + "\n  " + hit_text(a[d]) +
+                                                "\n  " + hit_text(b[d])
+                                          : std::string()));
+        CHECK(d == a.size());
+    }
+}
+
+TEST_CASE("shuffled rays give the shuffled hits", "[intersect][kernel][order]") {
+    const Scene scene = mixed_scene(stream(1));
+    const std::vector<Ray> rays = random_rays(std::size_t(1) << 15, stream(75));
+    std::vector<std::size_t> perm(rays.size());
+    for (std::size_t i = 0; i < perm.size(); ++i) perm[i] = i;
+    Rng g(stream(76));
+    for (std::size_t i = perm.size() - 1; i > 0; --i)
+        std::swap(perm[i], perm[std::min(i, std::size_t(g.uniform() * double(i + 1)))]);
+    std::vector<Ray> shuffled(rays.size());
+    for (std::size_t i = 0; i < rays.size(); ++i) shuffled[i] = rays[perm[i]];
+    for (RayOrder order : {RayOrder::as_given, RayOrder::coherent, RayOrder::automatic}) {
+        Intersector isect(test::runtime(), scene, ordered(order));
+        const std::vector<Hit> hits = trace(isect, rays), again = trace(isect, shuffled);
+        std::vector<Hit> expect(rays.size());
+        for (std::size_t i = 0; i < rays.size(); ++i) expect[i] = hits[perm[i]];
+        const std::size_t d = first_difference(expect, again);
+        INFO(seed_text() << "\norder " << int(order) << ": first difference at shuffled ray " << d
+                         << (d < rays.size()
+                                 ? ": " + ray_text(shuffled[d]) + "\n  expected " +
+                                       hit_text(expect[d]) + "\n  got " + hit_text(again[d])
+                                 : std::string()));
+        CHECK(d == rays.size());
+    }
+}
+
+TEST_CASE("automatic order sorts incoherent batches only", "[intersect][kernel][order]") {
+    const Scene scene = mixed_scene(stream(1));
+    Intersector isect(test::runtime(), scene);  // RayOrder::automatic
+    // Camera rays in 4x4 tiles from one eye, and their mirror rays: as given.
+    const int w = 256;
+    std::vector<Ray> camera;
+    for (int by = 0; by < w; by += 4)
+        for (int bx = 0; bx < w; bx += 4)
+            for (int y = by; y < by + 4; ++y)
+                for (int x = bx; x < bx + 4; ++x)
+                    camera.push_back(make_ray({0.3f, 0.2f, -12},
+                                              f3((x + 0.5) / w - 0.5, (y + 0.5) / w - 0.5, 1)));
+    std::vector<Hit> hits(camera.size());
+    CHECK(!isect.intersect(camera, hits).reordered);
+    std::vector<Ray> mirror(camera.size());
+    isect.spawn_reflected(camera, hits, mirror);
+    std::vector<Hit> mh(camera.size());
+    CHECK(!isect.intersect(mirror, mh).reordered);
+    // Random rays: sorted for closest hits and occlusion, as given for any-hit records.
+    const std::vector<Ray> rays = random_rays(std::size_t(1) << 14, stream(77));
+    std::vector<Hit> rh(rays.size());
+    std::vector<std::uint8_t> flags(rays.size());
+    CHECK(isect.intersect(rays, rh).reordered);
+    CHECK(!isect.intersect(rays, rh, Query::any).reordered);
+    CHECK(isect.occluded(rays, flags).reordered);
+    // Too few rays to pay for a sort.
+    std::vector<Hit> few(100);
+    CHECK(!isect.intersect(std::span(rays).first(100), few).reordered);
 }

@@ -7,13 +7,16 @@
 #include <cstdint>
 #include <cstring>
 #include <limits>
+#include <new>
 #include <sstream>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include "bounce/core/error.hpp"
 #include "bounce/core/launch.hpp"
 #include "bounce/core/stream.hpp"
+#include "bounce/geometry/ray_order.hpp"
 #include "shared/intersect_layout.h"
 
 namespace bounce {
@@ -119,6 +122,33 @@ void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slo
     }
 }
 
+// Coherent order (IntersectOptions::order): batches of fewer rays are traced as given (a few
+// packets gain nothing worth a sort), larger ones sorted in segments of at most kOrderSegment rays
+// (the bound on the sort's memory, intersect.hpp).
+constexpr std::size_t kOrderMinRays = 4096;
+constexpr std::size_t kOrderSegment = std::size_t(1) << 20;
+
+// A growable array of T on page boundaries, so that the streaming driver runs its chunks in place
+// (src/bounce/core/stream.hpp); uninitialised.
+template <class T>
+class PageArray {
+  public:
+    std::span<T> span(std::size_t n) {
+        if (n > capacity_) {
+            p_.reset(static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t(4096))));
+            capacity_ = n;
+        }
+        return {p_.get(), n};
+    }
+
+  private:
+    struct Free {
+        void operator()(T* p) const { ::operator delete(p, std::align_val_t(4096)); }
+    };
+    std::unique_ptr<T, Free> p_;
+    std::size_t capacity_ = 0;
+};
+
 }  // namespace
 
 struct Intersector::Impl {
@@ -136,6 +166,11 @@ struct Intersector::Impl {
     std::string defines;
     cl::Program program;
     cl::Buffer nodes_buf, records_buf, planes_buf, slots_buf, leaves_buf;
+    // The coherent order's work space, kept for the next call (in_order).
+    CoherentOrder order;
+    PageArray<Ray> sorted_rays;
+    PageArray<Hit> sorted_hits;
+    PageArray<std::uint8_t> sorted_flags;
 
     // A buffer holding `v` (one dummy element when empty: OpenCL has no empty buffers).
     template <class T>
@@ -225,6 +260,53 @@ struct Intersector::Impl {
         };
         record_stream(stream_batch(*runtime, planes, count, so, calls), t0, stats);
         return stats;
+    }
+
+    // `trace(rays, out)` (a stream over one span of rays and their results) in the order
+    // options.order asks for: as given, or sorted by the coherence key segment by segment with the
+    // results scattered back into `out` in input order. `any_record`: the results depend on the
+    // packets' make-up (Query::any), so that `automatic` traces as given.
+    template <class Out, class Trace>
+    IntersectStats in_order(std::span<const Ray> rays, std::span<Out> out, bool any_record,
+                            Trace trace) {
+        const auto t0 = std::chrono::steady_clock::now();
+        const bool sort = options.order == RayOrder::coherent ||
+                          (options.order == RayOrder::automatic && !any_record &&
+                           rays.size() >= kOrderMinRays && !packets_coherent(rays));
+        if (!sort) {
+            IntersectStats stats = trace(rays, out);
+            stats.wall_seconds = seconds_since(t0);
+            return stats;
+        }
+        IntersectStats total;
+        total.rays = rays.size();
+        total.reordered = true;
+        double traced = 0;
+        const RayKeySpec key = default_ray_key();
+        for (std::size_t first = 0; first < rays.size(); first += kOrderSegment) {
+            const auto seg = rays.subspan(first, std::min(kOrderSegment, rays.size() - first));
+            order.sort(seg, key);
+            const std::span<Ray> sorted = sorted_rays.span(seg.size());
+            std::span<Out> sorted_out;
+            if constexpr (std::is_same_v<Out, Hit>)
+                sorted_out = sorted_hits.span(seg.size());
+            else
+                sorted_out = sorted_flags.span(seg.size());
+            order.gather(seg, sorted);
+            const IntersectStats s = trace(std::span<const Ray>(sorted), sorted_out);
+            order.scatter<Out>(sorted_out, out.subspan(first, seg.size()));
+            total.chunks += s.chunks;
+            total.retries += s.retries;
+            total.chunk_rays = s.chunk_rays;
+            total.kernel_seconds += s.kernel_seconds;
+            traced += s.wall_seconds;
+        }
+        total.wall_seconds = seconds_since(t0);
+        total.order_seconds = std::max(0.0, total.wall_seconds - traced);
+        return total;
+    }
+    static double seconds_since(std::chrono::steady_clock::time_point t0) {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     }
 };
 
@@ -377,10 +459,13 @@ IntersectStats Intersector::intersect(std::span<const Ray> rays, std::span<Hit> 
                   std::to_string(hits.size()) + " hits");
     Impl& m = *impl_;
     IntersectStats stats =
-        m.stream({{{rays.data(), sizeof(Ray)}}, {{hits.data(), sizeof(Hit)}}}, rays.size(),
-                 [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
-                     return m.launch_traversal(q, Impl::traversal_kernel(query), b[0], b[1], n);
-                 });
+        m.in_order(rays, hits, query == Query::any, [&](std::span<const Ray> r, std::span<Hit> h) {
+            return m.stream(
+                {{{r.data(), sizeof(Ray)}}, {{h.data(), sizeof(Hit)}}}, r.size(),
+                [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                    return m.launch_traversal(q, Impl::traversal_kernel(query), b[0], b[1], n);
+                });
+        });
     for (const Hit& h : hits) stats.hits += h.prim >= 0;
     return stats;
 }
@@ -391,10 +476,13 @@ IntersectStats Intersector::occluded(std::span<const Ray> rays, std::span<std::u
                   std::to_string(occluded.size()) + " flags");
     Impl& m = *impl_;
     IntersectStats stats =
-        m.stream({{{rays.data(), sizeof(Ray)}}, {{occluded.data(), 1}}}, rays.size(),
-                 [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
-                     return m.launch_traversal(q, "intersect_occluded", b[0], b[1], n);
-                 });
+        m.in_order(rays, occluded, false, [&](std::span<const Ray> r, std::span<std::uint8_t> f) {
+            return m.stream(
+                {{{r.data(), sizeof(Ray)}}, {{f.data(), 1}}}, r.size(),
+                [&](cl::CommandQueue& q, const std::vector<cl::Buffer>& b, std::size_t n) {
+                    return m.launch_traversal(q, "intersect_occluded", b[0], b[1], n);
+                });
+        });
     for (const std::uint8_t f : occluded) stats.hits += f;
     return stats;
 }

@@ -50,6 +50,24 @@ static_assert(sizeof(SurfacePoint) == 48);
 
 enum class Query { closest, any };
 
+// The order in which a call traces its rays. The kernels trace 16 consecutive rays together (a
+// packet sharing every node fetch and test), which pays where they are coherent: camera rays in
+// tiles, their mirror rays. For other batches (diffuse and random directions, origins anywhere)
+// the call can sort the rays by a coherence key (src/bounce/geometry/ray_order.hpp: direction
+// octant, then the origin's cell in the batch's origin box and the direction's cell in its octant,
+// interleaved), trace them in that order, and scatter the results back in input order. The
+// results are the same bit for bit in every order for intersect(..., Query::closest) (equal t:
+// the smaller prim id wins) and occluded(); for Query::any the hit or miss is the same, but which
+// of a ray's hits is reported depends on its packet's other rays, so `automatic` leaves any-hit
+// batches as given. Sorting takes host memory for up to 2^20 rays at a time (larger batches are
+// sorted 2^20 rays after 2^20 rays), kept by the Intersector for its next call: 64 bytes a ray for
+// intersect (the sort's key and index pairs, twice; the sorted rays; their hits), 49 for occluded.
+enum class RayOrder {
+    automatic,  // sort where the batch's packets are not coherent already (packets_coherent)
+    as_given,   // trace the rays in the caller's order
+    coherent,   // always sort (Query::any too)
+};
+
 struct IntersectOptions {
     // Rays per device chunk, two chunks in flight (src/bounce/core/stream.hpp). A device out of
     // memory halves it, down to 1024 rays, and runs the rays not yet done again
@@ -60,6 +78,7 @@ struct IntersectOptions {
     // the bench's triangle scenes (measured), within 3% either way on its sphere scenes.
     std::size_t leaf_size = 8;
     std::size_t local_size = 8;  // work-items (16 rays each) a work-group, in every kernel
+    RayOrder order = RayOrder::automatic;  // of intersect() and occluded()
 };
 
 struct IntersectStats {
@@ -70,6 +89,8 @@ struct IntersectStats {
     std::size_t chunk_rays = 0;  // the chunk the call finished with
     double kernel_seconds = 0;   // sum of the kernels' profiling times
     double wall_seconds = 0;    // the whole call, transfers included
+    bool reordered = false;     // the rays were traced in coherent order (IntersectOptions::order)
+    double order_seconds = 0;   // of wall_seconds, the sort, gather and scatter
 };
 
 class Intersector {
