@@ -1012,6 +1012,18 @@ std::size_t first_difference(const std::vector<T>& a, const std::vector<T>& b) {
     return a.size();
 }
 
+// `expect` and `got` byte for byte, else the seed, the first differing ray and both hits.
+void check_same_hits(const std::vector<Ray>& rays, const std::vector<Hit>& expect,
+                     const std::vector<Hit>& got, const std::string& what) {
+    const std::size_t d = first_difference(expect, got);
+    INFO(seed_text() << "\n"
+                     << what << ": first difference at ray " << d
+                     << (d < rays.size() ? ": " + ray_text(rays[d]) + "\n  expected " +
+                                               hit_text(expect[d]) + "\n  got " + hit_text(got[d])
+                                         : std::string()));
+    CHECK(d == expect.size());
+}
+
 IntersectOptions ordered(RayOrder order) {
     IntersectOptions o;
     o.order = order;
@@ -1120,6 +1132,14 @@ TEST_CASE("coherent order gives the hits of the given order bit for bit",
             check_orders(*c.scene, diffuse, c.name + ", diffuse rays");
         }
     }
+    SECTION("more rays than one sort segment (2^20 rays, intersect.cpp kOrderSegment)") {
+        const Scene scene = gen::icosphere(3);
+        const std::vector<Ray> rays = random_rays((std::size_t(1) << 20) + 5000, stream(78), 2);
+        Intersector given(test::runtime(), scene, ordered(RayOrder::as_given)),
+            sorted(test::runtime(), scene, ordered(RayOrder::coherent));
+        const std::vector<Hit> a = trace(given, rays), b = trace(sorted, rays);
+        check_same_hits(rays, a, b, "as given vs coherent order");
+    }
     SECTION("mixed scene, chunks of 1024 rays") {
         const Scene scene = mixed_scene(stream(1));
         IntersectOptions o = ordered(RayOrder::coherent);
@@ -1128,12 +1148,7 @@ TEST_CASE("coherent order gives the hits of the given order bit for bit",
             given(test::runtime(), scene, ordered(RayOrder::as_given));
         const std::vector<Ray> rays = random_rays(20'000, stream(74));
         const std::vector<Hit> a = trace(given, rays), b = trace(small, rays);
-        const std::size_t d = first_difference(a, b);
-        INFO(seed_text() << "\nfirst difference at ray " << d
-                         << (d < a.size() ? ": " + ray_text(rays[d]) + "\n  " + hit_text(a[d]) +
-                                                "\n  " + hit_text(b[d])
-                                          : std::string()));
-        CHECK(d == a.size());
+        check_same_hits(rays, a, b, "as given vs coherent order");
     }
 }
 
@@ -1152,13 +1167,8 @@ TEST_CASE("shuffled rays give the shuffled hits", "[intersect][kernel][order]") 
         const std::vector<Hit> hits = trace(isect, rays), again = trace(isect, shuffled);
         std::vector<Hit> expect(rays.size());
         for (std::size_t i = 0; i < rays.size(); ++i) expect[i] = hits[perm[i]];
-        const std::size_t d = first_difference(expect, again);
-        INFO(seed_text() << "\norder " << int(order) << ": first difference at shuffled ray " << d
-                         << (d < rays.size()
-                                 ? ": " + ray_text(shuffled[d]) + "\n  expected " +
-                                       hit_text(expect[d]) + "\n  got " + hit_text(again[d])
-                                 : std::string()));
-        CHECK(d == rays.size());
+        check_same_hits(shuffled, expect, again,
+                        "order " + std::to_string(int(order)) + ", shuffled rays");
     }
 }
 

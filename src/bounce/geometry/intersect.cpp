@@ -127,6 +127,9 @@ void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slo
 // (the bound on the sort's memory, intersect.hpp).
 constexpr std::size_t kOrderMinRays = 4096;
 constexpr std::size_t kOrderSegment = std::size_t(1) << 20;
+// Threads of the sort, gather and scatter: on the 2-core bench machine, shared, 2 threads were no
+// faster than 1 (1M random and diffuse rays on Sponza and the teapot: 0.90x to 1.00x end to end).
+constexpr unsigned kOrderThreads = 1;
 
 // A growable array of T on page boundaries, so that the streaming driver runs its chunks in place
 // (src/bounce/core/stream.hpp); uninitialised.
@@ -285,7 +288,7 @@ struct Intersector::Impl {
         const RayKeySpec key = default_ray_key();
         for (std::size_t first = 0; first < rays.size(); first += kOrderSegment) {
             const auto seg = rays.subspan(first, std::min(kOrderSegment, rays.size() - first));
-            order.sort(seg, key);
+            order.sort(seg, key, kOrderThreads);
             const std::span<Ray> sorted = sorted_rays.span(seg.size());
             std::span<Out> sorted_out;
             if constexpr (std::is_same_v<Out, Hit>)

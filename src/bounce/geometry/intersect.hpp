@@ -54,8 +54,8 @@ enum class Query { closest, any };
 // packet sharing every node fetch and test), which pays where they are coherent: camera rays in
 // tiles, their mirror rays. For other batches (diffuse and random directions, origins anywhere)
 // the call can sort the rays by a coherence key (src/bounce/geometry/ray_order.hpp: direction
-// octant, then the origin's cell in the batch's origin box and the direction's cell in its octant,
-// interleaved), trace them in that order, and scatter the results back in input order. The
+// octant, the direction's quarter of it, then the Morton code of the origin's cell in the batch's
+// origin box), trace them in that order, and scatter the results back in input order. The
 // results are the same bit for bit in every order for intersect(..., Query::closest) (equal t:
 // the smaller prim id wins) and occluded(); for Query::any the hit or miss is the same, but which
 // of a ray's hits is reported depends on its packet's other rays, so `automatic` leaves any-hit

@@ -167,7 +167,12 @@ RayKeySpec interleaved_ray_key() {
     repeat(s, {KeyCoord::ox, KeyCoord::oy, KeyCoord::oz, KeyCoord::da, KeyCoord::db}, 5);
     return s;
 }
-RayKeySpec default_ray_key() { return interleaved_ray_key(); }
+RayKeySpec default_ray_key() {
+    RayKeySpec s;
+    repeat(s, {KeyCoord::da, KeyCoord::db}, 1);
+    repeat(s, {KeyCoord::ox, KeyCoord::oy, KeyCoord::oz}, 9);
+    return s;
+}
 
 void CoherentOrder::sort(std::span<const Ray> rays, const RayKeySpec& spec, unsigned threads) {
     const std::size_t n = rays.size();
@@ -222,26 +227,30 @@ bool packets_coherent(std::span<const Ray> rays) {
     const std::size_t groups = rays.size() / kGroup;
     if (groups == 0) return true;
     const std::size_t sample = std::min(groups, kSample);
-    // The origin box of the sampled rays.
-    OriginBox box;
+    // Empty rays (a spawned ray of a miss) are dead lanes: they cost a packet nothing.
+    auto live = [](const Ray& r) { return r.tmin <= r.tmax; };
     auto group_of = [&](std::size_t s) {
         return rays.subspan(s * groups / sample * kGroup, kGroup);
     };
+    // The origin box of the sampled rays.
+    OriginBox box;
     for (std::size_t s = 0; s < sample; ++s)
-        for (const Ray& r : group_of(s)) box.add(r.org);
+        for (const Ray& r : group_of(s))
+            if (live(r)) box.add(r.org);
     float limit[3];
     for (int a = 0; a < 3; ++a) limit[a] = (box.hi[a] - box.lo[a]) / 16;
     std::size_t coherent = 0;
     for (std::size_t s = 0; s < sample; ++s) {
-        const auto g = group_of(s);
         OriginBox gb;
         bool same = true;
-        const bool x = std::signbit(g[0].dir[0]), y = std::signbit(g[0].dir[1]),
-                   z = std::signbit(g[0].dir[2]);
-        for (const Ray& r : g) {
+        int octant = -1;
+        for (const Ray& r : group_of(s)) {
+            if (!live(r)) continue;
             gb.add(r.org);
-            same = same && std::signbit(r.dir[0]) == x && std::signbit(r.dir[1]) == y &&
-                   std::signbit(r.dir[2]) == z;
+            const int o =
+                std::signbit(r.dir[0]) | std::signbit(r.dir[1]) << 1 | std::signbit(r.dir[2]) << 2;
+            same = same && (octant < 0 || o == octant);
+            octant = o;
         }
         for (int a = 0; a < 3; ++a) same = same && !(gb.hi[a] - gb.lo[a] > limit[a]);
         coherent += same;

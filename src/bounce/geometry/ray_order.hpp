@@ -21,11 +21,16 @@ enum class KeyCoord : std::uint8_t { ox, oy, oz, da, db };
 struct RayKeySpec {
     std::vector<KeyCoord> bits;  // at most 29
 };
-// The key Intersector sorts by (chosen by measurement, see intersect.hpp IntersectOptions::order).
+// The key Intersector sorts by: below the octant, 1 bit of each direction coordinate (4 cells an
+// octant), then the origin's Morton code (9 bits an axis). Of five keys measured end to end
+// (Intersector::intersect with the sort, on the teapot, the Stanford bunny and Sponza, 1M random
+// and 1M diffuse rays each) the fastest: 2.26x the rays as given (geometric mean), against 2.00x
+// to 2.24x for the others (those below; and 2 bits of the origin's code, 2 of each direction
+// coordinate, then 6 of the origin's).
 RayKeySpec default_ray_key();
-// Keys of alternative shapes, for measurements: the origin's Morton code alone (9 bits an axis);
-// 2 bits of each direction coordinate and then the origin's Morton code (7 bits an axis); the
-// origin and direction coordinates interleaved (5 bits each).
+// Keys of other shapes, for measurements: the origin's Morton code alone (9 bits an axis); 2 bits
+// of each direction coordinate and then the origin's Morton code (7 bits an axis); the origin and
+// direction coordinates interleaved (5 bits each).
 RayKeySpec origin_ray_key();
 RayKeySpec direction_then_origin_ray_key();
 RayKeySpec interleaved_ray_key();
