@@ -128,7 +128,7 @@ void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slo
 constexpr std::size_t kOrderMinRays = 4096;
 constexpr std::size_t kOrderSegment = std::size_t(1) << 20;
 // Threads of the sort, gather and scatter: on the 2-core bench machine, shared, 2 threads were no
-// faster than 1 (1M random and diffuse rays on Sponza and the teapot: 0.90x to 1.00x end to end).
+// faster than 1 (1M random and diffuse rays on Sponza and the teapot: 0.91x to 1.00x end to end).
 constexpr unsigned kOrderThreads = 1;
 
 // A growable array of T on page boundaries, so that the streaming driver runs its chunks in place
