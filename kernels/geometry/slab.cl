@@ -4,17 +4,24 @@
 
 #include "geometry/packet.cl"
 
-// The ray's [tmin, tlim] clipped by the three slabs' near and far t, the far end enlarged by
-// 1 + 2 gamma(3) (pbrt-v4) so that rounding never loses a box the ray touches.
+// The ray's [tmin, tlim], in t0 and t1, clipped by the three slabs' near and far t, in vectors of
+// any width (geometry/single.cl clips one ray's interval at four boxes with it).
+#define BOUNCE_SLAB_CLIP(t0, t1, nx, fx, ny, fy, nz, fz) \
+    do {                                                 \
+        t0 = select(t0, nx, nx > t0);                    \
+        t0 = select(t0, ny, ny > t0);                    \
+        t0 = select(t0, nz, nz > t0);                    \
+        t1 = select(t1, fx, fx < t1);                    \
+        t1 = select(t1, fy, fy < t1);                    \
+        t1 = select(t1, fz, fz < t1);                    \
+    } while (0)
+
+// The clipped interval, the far end enlarged by 1 + 2 gamma(3) (pbrt-v4) so that rounding never
+// loses a box the ray touches.
 BOUNCE_INLINE vi slab_interval(const Packet* p, vf nx, vf fx, vf ny, vf fy, vf nz, vf fz,
                                vf* entry) {
     vf t0 = p->tmin, t1 = p->tlim;
-    t0 = select(t0, nx, nx > t0);
-    t0 = select(t0, ny, ny > t0);
-    t0 = select(t0, nz, nz > t0);
-    t1 = select(t1, fx, fx < t1);
-    t1 = select(t1, fy, fy < t1);
-    t1 = select(t1, fz, fz < t1);
+    BOUNCE_SLAB_CLIP(t0, t1, nx, fx, ny, fy, nz, fz);
     const vi in = t0 <= t1 * (1.0f + 2.0f * BOUNCE_GAMMA(3));
     *entry = select((vf)INFINITY, t0, in);
     return in;

@@ -32,6 +32,8 @@ BOUNCE_INLINE void prefetch_child(__global const float* nodes, __global const fl
     BOUNCE_PREFETCH(b + last);
 }
 
+#include "geometry/single.cl"
+
 // ---- traversal ---------------------------------------------------------------------------------
 BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
                                 __global const float* records, uint root,
@@ -51,6 +53,12 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
     uint ref = root;
 #ifdef BOUNCE_COUNT
     p->n_nodes = 0, p->n_prims = 0;
+#endif
+#ifdef BOUNCE_LEAF_VERTICES
+    if (packet_incoherent(p)) {
+        trace_lanes(p, nodes, records, root, any_hit);
+        return;
+    }
 #endif
     // Terminates: the nodes form a tree whose every reference points to a later node, each node is
     // entered at most once, and the stack is bounded (BOUNCE_STACK: 3 entries a wide level).

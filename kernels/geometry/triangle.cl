@@ -79,6 +79,24 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 }
 #endif
 
+// pbrt-v4's bound deltaT on the error of t (Triangle::Intersect, §6.8.7): a t within it of tmin
+// may belong to a surface the ray starts on (a secondary ray's own triangle) and is refused.
+// Declares OUT, of vector type T with |x| ABS and maximum MAX (the 8-lane test of
+// geometry/single.cl uses it too).
+#define BOUNCE_DELTA_T(T, ABS, MAX, ax, ay, az, bx, by, bz, cx, cy, cz, U, V, W, inv_det, OUT) \
+    const T max_zt = MAX(MAX(ABS(az), ABS(bz)), ABS(cz));                                      \
+    const T max_xt = MAX(MAX(ABS(ax), ABS(bx)), ABS(cx));                                      \
+    const T max_yt = MAX(MAX(ABS(ay), ABS(by)), ABS(cy));                                      \
+    const T delta_z = BOUNCE_GAMMA(3) * max_zt;                                                \
+    const T delta_x = BOUNCE_GAMMA(5) * (max_xt + max_zt);                                     \
+    const T delta_y = BOUNCE_GAMMA(5) * (max_yt + max_zt);                                     \
+    const T delta_e =                                                                          \
+        2.0f * ((BOUNCE_GAMMA(2) * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);    \
+    const T max_e = MAX(MAX(ABS(U), ABS(V)), ABS(W));                                          \
+    const T OUT = 3.0f *                                                                       \
+                  ((BOUNCE_GAMMA(3) * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *  \
+                  ABS(inv_det)
+
 // The test on vertices already in the ray's sheared frame (BOUNCE_SHEAR: ax, ay and azk for v0,
 // and so on); `pw` points to the word holding the triangle's global prim id.
 BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf by, vf bzk, vf cx,
@@ -113,21 +131,8 @@ BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf b
     // closer one end here.
     const vi better_t = ok & better(p, t, prim);
     if (!any_v(better_t)) return;
-    // pbrt-v4's bound deltaT on the error of t (Triangle::Intersect, §6.8.7): a t within it of
-    // tmin may belong to a surface the ray starts on (a secondary ray's own triangle) and is
-    // refused.
-    const vf max_zt = max_vf(max_vf(abs_vf(az), abs_vf(bz)), abs_vf(cz));
-    const vf max_xt = max_vf(max_vf(abs_vf(ax), abs_vf(bx)), abs_vf(cx));
-    const vf max_yt = max_vf(max_vf(abs_vf(ay), abs_vf(by)), abs_vf(cy));
-    const vf delta_z = BOUNCE_GAMMA(3) * max_zt;
-    const vf delta_x = BOUNCE_GAMMA(5) * (max_xt + max_zt);
-    const vf delta_y = BOUNCE_GAMMA(5) * (max_yt + max_zt);
-    const vf delta_e =
-        2.0f * ((BOUNCE_GAMMA(2) * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);
-    const vf max_e = max_vf(max_vf(abs_vf(U), abs_vf(V)), abs_vf(W));
-    const vf delta_t = 3.0f *
-                       ((BOUNCE_GAMMA(3) * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *
-                       abs_vf(inv_det);
+    BOUNCE_DELTA_T(vf, abs_vf, max_vf, ax, ay, az, bx, by, bz, cx, cy, cz, U, V, W, inv_det,
+                   delta_t);
     const vi take = better_t & (t > p->tmin + delta_t);
     if (any_v(take)) accept(p, take, t, prim, V * inv_det, W * inv_det, any_hit);
 }
