@@ -1,8 +1,9 @@
-// Single-ray traversal of the 4-wide BVH, for packets whose rays go different ways (random rays,
-// diffuse bounces): on such packets about 1.5 of the 16 lanes are active at a node the packet
-// visits, so the packet pays 16 lanes for each ray's box and triangle tests. Here one ray at a
-// time tests all four child boxes in one 4-lane vector, and a leaf's triangles in 8 lanes
-// (triangle-only programs: the shared-vertex leaves, BOUNCE_LEAF_VERTICES).
+// Single-ray traversal of the 4-wide BVH, where a packet's rays go different ways (random rays,
+// diffuse bounces): there about 1.5 to 4 of the 16 lanes are active at a node the packet visits,
+// and the packet pays 16 lanes for each ray's box and triangle tests. Here one ray tests a node's
+// four child boxes in one 4-lane vector and a leaf's triangles in 8 lanes (triangle-only programs:
+// the shared-vertex leaves, BOUNCE_LEAF_VERTICES); traverse.cl hands a subtree over when few lanes
+// enter it.
 //
 // The same hits as the packet test: every box and triangle test below performs, per lane, the
 // floating-point operations of slab() and triangle_sheared() for that ray, in the same order (the
@@ -208,13 +209,17 @@ BOUNCE_INLINE int step_one(Ray1* r, uint* ref_, int* sp_, uint* stack, float* en
     return 0;
 }
 
-// The packet's live rays one by one, their hits written back into the packet. (Stepping the 16
-// rays in turn, to overlap their memory waits, measured 10% slower than this.)
-BOUNCE_INLINE void trace_lanes(Packet* p, __global const float* nodes, __global const float* leaves,
-                               uint root, int any_hit) {
+// The rays of the lanes in `act` one by one through the subtree at `start`, their hits written
+// back into the packet. Not inlined: inside the packet loop it made camera packets, which never
+// get here, 5% slower. (Stepping the 16 rays in turn, to overlap their memory waits, measured 10%
+// slower than one after the other.)
+__attribute__((noinline)) void trace_lanes(Packet* p, __global const float* nodes,
+                                           __global const float* leaves, uint start, vi act,
+                                           int any_hit) {
     float ox[16], oy[16], oz[16], ix[16], iy[16], iz[16], tmin[16], tlim[16], t[16], u[16], v[16];
     float okx[16], oky[16], okz[16], sx[16], sy[16], sz[16];
-    int prim[16], ikx[16], iky[16], ikz[16];
+    int prim[16], ikx[16], iky[16], ikz[16], ta[16];
+    vstore16(act, 0, ta);
     vstore16(p->ox, 0, ox), vstore16(p->oy, 0, oy), vstore16(p->oz, 0, oz);
     vstore16(p->ix, 0, ix), vstore16(p->iy, 0, iy), vstore16(p->iz, 0, iz);
     vstore16(p->tmin, 0, tmin), vstore16(p->tlim, 0, tlim), vstore16(p->t, 0, t);
@@ -228,7 +233,7 @@ BOUNCE_INLINE void trace_lanes(Packet* p, __global const float* nodes, __global 
     float entry[BOUNCE_STACK];
     int count[2] = {0, 0};
     for (int k = 0; k < 16; ++k) {
-        if (!(tmin[k] <= tlim[k])) continue;
+        if (!ta[k]) continue;
         Ray1 r;
         r.ox = ox[k], r.oy = oy[k], r.oz = oz[k], r.ix = ix[k], r.iy = iy[k], r.iz = iz[k];
         r.tmin = tmin[k], r.tlim = tlim[k], r.t = t[k], r.u = u[k], r.v = v[k], r.prim = prim[k];
@@ -238,7 +243,7 @@ BOUNCE_INLINE void trace_lanes(Packet* p, __global const float* nodes, __global 
         // The ray's own octant (packet_init's `order` for a packet of one), but the packet's for
         // any-hit queries (the header comment says why).
         r.order = any_hit ? p->order : (-r.negx & 1) | (-r.negy & 2) | (-r.negz & 4);
-        uint ref = root;
+        uint ref = start;
         int sp = 0;
         while (step_one(&r, &ref, &sp, stack, entry, nodes, leaves, any_hit, count)) {
         }
@@ -251,16 +256,6 @@ BOUNCE_INLINE void trace_lanes(Packet* p, __global const float* nodes, __global 
 #endif
 }
 
-// Whether trace_packet traces the packet's rays one by one: the live rays neither share an origin
-// nor agree on their direction octant (a camera's or a light's packet keeps the packet traversal).
-BOUNCE_INLINE int packet_incoherent(const Packet* p) {
-    if (p->shared_origin) return 0;
-    const vi live = p->tmin <= p->tlim;
-    const vi sgn =
-        ((as_int16(p->ix) < 0) & 1) | ((as_int16(p->iy) < 0) & 2) | ((as_int16(p->iz) < 0) & 4);
-    const int s0 = sgn.s0;
-    return !all_v((sgn == (vi)s0) | ~live);
-}
 #endif  // BOUNCE_LEAF_VERTICES
 
 #endif

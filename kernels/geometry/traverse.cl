@@ -35,35 +35,35 @@ BOUNCE_INLINE void prefetch_child(__global const float* nodes, __global const fl
 #include "geometry/single.cl"
 
 // ---- traversal ---------------------------------------------------------------------------------
-BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
-                                __global const float* records, uint root,
-                                __global const float* planes, uint plane_count, int any_hit) {
-#ifdef BOUNCE_HAS_PLANES
-    for (uint k = 0; k < plane_count; ++k) plane_test(p, planes + 16 * k, any_hit);
-#else
-    (void)planes, (void)plane_count;
-#endif
-#ifdef BOUNCE_HAS_SPHERES
-    const vf a = dot3_vf(p->dx, p->dy, p->dz, p->dx, p->dy, p->dz);
-    const vf inv_a = 1.0f / a, sqrt_a = sqrt(a);
-#endif
+// Packets fall back to single rays (Benthin et al. 2012): with `single` (1 only in triangle-only
+// programs), a subtree that at most BOUNCE_SINGLE_BELOW of the packet's live lanes enter is traced
+// by those rays one by one (geometry/single.cl), and the packet goes on with the next subtree on
+// its stack. Measured on AVX2 (1M rays): random rays 1.4-1.5x, diffuse bounces of camera rays in
+// pixel order 1.05-1.3x on the bunny and sponza; a camera's packets, which share their origin,
+// keep the packet traversal alone (with the fallback's bookkeeping they were 9% slower).
+#define BOUNCE_SINGLE_BELOW 4
+
+BOUNCE_INLINE void traverse(Packet* p, __global const float* nodes, __global const float* records,
+                            uint root, int any_hit, int single, vf inv_a, vf sqrt_a) {
+    (void)inv_a, (void)sqrt_a, (void)single;
     uint stack[BOUNCE_STACK];
     vf entry[BOUNCE_STACK];  // per lane, where the ray enters the pushed subtree's box
     int sp = 0;
     uint ref = root;
-#ifdef BOUNCE_COUNT
-    p->n_nodes = 0, p->n_prims = 0;
-#endif
-#ifdef BOUNCE_LEAF_VERTICES
-    if (packet_incoherent(p)) {
-        trace_lanes(p, nodes, records, root, any_hit);
-        return;
-    }
-#endif
+    vf cur = (vf)-INFINITY;  // where the lanes enter the subtree at ref (the root: all of them)
+    (void)cur;
     // Terminates: the nodes form a tree whose every reference points to a later node, each node is
     // entered at most once, and the stack is bounded (BOUNCE_STACK: 3 entries a wide level).
     for (;;) {
-        if (ref & BOUNCE_LEAF_BIT) {
+#ifdef BOUNCE_LEAF_VERTICES
+        // The lanes that enter the subtree no farther than their best (the pop test's rule).
+        const vi act = (cur <= p->tlim * (1.0f + 2.0f * BOUNCE_GAMMA(3))) & (cur < INFINITY) &
+                       (p->tmin <= p->tlim);
+        if (single && __builtin_reduce_add(act & 1) <= BOUNCE_SINGLE_BELOW) {
+            trace_lanes(p, nodes, records, ref, act, any_hit);
+        } else
+#endif
+            if (ref & BOUNCE_LEAF_BIT) {
             const uint first = ref & BOUNCE_LEAF_FIRST_MASK,
                        end = first + (ref >> BOUNCE_LEAF_SHIFT & BOUNCE_LEAF_COUNT_MASK);
 #ifdef BOUNCE_COUNT
@@ -141,6 +141,7 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
                 BOUNCE_PUSH(0)
 #undef BOUNCE_PUSH
                 ref = stack[--sp];
+                cur = entry[sp];
                 continue;
             }
         }
@@ -157,7 +158,33 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
         }
         if (!found) break;
         ref = stack[sp];
+        cur = entry[sp];
     }
+}
+
+BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
+                                __global const float* records, uint root,
+                                __global const float* planes, uint plane_count, int any_hit) {
+#ifdef BOUNCE_HAS_PLANES
+    for (uint k = 0; k < plane_count; ++k) plane_test(p, planes + 16 * k, any_hit);
+#else
+    (void)planes, (void)plane_count;
+#endif
+#ifdef BOUNCE_COUNT
+    p->n_nodes = 0, p->n_prims = 0;
+#endif
+#ifdef BOUNCE_HAS_SPHERES
+    const vf a = dot3_vf(p->dx, p->dy, p->dz, p->dx, p->dy, p->dz);
+    traverse(p, nodes, records, root, any_hit, 0, 1.0f / a, sqrt(a));
+#elif defined(BOUNCE_LEAF_VERTICES)
+    // Two instances of the loop: the one without the fallback has none of its bookkeeping.
+    if (p->shared_origin)
+        traverse(p, nodes, records, root, any_hit, 0, (vf)0.0f, (vf)0.0f);
+    else
+        traverse(p, nodes, records, root, any_hit, 1, (vf)0.0f, (vf)0.0f);
+#else
+    traverse(p, nodes, records, root, any_hit, 0, (vf)0.0f, (vf)0.0f);
+#endif
 }
 
 #endif
