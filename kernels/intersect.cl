@@ -9,7 +9,9 @@
 //   BOUNCE_HAS_SPHERES, BOUNCE_HAS_TRIANGLES  primitive types inside the BVH
 //   BOUNCE_HAS_PLANES                         infinite planes, tested beside the BVH
 //   BOUNCE_COUNT (development only)           each hit's (u, v) become the packet's node visits
-//                                             and primitive tests
+//                                             and primitive tests (with those its rays made
+//                                             alone: geometry/single.cl), e.g. with
+//                                             BOUNCE_CL_OPTIONS=-DBOUNCE_COUNT
 //
 // Traversal is by packets: one work-item traces 16 consecutive rays held in float16 vectors (the
 // caller orders coherent rays so that 16 neighbours are consecutive, e.g. 4x4 pixel tiles). One
@@ -20,6 +22,7 @@
 // This file holds the entry kernels; the code by concept, which kernels/render.cl includes too:
 //   geometry/packet.cl    the packet of 16 rays, its setup and hit bookkeeping
 //   geometry/slab.cl      the box test;  geometry/traverse.cl  the BVH traversal
+//   geometry/single.cl    single-ray traversal, for the subtrees few of a packet's rays enter
 //   geometry/sphere.cl, triangle.cl, plane.cl   each primitive's packet test, (u, v), surface point
 //   geometry/surface.cl   the surface points of 16 hits and the offset origins of secondary rays
 //   lib/                  16-lane helpers, AoS <-> SoA shuffles, gathers, the f32 reflection
