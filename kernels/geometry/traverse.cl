@@ -43,6 +43,15 @@ BOUNCE_INLINE void prefetch_child(__global const float* nodes, __global const fl
 // keep the packet traversal alone (with the fallback's bookkeeping they were 9% slower).
 #define BOUNCE_SINGLE_BELOW 4
 
+// The lanes set in a mask (a tree of adds, whatever builtins the compiler has).
+BOUNCE_INLINE int count_lanes(vi m) {
+    const vi x = m & 1;
+    const int8 a = x.lo + x.hi;
+    const int4 b = a.lo + a.hi;
+    const int2 c = b.lo + b.hi;
+    return c.x + c.y;
+}
+
 BOUNCE_INLINE void traverse(Packet* p, __global const float* nodes, __global const float* records,
                             uint root, int any_hit, int single, vf inv_a, vf sqrt_a) {
     (void)inv_a, (void)sqrt_a, (void)single;
@@ -59,7 +68,7 @@ BOUNCE_INLINE void traverse(Packet* p, __global const float* nodes, __global con
         // The lanes that enter the subtree no farther than their best (the pop test's rule).
         const vi act = (cur <= p->tlim * (1.0f + 2.0f * BOUNCE_GAMMA(3))) & (cur < INFINITY) &
                        (p->tmin <= p->tlim);
-        if (single && __builtin_reduce_add(act & 1) <= BOUNCE_SINGLE_BELOW) {
+        if (single && count_lanes(act) <= BOUNCE_SINGLE_BELOW) {
             trace_lanes(p, nodes, records, ref, act, any_hit);
         } else
 #endif
