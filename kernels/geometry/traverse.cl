@@ -38,9 +38,9 @@ BOUNCE_INLINE void prefetch_child(__global const float* nodes, __global const fl
 // Packets fall back to single rays (Benthin et al. 2012): with `single` (1 only in triangle-only
 // programs), a subtree that at most BOUNCE_SINGLE_BELOW of the packet's live lanes enter is traced
 // by those rays one by one (geometry/single.cl), and the packet goes on with the next subtree on
-// its stack. Measured on AVX2 (1M rays): random rays 1.4-1.5x, diffuse bounces of camera rays in
-// pixel order 1.05-1.3x on the bunny and sponza; a camera's packets, which share their origin,
-// keep the packet traversal alone (with the fallback's bookkeeping they were 9% slower).
+// its stack. Measured on AVX2 (1M rays, bunny and sponza): random rays 1.4-1.8x, diffuse bounces
+// of camera rays in pixel order 1.1-1.4x; a camera's packets, which share their origin, keep the
+// packet traversal alone (with the fallback's bookkeeping they were 9% slower).
 #define BOUNCE_SINGLE_BELOW 4
 
 // The lanes set in a mask (a tree of adds, whatever builtins the compiler has).
