@@ -301,15 +301,21 @@ std::vector<RayKind> ray_kinds(const IntersectBenchOptions& opt) {
 
 std::string embree_config(const std::string& opencl_device) {
     const char* cpu = std::getenv("POCL_LLVM_CPU_NAME");
-    const bool avx2 = opencl_device.find("haswell") != std::string::npos ||
-                      (cpu && std::string_view(cpu) == "haswell") ||
-                      !__builtin_cpu_supports("avx512f");
-    return avx2 ? "isa=avx2" : "";
+    const bool avx2_kernels = opencl_device.find("haswell") != std::string::npos ||
+                              (cpu && std::string_view(cpu) == "haswell") ||
+                              !__builtin_cpu_supports("avx512f");
+    return avx2_kernels && __builtin_cpu_supports("avx2") ? "max_isa=avx2" : "";
 }
 
-std::string embree_isa(const std::string& config) {
-    if (const auto p = config.find("isa="); p != std::string::npos)
-        return config.substr(p + 4, config.find(',', p) - (p + 4));
+namespace {
+// Embree 3's ISA names from the least to the most capable.
+constexpr std::string_view kIsas[] = {"sse2", "sse4.2", "avx", "avx2", "avx512"};
+int isa_rank(std::string_view isa) {
+    for (int i = 0; i < int(std::size(kIsas)); ++i)
+        if (isa == kIsas[i]) return i;
+    return -1;
+}
+std::string cpu_isa() {
     // Embree 3's AVX-512 ISA (avx512skx) needs F, DQ, CD, BW and VL.
     if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
         __builtin_cpu_supports("avx512cd") && __builtin_cpu_supports("avx512bw") &&
@@ -318,6 +324,16 @@ std::string embree_isa(const std::string& config) {
     if (__builtin_cpu_supports("avx2")) return "avx2";
     if (__builtin_cpu_supports("avx")) return "avx";
     return __builtin_cpu_supports("sse4.2") ? "sse4.2" : "sse2";
+}
+}  // namespace
+
+std::string embree_isa(const std::string& config) {
+    const std::string best = cpu_isa();
+    // "isa=X" or "max_isa=X": Embree uses X, or the CPU's best where that is less.
+    const auto p = config.find("isa=");
+    if (p == std::string::npos) return best;
+    const std::string named = config.substr(p + 4, config.find(',', p) - (p + 4));
+    return isa_rank(named) >= 0 && isa_rank(named) < isa_rank(best) ? named : best;
 }
 
 namespace {
@@ -342,16 +358,20 @@ struct Runs {
 // Times the runs interleaved into kr (bounce's wall time is what the rounds are timed by; the
 // kernel time of the same calls is kept beside it, less the warm-up and the probe).
 void time_kind(KindResult& kr, const Runs& r, const IntersectBenchOptions& opt) {
-    std::vector<double> kernel;
+    std::vector<double> kernel, order;
     std::vector<std::function<double()>> runs{[&] {
         const IntersectStats s = r.bounce();
         kernel.push_back(s.kernel_seconds);
+        order.push_back(s.order_seconds);
+        kr.bounce_reordered = s.reordered;
         return s.wall_seconds;
     }};
     if (r.embree16) runs.push_back([&] { return wall_seconds(r.embree16); });
     if (r.embree1) runs.push_back([&] { return wall_seconds(r.embree1); });
     const std::vector<Timing> t = measure_interleaved(runs, opt.timing);
     kernel.erase(kernel.begin(), kernel.begin() + std::min<std::size_t>(2, kernel.size()));
+    order.erase(order.begin(), order.begin() + std::min<std::size_t>(2, order.size()));
+    kr.bounce_order_s = median_of(order);
     kr.bounce_e2e_s = t[0].median_s;
     kr.bounce_e2e_min_s = t[0].min_s;
     kr.bounce_kernel_s = median_of(kernel);
@@ -378,6 +398,8 @@ void log_kind(const KindResult& kr, std::ostream& log) {
     if (kr.embree16_s > 0) log << fmt("; Embree packets %.1f", kr.embree16_mrays());
     if (kr.embree1_s > 0) log << fmt(", single rays %.1f", kr.embree1_mrays());
     if (kr.seeded) log << " (seed " << kr.seed << ")";
+    if (kr.bounce_reordered)
+        log << fmt("; bounce sorted the rays (%.1f ms of its call)", kr.bounce_order_s * 1e3);
     log << "\n";
 }
 
@@ -853,7 +875,10 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
                     {"single_rays", o.single_rays},
                     {"seed", o.seed},
                     {"chunk_rays", o.intersect.chunk_rays},
-                    {"leaf_size", o.intersect.leaf_size}};
+                    {"leaf_size", o.intersect.leaf_size},
+                    {"order", o.intersect.order == RayOrder::as_given   ? "as-given"
+                              : o.intersect.order == RayOrder::coherent ? "coherent"
+                                                                        : "automatic"}};
     j["tolerances"] = {{"agree_rel_t", kAgreeRelT}, {"graze_ulps", kGrazeUlps}};
     j["scenes"] = json::array();
     for (const auto& s : rep.scenes) {
@@ -885,6 +910,8 @@ nlohmann::ordered_json intersect_bench_json(const IntersectBenchReport& rep) {
                    {"bounce_kernel_s", k.bounce_kernel_s},
                    {"bounce_kernel_mrays_per_s", k.bounce_kernel_mrays()},
                    {"bounce_end_to_end_s", k.bounce_e2e_s},
+                   {"bounce_reordered", k.bounce_reordered},
+                   {"bounce_order_s", k.bounce_order_s},
                    {"bounce_end_to_end_min_s", k.bounce_e2e_min_s},
                    {"bounce_end_to_end_mrays_per_s", k.bounce_e2e_mrays()},
                    {"bounce_repeats", k.bounce_repeats},

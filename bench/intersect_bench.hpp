@@ -154,11 +154,13 @@ void check_options(const IntersectBenchOptions& opt);
 std::vector<RayKind> ray_kinds(const IntersectBenchOptions& opt);
 
 // The rtcNewDevice configuration for Embree on the ISA that PoCL compiled the kernels for:
-// "isa=avx2" where they are AVX2 (the OpenCL device's name says pthread-haswell, or
-// POCL_LLVM_CPU_NAME=haswell is set, or the CPU has no AVX-512F), else "" (Embree's best ISA).
+// "max_isa=avx2" where they are AVX2 (the OpenCL device's name says pthread-haswell, or
+// POCL_LLVM_CPU_NAME=haswell is set, or the CPU has no AVX-512F) and the CPU has AVX2, else ""
+// (Embree's best ISA). max_isa caps what Embree picks from the CPU's features; isa= would replace
+// them, and on a CPU without AVX2 run AVX2 code.
 std::string embree_config(const std::string& opencl_device);
-// The ISA Embree runs with under `config`: the isa it names, else the best of the CPU's
-// (avx512, avx2, avx, sse4.2, sse2) that Embree 3 picks.
+// The ISA Embree runs with under `config`: the best of the CPU's (avx512, avx2, avx, sse4.2,
+// sse2) that Embree 3 picks, or the one the config's isa= or max_isa= names where that is less.
 std::string embree_isa(const std::string& config);
 
 struct KindResult {
@@ -166,13 +168,17 @@ struct KindResult {
     bool occlusion = false;  // shadow: any-hit flags (occluded), not closest hits
     std::uint64_t seed = 0;  // diffuse, random: the generator's seed
     bool seeded = false;
-    std::size_t rays = 0;       // rays traced
+    std::size_t rays = 0;  // rays traced
     // mirror, diffuse: the camera rays that missed, left out; shadow: those and the hits whose
     // surface faces away from the light
     std::size_t compacted = 0;
     std::size_t bounce_hits = 0, peer_hits = 0;
     double bounce_kernel_s = 0;  // median of the kernels' profiling time of one intersect call
     double bounce_e2e_s = 0;     // median wall time of one Intersector::intersect call
+    // Whether bounce's calls sorted the rays (IntersectOptions::order), and the median time of
+    // that sort, gather and scatter, part of bounce_e2e_s.
+    bool bounce_reordered = false;
+    double bounce_order_s = 0;
     std::size_t bounce_repeats = 0;
     double embree16_s = 0, embree1_s = 0;  // median wall time of one pass over all rays; 0: not run
     std::size_t embree16_repeats = 0, embree1_repeats = 0;
@@ -230,7 +236,7 @@ struct IntersectSkip {
 // Where and when it ran (RunInfo: device, build options, peers' build, date, other load; its
 // threads are the OpenMP threads of the Embree trace loops), and every figure.
 struct IntersectBenchReport : RunInfo {
-    std::string embree;  // EmbreePeer::version(), or "" when it did not run
+    std::string embree;                     // EmbreePeer::version(), or "" when it did not run
     std::string embree_config, embree_isa;  // embree_config(device), embree_isa(that)
     IntersectBenchOptions options;
     std::vector<SceneResult> scenes;

@@ -1051,13 +1051,17 @@ TEST_CASE("bench intersect: --rays parses the kinds and names an unknown one",
 }
 
 TEST_CASE("bench intersect: Embree's ISA follows the kernels'", "[bench][intersect]") {
-    CHECK(embree_config("pthread-haswell-AMD EPYC") == "isa=avx2");
-    CHECK(embree_isa("isa=avx2") == "avx2");
-    CHECK(embree_isa("threads=2,isa=sse4.2") == "sse4.2");
+    const bool avx2 = __builtin_cpu_supports("avx2");
+    // A cap, never more than the CPU has: no AVX2 code on a CPU without it.
+    CHECK(embree_config("pthread-haswell-AMD EPYC") == (avx2 ? "max_isa=avx2" : ""));
     const std::string best = embree_isa("");
     CHECK((best == "avx512" || best == "avx2" || best == "avx" || best == "sse4.2" ||
            best == "sse2"));
-    if (!__builtin_cpu_supports("avx512f")) CHECK(embree_config("pthread-znver3") == "isa=avx2");
+    CHECK(embree_isa("max_isa=avx2") == (avx2 ? "avx2" : best));
+    CHECK(embree_isa("threads=2,isa=sse4.2") == "sse4.2");
+    CHECK(embree_isa("max_isa=avx512") == best);  // the CPU's best when the cap is above it
+    if (!__builtin_cpu_supports("avx512f"))
+        CHECK(embree_config("pthread-znver3") == (avx2 ? "max_isa=avx2" : ""));
 }
 
 TEST_CASE("bench intersect: --obj and the named meshes, found, absent or bad",

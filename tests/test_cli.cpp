@@ -452,3 +452,24 @@ TEST_CASE("on a cold kernel cache reflect and render say they build kernels, apa
     CHECK(render_warm.code == 0);
     CHECK(render_warm.output.find("building kernels") == std::string::npos);
 }
+
+TEST_CASE("bounce bench intersect takes --order's three values and refuses others", "[cli][bench]") {
+    TempDir dir;
+    // A tiny run of one scene and kind, without Embree, for each order: the JSON records it.
+    for (const std::string order : {"automatic", "as-given", "coherent"}) {
+        INFO(order);
+        auto r = run("bench intersect --scenes spheres-10 --rays random --width 16 --height 16 "
+                     "--target-time 0.01 --no-embree --order " +
+                     order + " --json " + dir / "b.json");
+        INFO(r.output);
+        REQUIRE(r.code == 0);
+        std::ifstream in(dir / "b.json");
+        std::string text((std::istreambuf_iterator<char>(in)), {});
+        CHECK(text.find("\"order\": \"" + order + "\"") != std::string::npos);
+    }
+    auto bad = run("bench intersect --scenes spheres-10 --no-embree --order sideways");
+    INFO(bad.output);
+    CHECK(bad.code != 0);
+    CHECK(bad.output.find("--order") != std::string::npos);
+    CHECK(bad.output.find("sideways") != std::string::npos);
+}

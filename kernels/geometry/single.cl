@@ -242,7 +242,7 @@ __attribute__((noinline)) void trace_lanes(Packet* p, __global const float* node
         r.ikx = ikx[k], r.iky = iky[k], r.ikz = ikz[k];
         // The ray's own octant (packet_init's `order` for a packet of one), but the packet's for
         // any-hit queries (the header comment says why).
-        r.order = any_hit ? p->order : (-r.negx & 1) | (-r.negy & 2) | (-r.negz & 4);
+        r.order = any_hit ? p->order : (r.negx & 1) | (r.negy & 2) | (r.negz & 4);
         uint ref = start;
         int sp = 0;
         while (step_one(&r, &ref, &sp, stack, entry, nodes, leaves, any_hit, count)) {

@@ -2,11 +2,12 @@
 // bench/reflect_bench.cpp, bench/intersect_bench.cpp and bench/render_bench.cpp, on any OpenCL
 // device.
 #include <iostream>
+#include <map>
 
 #include "bounce/core/error.hpp"
+#include "bounce/geometry/scene_gen.hpp"
 #include "bounce/io/atomic_file.hpp"
 #include "bounce/reflect/reflect.hpp"
-#include "bounce/geometry/scene_gen.hpp"
 #include "commands.hpp"
 #include "intersect_bench.hpp"
 #include "plot.hpp"
@@ -94,6 +95,15 @@ Run add_bench_intersect(CLI::App& bench) {
     cmd->add_option("--leaf-size", o->bench.intersect.leaf_size, "Most primitives per BVH leaf")
         ->check(CLI::Range(1, 64))
         ->capture_default_str();
+    cmd->add_option("--order", o->bench.intersect.order,
+                    "bounce's ray order: automatic (sort incoherent batches by a coherence key), "
+                    "as-given, coherent (always sort)")
+        ->transform(CLI::CheckedTransformer(
+            std::map<std::string, RayOrder>{{"automatic", RayOrder::automatic},
+                                            {"as-given", RayOrder::as_given},
+                                            {"coherent", RayOrder::coherent}},
+            CLI::ignore_case))
+        ->default_str("automatic");
     cmd->add_flag("--no-embree", o->no_embree, "Skip the Embree peer (no ratios, no agreement)");
     cmd->add_flag("--no-single-rays", o->no_single,
                   "Skip Embree's single rays (rtcIntersect1), keep its packets");

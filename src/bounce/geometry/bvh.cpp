@@ -9,6 +9,7 @@
 #include <future>
 #include <limits>
 #include <string>
+#include <system_error>
 #include <thread>
 
 #ifdef __SSE2__
@@ -156,9 +157,16 @@ struct Builder {
 
         const std::uint32_t index = next_node.fetch_add(1);
         Result l, r;
+        std::future<Result> left;
         if (threads > 1 && n >= kSpawnPrims && depth < kSpawnDepth) {
-            auto left = std::async(std::launch::async,
-                                   [&] { return build(begin, h.mid, h.box[0], depth + 1); });
+            try {
+                left = std::async(std::launch::async,
+                                  [&] { return build(begin, h.mid, h.box[0], depth + 1); });
+            } catch (const std::system_error&) {
+                // No thread to be had (a limit on processes or address space): built here.
+            }
+        }
+        if (left.valid()) {
             r = build(h.mid, end, h.box[1], depth + 1);
             l = left.get();
         } else {
@@ -236,8 +244,10 @@ struct Builder {
         const int nb = opt.bins;
         float scale[3];
         for (int a = 0; a < 3; ++a) {
+            // An extent so thin that nb / e overflows bins nothing apart: no candidate, as a
+            // zero extent (and no float-to-int conversion of an infinity).
             const float e = cb.hi[a] - cb.lo[a];
-            scale[a] = e > 0 ? float(nb) / e : 0;
+            scale[a] = e > 0 && std::isfinite(float(nb) / e) ? float(nb) / e : 0;
         }
         const std::size_t n = end - begin;
         const std::size_t chunks =
@@ -247,13 +257,19 @@ struct Builder {
         if (chunks == 1) {
             bin_range(begin, end, cb, scale, serial);
         } else {
+            auto chunk = [&, n, chunks](std::size_t c) {
+                bin_range(begin + n * c / chunks, begin + n * (c + 1) / chunks, cb, scale, part[c]);
+            };
             std::vector<std::future<void>> jobs;
-            for (std::size_t c = 1; c < chunks; ++c)
-                jobs.push_back(std::async(std::launch::async, [&, c] {
-                    bin_range(begin + n * c / chunks, begin + n * (c + 1) / chunks, cb, scale,
-                              part[c]);
-                }));
-            bin_range(begin, begin + n / chunks, cb, scale, part[0]);
+            jobs.reserve(chunks);
+            std::size_t c = 1;
+            try {
+                for (; c < chunks; ++c) jobs.push_back(std::async(std::launch::async, chunk, c));
+            } catch (const std::system_error&) {
+                // No thread to be had: the chunks not started are binned here.
+            }
+            for (std::size_t k = c; k < chunks; ++k) chunk(k);
+            chunk(0);
             for (auto& j : jobs) j.get();
             for (std::size_t c = 1; c < chunks; ++c)
                 for (int a = 0; a < 3; ++a)

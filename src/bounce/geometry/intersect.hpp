@@ -55,13 +55,18 @@ enum class Query { closest, any };
 // tiles, their mirror rays. For other batches (diffuse and random directions, origins anywhere)
 // the call can sort the rays by a coherence key (src/bounce/geometry/ray_order.hpp: direction
 // octant, the direction's quarter of it, then the Morton code of the origin's cell in the batch's
-// origin box), trace them in that order, and scatter the results back in input order. The
-// results are the same bit for bit in every order for intersect(..., Query::closest) (equal t:
-// the smaller prim id wins) and occluded(); for Query::any the hit or miss is the same, but which
-// of a ray's hits is reported depends on its packet's other rays, so `automatic` leaves any-hit
-// batches as given. Sorting takes host memory for up to 2^20 rays at a time (larger batches are
-// sorted 2^20 rays after 2^20 rays), kept by the Intersector for its next call: 64 bytes a ray for
-// intersect (the sort's key and index pairs, twice; the sorted rays; their hits), 49 for occluded.
+// origin box), trace them in that order, and scatter the results back in input order. A ray's
+// closest hit (equal t: the smaller prim id wins) and its occlusion flag do not depend on the
+// order: every lane's box and primitive tests are its own arithmetic, and the tests compare the
+// results bit for bit on random, diffuse, camera and shuffled batches. One corner is known to
+// depend on the packet: a lane is tested against the leaves its packet enters, and the
+// watertight triangle test can accept a triangle that touches a box face the lane's own slab test
+// missed (rays with a direction component of exactly 0 and the hit on that face). For Query::any
+// the hit or miss is the same, but which of a ray's hits is reported depends on its packet's other
+// rays, so `automatic` leaves any-hit batches as given. Sorting takes host memory for up to 2^20
+// rays at a time (larger batches are sorted 2^20 rays after 2^20 rays), kept by the Intersector
+// for its next call: 64 bytes a ray for intersect (the sort's key and index pairs, twice; the
+// sorted rays; their hits), 49 for occluded, 65 once both have run.
 enum class RayOrder {
     automatic,  // sort where the batch's packets are not coherent already (packets_coherent)
     as_given,   // trace the rays in the caller's order
@@ -93,6 +98,9 @@ struct IntersectStats {
     double order_seconds = 0;   // of wall_seconds, the sort, gather and scatter
 };
 
+// One call at a time: intersect() and occluded() keep their sort buffers in the Intersector (and
+// the kernels read them in place), so threads that share one must serialise their calls, or
+// each use an Intersector of its own.
 class Intersector {
   public:
     // Builds the BVH on the host and the program specialised to the scene's primitive types, and

@@ -5,6 +5,7 @@
 #include <bit>
 #include <cmath>
 #include <initializer_list>
+#include <system_error>
 #include <thread>
 
 #include "bounce/core/error.hpp"
@@ -28,8 +29,15 @@ unsigned thread_count(unsigned threads, std::size_t n) {
 template <class F>
 void parallel_parts(std::size_t n, unsigned parts, F f) {
     std::vector<std::thread> pool;
-    for (unsigned k = 1; k < parts; ++k)
-        pool.emplace_back([&f, n, parts, k] { f(k, n * k / parts, n * (k + 1) / parts); });
+    pool.reserve(parts);
+    unsigned k = 1;
+    try {
+        for (; k < parts; ++k)
+            pool.emplace_back([&f, n, parts, k] { f(k, n * k / parts, n * (k + 1) / parts); });
+    } catch (const std::system_error&) {
+        // No thread to be had (a limit on processes or address space): the rest run here.
+    }
+    for (unsigned j = k; j < parts; ++j) f(j, n * j / parts, n * (j + 1) / parts);
     f(0u, std::size_t(0), n / parts);
     for (auto& t : pool) t.join();
 }
@@ -191,8 +199,9 @@ void CoherentOrder::sort(std::span<const Ray> rays, const RayKeySpec& spec, unsi
                             << (32 - 3 - tables.total) << 32 |
                         i;
     });
-    // Enough bits for about 4 cells a ray, in whole passes of up to 11 bits.
-    const int wanted = std::bit_width(n) + 2;
+    // Enough bits for about 4 cells a ray, in whole passes of up to 11 bits (n - 1: a full
+    // segment of 2^20 rays takes the 2 passes of 22 bits, not 3).
+    const int wanted = std::bit_width(n > 0 ? n - 1 : 0) + 2;
     const int bits = std::min(3 + tables.total, (wanted + 10) / 11 * 11);
     radix_sort(pairs_, temp_, bits, threads_);
 }
