@@ -575,12 +575,13 @@ TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
 TEST_CASE("triangle leaves of every size give the reference's hits bit for bit",
           "[intersect][kernel][triangle][leaves]") {
     // Triangle-only scenes trace leaf blocks in which each distinct vertex (equal bits) is moved
-    // into the ray's frame once (src/bounce/geometry/intersect.cpp shared_vertex_leaves): a height field,
-    // whose leaves share vertices, and a soup of separate triangles that share no vertex index (3
-    // distinct vertices a triangle: 45 in a leaf of 15), a third of whose vertices repeat another
-    // one's coordinates, exact zeros of both signs among them; at leaf sizes 1 to 15. Rays: aimed
-    // from random origins, and packets of 16 rays from one origin (a camera's: the traversal's
-    // shared-origin paths), the origin at 0 in a quarter of them (where -0 - o and 0 - o differ).
+    // into the ray's frame once (src/bounce/geometry/intersect.cpp shared_vertex_leaves): a height
+    // field, whose leaves share vertices, and a soup of separate triangles that share no vertex
+    // index (3 distinct vertices a triangle: 45 in a leaf of 15), a third of whose vertices repeat
+    // another one's coordinates, exact zeros of both signs among them; at leaf sizes 1 to 15. Rays:
+    // aimed from random origins, and packets of 16 rays from one origin (a camera's: the
+    // traversal's shared-origin paths), the origin at 0 in a quarter of them (where -0 - o and 0 -
+    // o differ).
     Rng g(stream(40));
     Scene field;
     field.add_mesh(gen::heightfield_mesh(17, 17));
@@ -617,14 +618,14 @@ TEST_CASE("triangle leaves of every size give the reference's hits bit for bit",
         std::vector<Ray> rays = aimed_rays(*scene, 2048, g.next(), 1.5);
         const std::vector<Ray> aims = aimed_rays(*scene, 64 * 16, g.next(), 1.5);
         for (std::size_t p = 0; p < 64; ++p) {
-            const Vec3<float> o = p % 4 == 0 ? f3(0, 0, 0)
-                                             : f3(g.uniform(-1.5, 1.5), g.uniform(-1.5, 1.5),
-                                                  g.uniform(-1.5, 1.5));
+            const Vec3<float> o =
+                p % 4 == 0 ? f3(0, 0, 0)
+                           : f3(g.uniform(-1.5, 1.5), g.uniform(-1.5, 1.5), g.uniform(-1.5, 1.5));
             for (std::size_t k = 16 * p; k < 16 * p + 16; ++k) {
                 const Ray& a = aims[k];  // its aim point: org + dir
-                rays.push_back(make_ray(o, f3(double(a.org[0]) + a.dir[0] - o.x,
-                                              double(a.org[1]) + a.dir[1] - o.y,
-                                              double(a.org[2]) + a.dir[2] - o.z)));
+                rays.push_back(make_ray(
+                    o, f3(double(a.org[0]) + a.dir[0] - o.x, double(a.org[1]) + a.dir[1] - o.y,
+                          double(a.org[2]) + a.dir[2] - o.z)));
             }
         }
         for (std::size_t leaf : {1, 2, 4, 9, 15}) {
@@ -1190,6 +1191,16 @@ TEST_CASE("automatic order sorts incoherent batches only", "[intersect][kernel][
     isect.spawn_reflected(camera, hits, mirror);
     std::vector<Hit> mh(camera.size());
     CHECK(!isect.intersect(mirror, mh).reordered);
+    // The same origins in random directions (diffuse bounces of the tiles): as given too.
+    std::vector<Ray> scattered = mirror;
+    std::mt19937_64 dir_rng(test::seed());
+    std::normal_distribution<float> gauss;
+    for (Ray& r : scattered) {
+        const float x = gauss(dir_rng), y = gauss(dir_rng), z = gauss(dir_rng);
+        const float n = std::sqrt(x * x + y * y + z * z);
+        if (n > 0) r.dir[0] = x / n, r.dir[1] = y / n, r.dir[2] = z / n;
+    }
+    CHECK(!isect.intersect(scattered, mh).reordered);
     // Random rays: sorted for closest hits and occlusion, as given for any-hit records.
     const std::vector<Ray> rays = random_rays(std::size_t(1) << 14, stream(77));
     std::vector<Hit> rh(rays.size());

@@ -10,6 +10,7 @@
 #include <new>
 #include <sstream>
 #include <string>
+#include <thread>
 #include <type_traits>
 #include <vector>
 
@@ -127,9 +128,11 @@ void check_hits(std::span<const Hit> hits, const std::vector<std::uint32_t>& slo
 // (the bound on the sort's memory, intersect.hpp).
 constexpr std::size_t kOrderMinRays = 4096;
 constexpr std::size_t kOrderSegment = std::size_t(1) << 20;
-// Threads of the sort, gather and scatter: on the 2-core bench machine, shared, 2 threads were no
-// faster than 1 (1M random and diffuse rays on Sponza and the teapot: 0.91x to 1.00x end to end).
-constexpr unsigned kOrderThreads = 1;
+// Threads of the sort, gather and scatter: one a hardware thread, at most 4 (each parallel step
+// starts its threads; a sort has about 5 steps). On the idle 2-core bench machine 2 threads took
+// the order's time for 1M random rays from 40-70 ms to 21-24 ms (teapot and Sponza, 2026-12-22);
+// under a load of 9-14 other processes they were no faster than 1.
+constexpr unsigned kOrderMaxThreads = 4;
 
 // A growable array of T on page boundaries, so that the streaming driver runs its chunks in place
 // (src/bounce/core/stream.hpp); uninitialised.
@@ -288,7 +291,9 @@ struct Intersector::Impl {
         const RayKeySpec key = default_ray_key();
         for (std::size_t first = 0; first < rays.size(); first += kOrderSegment) {
             const auto seg = rays.subspan(first, std::min(kOrderSegment, rays.size() - first));
-            order.sort(seg, key, kOrderThreads);
+            order.sort(
+                seg, key,
+                std::min(kOrderMaxThreads, std::max(1u, std::thread::hardware_concurrency())));
             const std::span<Ray> sorted = sorted_rays.span(seg.size());
             std::span<Out> sorted_out;
             if constexpr (std::is_same_v<Out, Hit>)
@@ -503,7 +508,6 @@ double Intersector::intersect_resident(const cl::Buffer& rays, const cl::Buffer&
         throw_cl_error(e, "running intersect on resident buffers");
     }
 }
-
 
 void Intersector::surface(std::span<const Ray> rays, std::span<const Hit> hits,
                           std::span<SurfacePoint> out) {

@@ -250,17 +250,13 @@ bool packets_coherent(std::span<const Ray> rays) {
     for (int a = 0; a < 3; ++a) limit[a] = (box.hi[a] - box.lo[a]) / 16;
     std::size_t coherent = 0;
     for (std::size_t s = 0; s < sample; ++s) {
+        // Origins only: packets of nearby origins in any directions (the diffuse bounces of camera
+        // tiles) trace well enough as given with the kernels' single-ray fallback, and sorting
+        // them measured 0.55-0.9x end to end on all seven bench scenes (docs/BENCHMARKS.md).
         OriginBox gb;
+        for (const Ray& r : group_of(s))
+            if (live(r)) gb.add(r.org);
         bool same = true;
-        int octant = -1;
-        for (const Ray& r : group_of(s)) {
-            if (!live(r)) continue;
-            gb.add(r.org);
-            const int o =
-                std::signbit(r.dir[0]) | std::signbit(r.dir[1]) << 1 | std::signbit(r.dir[2]) << 2;
-            same = same && (octant < 0 || o == octant);
-            octant = o;
-        }
         for (int a = 0; a < 3; ++a) same = same && !(gb.hi[a] - gb.lo[a] > limit[a]);
         coherent += same;
     }

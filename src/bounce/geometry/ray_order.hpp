@@ -61,9 +61,9 @@ class CoherentOrder {
 };
 
 // Whether the batch's consecutive groups of 16 rays (the kernels' packets) are mostly coherent
-// already: in a sample of up to 1024 groups, at least half share one direction octant and have
-// origins within 1/16 of the sample's origin box on every axis. Camera rays in tiles and their
-// mirror rays are; random, diffuse and scattered-origin rays are not.
+// already: in a sample of up to 1024 groups, at least half have their origins within 1/16 of the
+// sample's origin box on every axis, whatever their directions. Camera rays in tiles, their
+// mirror and diffuse rays are; rays from scattered origins (random rays) are not.
 bool packets_coherent(std::span<const Ray> rays);
 
 }  // namespace bounce
