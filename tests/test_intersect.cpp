@@ -162,7 +162,7 @@ std::string judge(const Scene& scene, const Ray& ray, const Hit& h, Query q, boo
             // The exact closest: inside or on the boundary, smallest t, then smallest prim.
             if ((e.inside || e.marginal) && e.t[i] >= tmin && e.t[i] <= tmax && e.t[i] < exact_t)
                 exact_t = e.t[i], exact_prim = int(j);
-            // (+ the rounding of the kernel's tmin + deltaT)
+            // (+ the rounding of the kernel's tmin + t_bound)
             const long double margin =
                 std::max(2 * e.dt[i], e.dt[i] + e.reject + 0x1p-23L * std::fabs(tmin));
             if (e.inside && !e.marginal && e.t[i] >= tmin + margin && e.t[i] <= tmax - e.dt[i]) {
@@ -440,6 +440,280 @@ TEST_CASE("sphere hard cases", "[intersect][kernel][sphere]") {
         }
         check_scene(s, rays, "origins on the sphere", rays.size(), rays.size());
     }
+}
+
+TEST_CASE("spheres at every scale: relative t error within kSphereRelT of the exact root",
+          "[intersect][kernel][sphere][scale]") {
+    // Radii 1e-6 to 1e9; origins from just above the surface (a few ulp of the origin's
+    // coordinates) to 1e4 radii away, around a centre that is itself 10 radii from the world origin
+    // (a planet's ground: the origin's coordinates are about r); directions whose exact closest
+    // approach |v| ranges over [0, 2 r]. Against the exact roots of the same float inputs (long
+    // double): where delta* = r^2 - |v|^2 >= kSphereDisc r^2 the kernel must hit, at the near root
+    // (the far one from inside), with |t - t*| <= kSphereRelT t*; where delta* <= -kSphereDisc r^2
+    // it must miss (docs/ACCURACY.md §15.1: the double path's band at tangency is far narrower).
+    constexpr long double kSphereRelT = 1e-5L, kSphereDisc = 1e-4L;
+    Rng g(stream(14));
+    std::size_t judged = 0, hits = 0;
+    long double worst = 0;
+    for (double r : {1e-6, 1e-3, 1.0, 1e3, 1e6, 1e9})
+        for (bool ground : {false, true}) {
+            // Away: the centre 10 r from the world origin, so that the origins' coordinates are
+            // about r. Ground: the world origin on the sphere (a planet under a scene at the
+            // origin), origins within 100 units (or 1 r) of it along the surface: their coordinates
+            // are much smaller than the centre's, and f = o - c rounds in float by u |c| ~ u r.
+            const auto cu = g.unit();
+            const double away = ground ? -1 : 10;
+            const Vec3<float> c = f3(away * r * cu[0], away * r * cu[1], away * r * cu[2]);
+            const std::string what =
+                "sphere of radius " + std::to_string(r) + (ground ? ", ground" : "");
+            Scene s;
+            s.add_sphere({c.x, c.y, c.z}, float(r));
+            std::vector<Ray> rays;
+            for (int m = 0; m < 4096; ++m) {
+                // Height above the surface: 2^-24 r up to 1e4 r, log-uniform.
+                const double h = r * std::exp2(g.uniform(-24, std::log2(1e4)));
+                auto u = g.unit();
+                if (ground) {  // within min(1, 100 / r) rad of the point over the world origin
+                    const double spread = std::min(1.0, 100 / r) * g.uniform();
+                    for (int i = 0; i < 3; ++i) u[i] = cu[i] + spread * u[i];
+                    const double ul = std::sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2]);
+                    for (double& x : u) x /= ul;
+                }
+                const Vec3<float> o =
+                    f3(c.x + (r + h) * u[0], c.y + (r + h) * u[1], c.z + (r + h) * u[2]);
+                // Half the rays aimed through c + rho r w, w perpendicular to u, rho in [0, 2);
+                // half going down at an angle of 0.1 to 90 degrees below the local horizontal.
+                auto w = g.unit();
+                const double uw = u[0] * w[0] + u[1] * w[1] + u[2] * w[2];
+                for (int i = 0; i < 3; ++i) w[i] -= uw * u[i];
+                const double wl = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+                for (double& x : w) x /= wl;
+                double dir[3];
+                if (m % 2) {
+                    const double rho = g.uniform(0, 2);
+                    for (int i = 0; i < 3; ++i) dir[i] = rho * r * w[i] - (r + h) * u[i];
+                } else {
+                    const double alpha =
+                        0.1 * std::pow(900.0, g.uniform()) * 3.14159265358979 / 180;
+                    for (int i = 0; i < 3; ++i)
+                        dir[i] = std::cos(alpha) * w[i] - std::sin(alpha) * u[i];
+                }
+                const double len = std::sqrt(dir[0] * dir[0] + dir[1] * dir[1] + dir[2] * dir[2]);
+                const double k = std::ldexp(1.0, int(g.uniform(-3, 4))) / len;  // non-unit too
+                rays.push_back(make_ray(o, f3(k * dir[0], k * dir[1], k * dir[2])));
+            }
+            Intersector isect(test::runtime(), s);
+            const std::vector<Hit> got = trace(isect, rays);
+            check_bitwise(s, rays, got, rays.size(), what);
+            Failures f;
+            for (std::size_t i = 0; i < rays.size(); ++i) {
+                const Ray& ray = rays[i];
+                const ref::SphereTerms<long double> k = ref::sphere_terms(
+                    ref::to_vec<long double>(ray.org), ref::to_vec<long double>(ray.dir),
+                    ref::to_vec<long double>(s.spheres[0].center),
+                    (long double)s.spheres[0].radius);
+                const long double rr = (long double)s.spheres[0].radius * s.spheres[0].radius;
+                char buf[300];
+                if (k.delta >= kSphereDisc * rr) {
+                    const long double t = k.near() >= 0 ? k.near() : k.far();
+                    if (t < 0) continue;  // behind the origin: a miss is right
+                    ++judged;
+                    const long double err = got[i].prim == 0 ? std::fabs(got[i].t - t) / t : kInfL;
+                    worst = std::max(worst, err);
+                    hits += got[i].prim == 0;
+                    std::snprintf(buf, sizeof buf,
+                                  "r %g, centre (%a, %a, %a): t* %.12Lg, relative error %.3Lg", r,
+                                  c.x, c.y, c.z, t, err);
+                    if (!(err <= kSphereRelT))
+                        f.add(i, ray, "kernel " + hit_text(got[i]) + ", " + buf);
+                } else if (k.delta <= -kSphereDisc * rr) {
+                    ++judged;
+                    std::snprintf(buf, sizeof buf, "r %g: exactly a miss, delta* / r^2 = %.3Lg", r,
+                                  k.delta / rr);
+                    if (got[i].prim != -1) f.add(i, ray, "kernel " + hit_text(got[i]) + ", " + buf);
+                }
+            }
+            CHECK_NO_FAILURES(f, what);
+        }
+    std::printf(
+        "[intersect] spheres of radius 1e-6 to 1e9: %zu rays judged, %zu hits, worst "
+        "relative t error %.3Lg (bound %.0Le)\n",
+        judged, hits, worst, kSphereRelT);
+    CHECK(hits > judged / 4);
+}
+
+TEST_CASE("a planet-sized ground: no acne, and no light through the contacts",
+          "[intersect][kernel][sphere][spawn][planet]") {
+    // scenes/planet.json's geometry: a sphere of radius 1e6 whose top is the world origin, a ball
+    // of radius 1 resting on it at the origin and one of radius 0.6 beside it. Rays from above hit
+    // the ground (a third of them within 0.1 of a contact point), the hits spawn offset origins
+    // (spawn_reflected's), and from each a ray towards a light at least 2 degrees above the
+    // horizon asks Query::any whether it is occluded. The exact answer (long double, per ball; the
+    // ground cannot occlude a ray above its tangent plane): occluded iff the ray definitely
+    // meets a ball; rays that graze a ball within its marginal band are not judged. False
+    // occlusion is acne, a missed one light through the contact.
+    Scene s;
+    s.add_sphere({0, -1e6f, 0}, 1e6f);
+    s.add_sphere({0, 1, 0}, 1);
+    s.add_sphere({-2.1f, 0.6f, 0.7f}, 0.6f);
+    Rng g(stream(15));
+    std::vector<Ray> in;
+    for (int m = 0; m < 1 << 16; ++m) {
+        double x, z;
+        Vec3<float> o;
+        if (m % 3 == 0) {
+            // Near a contact, k from it under the ball: seen from outside the ball, low enough to
+            // pass under it (the gap at distance rho from the contact is about rho^2 / 2r).
+            const bool first = m % 2;
+            const double k = 0.1 * g.uniform(), phi = g.uniform(0, 6.283185307179586);
+            const double cx = first ? 0 : -2.1, cz = first ? 0 : 0.7, rad = first ? 1 : 0.6;
+            x = cx + k * std::cos(phi), z = cz + k * std::sin(phi);
+            const double far = k + g.uniform(0.5, 2), h = std::min(0.2, k * far / rad);
+            o = f3(cx + far * std::cos(phi), h * g.uniform(0.1, 0.9), cz + far * std::sin(phi));
+        } else {
+            x = g.uniform(-20, 20), z = g.uniform(-20, 20);
+            o = f3(x + g.uniform(-3, 3), g.uniform(2.5, 6), z + g.uniform(-3, 3));
+        }
+        const double y = std::sqrt(1e12 - x * x - z * z) - 1e6;  // on the ground
+        in.push_back(make_ray(o, f3(x - o.x, y - o.y, z - o.z)));
+    }
+    Intersector isect(test::runtime(), s);
+    const std::vector<Hit> hits = trace(isect, in);
+    std::vector<SurfacePoint> sp(in.size());
+    std::vector<Ray> out(in.size());
+    isect.surface(in, hits, sp);
+    isect.spawn_reflected(in, hits, out);
+    std::vector<Ray> shadow;
+    std::vector<int> expect;  // 1 occluded, 0 lit
+    for (std::size_t i = 0; i < in.size(); ++i) {
+        if (hits[i].prim != 0) continue;
+        // The exact hit on the ground: the near root in long double from the float ray.
+        const Vec3<long double> io = ref::to_vec<long double>(in[i].org),
+                                id = ref::to_vec<long double>(in[i].dir);
+        const ref::SphereTerms<long double> k0 =
+            ref::sphere_terms(io, id, LVec{0, -1e6L, 0}, 1e6L);
+        const LVec p = io + k0.near() * id;
+        const LVec n = (1 / ref::length(p - LVec{0, -1e6L, 0})) * (p - LVec{0, -1e6L, 0});
+        // A light direction 2 to 90 degrees above the ground's tangent plane: near a contact
+        // mostly up into the ball (within about 30 degrees of the normal), elsewhere uniform.
+        auto l = g.unit();
+        if (i % 3 == 0)
+            for (int k = 0; k < 3; ++k) l[k] = 0.5 * l[k] + double(comp(n, k));
+        const long double ln = l[0] * n.x + l[1] * n.y + l[2] * n.z;
+        if (ln < 0)
+            for (int k = 0; k < 3; ++k) l[k] = -l[k];
+        const Ray r = make_ray(ref::to_vec<float>(out[i].org), f3(l));
+        const LVec rd = ref::to_vec<long double>(r.dir);
+        if (ref::dot(rd, n) < std::sin(2 * 3.14159265358979L / 180) * ref::length(rd)) continue;
+        // Occluded iff the ray from the exact point meets a ball; not judged where its closest
+        // approach to a ball is within 1e-4 r of tangency, or the point within 1e-5 of a ball
+        // (the contact itself: the spawned origin's offset decides there).
+        int occluded = 0;
+        bool unclear = false;
+        for (int b = 1; b <= 2; ++b) {
+            const Sphere& ball = s.spheres[std::size_t(b)];
+            const ref::SphereTerms<long double> k =
+                ref::sphere_terms(p, rd, ref::to_vec<long double>(ball.center),
+                                  (long double)ball.radius);
+            const long double rr = (long double)ball.radius * ball.radius;
+            if (std::fabs(k.delta) < 2e-4L * rr || std::fabs(k.c) < 2e-5L * ball.radius)
+                unclear = true;
+            else if (k.delta > 0 && k.far() > 0)
+                occluded = 1;
+        }
+        if (unclear) continue;
+        shadow.push_back(r);
+        expect.push_back(occluded);
+    }
+    const std::vector<Hit> occl = trace(isect, shadow, Query::any);
+    Failures acne, leak;
+    std::size_t dark = 0;
+    for (std::size_t j = 0; j < shadow.size(); ++j) {
+        dark += expect[j];
+        if (!expect[j] && occl[j].prim >= 0)
+            acne.add(j, shadow[j], "exactly lit, occluded by " + hit_text(occl[j]));
+        if (expect[j] && occl[j].prim < 0) leak.add(j, shadow[j], "exactly occluded, not found");
+    }
+    std::printf("[intersect] planet ground: %zu shadow rays, %zu exactly occluded, %zu acne, %zu "
+                "leaks\n",
+                shadow.size(), dark, acne.count, leak.count);
+    CHECK(shadow.size() > in.size() / 2);
+    CHECK(dark > shadow.size() / 20);
+    CHECK_NO_FAILURES(acne, "planet ground: shadow rays falsely occluded (acne)");
+    CHECK_NO_FAILURES(leak, "planet ground: shadow rays through a ball (light leaks)");
+}
+
+TEST_CASE("needle triangles are hit from near and far", "[intersect][kernel][triangle][needle]") {
+    // Needles 10 long and 1e-3 wide at random orientations, hit well inside (a tenth of the way in
+    // from every edge) from 0.02 to 0.5 away, and an eighth from 1e3 away: every ray
+    // reaches its needle, at the exact t within the triangle's bound (§15.3), unless another
+    // needle is exactly nearer. With a refusal of t below tmin + deltaT (pbrt-v4's bound), 6129
+    // of 80021 such rays went through.
+    Rng g(stream(32));
+    TriangleMesh m;
+    constexpr int kNeedles = 64;
+    for (int k = 0; k < kNeedles; ++k) {
+        const auto a = g.unit(), b0 = g.unit();
+        const double ab = a[0] * b0[0] + a[1] * b0[1] + a[2] * b0[2];
+        double b[3];
+        for (int i = 0; i < 3; ++i) b[i] = b0[i] - ab * a[i];
+        const double bl = std::sqrt(b[0] * b[0] + b[1] * b[1] + b[2] * b[2]);
+        const double p[3] = {g.uniform(-20, 20), g.uniform(-20, 20), g.uniform(-20, 20)};
+        for (int i = 0; i < 3; ++i) m.positions.push_back(float(p[i]));
+        for (int i = 0; i < 3; ++i) m.positions.push_back(float(p[i] + 10 * a[i]));
+        for (int i = 0; i < 3; ++i)
+            m.positions.push_back(float(p[i] + 10 * a[i] + 1e-3 * b[i] / bl));
+        m.indices.insert(m.indices.end(), {std::uint32_t(3 * k), std::uint32_t(3 * k + 1),
+                                           std::uint32_t(3 * k + 2)});
+    }
+    Scene s;
+    s.add_mesh(std::move(m));
+    std::vector<Ray> rays;
+    std::vector<std::int32_t> aimed;
+    for (int k = 0; k < 1 << 14; ++k) {
+        const auto prim = std::int32_t(g.uniform() * kNeedles) % kNeedles;
+        Vec3<double> p0, p1, p2;
+        ref::triangle_vertices(s.meshes[0], std::size_t(prim), p0, p1, p2);
+        // q = p0 + sa (p1 - p0) + ta (p2 - p1), inside for 0 <= ta <= sa <= 1: sa along the
+        // needle, ta across it, both at least a tenth of the way in.
+        const double sa = g.uniform(0.1, 0.9), ta = sa * g.uniform(0.1, 0.9);
+        const Vec3<double> q = p0 + (sa * (p1 - p0) + ta * (p2 - p1));
+        const auto d = g.unit();
+        const double back = k % 8 == 0 ? 1e3 : g.uniform(0.02, 0.5);
+        const Vec3<float> o = f3(q.x - back * d[0], q.y - back * d[1], q.z - back * d[2]);
+        rays.push_back(make_ray(o, f3(q.x - o.x, q.y - o.y, q.z - o.z)));
+        aimed.push_back(prim);
+    }
+    Intersector isect(test::runtime(), s);
+    const std::vector<Hit> hits = trace(isect, rays);
+    Failures f;
+    std::size_t inside = 0;
+    for (std::size_t i = 0; i < rays.size(); ++i) {
+        const Ray& r = rays[i];
+        const ExactCandidate e = ref::exact_candidate(s, r, aimed[i]);
+        if (!e.inside || e.t[0] < 0) continue;  // the rounded ray passes outside its needle
+        ++inside;
+        if (hits[i].prim < 0 || hits[i].t > e.t[0] + e.dt[0]) {
+            Vec3<float> p0, p1, p2;
+            ref::triangle_vertices(s.meshes[0], std::size_t(aimed[i]), p0, p1, p2);
+            const auto k = ref::triangle_terms(ref::to_vec<float>(r.org), ref::to_vec<float>(r.dir),
+                                               p0, p1, p2);
+            char buf[240];
+            std::snprintf(
+                buf, sizeof buf,
+                "aimed at prim %d: exact t %.9Lg, float t %.9g with bound %.3g (det %.3g, "
+                "dE %.3g %.3g %.3g); kernel ",
+                aimed[i], e.t[0], k.t, k.t_bound, k.det, k.dE[0], k.dE[1], k.dE[2]);
+            f.add(i, r, buf + hit_text(hits[i]));
+        }
+    }
+    std::printf(
+        "[intersect] needles: %zu rays, %zu pass exactly inside their needle, %zu skip it\n",
+        rays.size(), inside, f.count);
+    CHECK(inside > rays.size() / 2);
+    CHECK_NO_FAILURES(f, "needle triangles: rays that go through the needle they reach first");
+    check_bitwise(s, rays, hits, rays.size(), "needles");
+    judge_all(s, rays, hits, Query::closest, 2048, "needles");
 }
 
 TEST_CASE("plane hard cases", "[intersect][kernel][plane]") {
@@ -830,21 +1104,22 @@ TEST_CASE("spawned rays never re-hit their surface and shadow rays are not false
         struct Case {
             std::string name;
             Scene scene;
-            bool convex_outside;  // spawned rays must miss everything
+            bool convex_outside;   // spawned rays must miss everything
+            gen::Placement place;  // of the icosphere and the cube
         };
         std::vector<Case> cases;
         {
             Scene s;
             s.add_sphere({float(at.center[0]), float(at.center[1]), float(at.center[2])},
                          float(scale));
-            cases.push_back({"sphere", std::move(s), true});
+            cases.push_back({"sphere", std::move(s), true, at});
         }
         {
             Scene s;
             Rng g(stream(70));
             const auto n = g.unit();
             s.add_plane({float(at.center[0]), float(at.center[1]), float(at.center[2])}, a3(f3(n)));
-            cases.push_back({"plane", std::move(s), true});
+            cases.push_back({"plane", std::move(s), true, at});
         }
         {
             // Axis-aligned surfaces through the origin (a ground plane y = 0, a square of two
@@ -853,18 +1128,41 @@ TEST_CASE("spawned rays never re-hit their surface and shadow rays are not false
             // keeps the surface from being found again at t = 0.
             Scene s;
             s.add_plane({0, 0, 0}, {0, 1, 0});
-            cases.push_back({"ground plane y = 0", std::move(s), true});
+            cases.push_back({"ground plane y = 0", std::move(s), true, at});
             TriangleMesh m;
             const float h = float(4 * scale);
             m.positions = {-h, -h, 0, h, -h, 0, h, h, 0, -h, h, 0};
             m.indices = {0, 1, 2, 0, 2, 3};
             Scene q;
             q.add_mesh(std::move(m));
-            cases.push_back({"square in z = 0", std::move(q), true});
+            cases.push_back({"square in z = 0", std::move(q), true, at});
         }
-        cases.push_back({"icosphere(3)", gen::icosphere(3, at), true});
-        cases.push_back({"cube", gen::cube(at), true});
-        cases.push_back({"cube from inside", gen::cube(at), false});
+        cases.push_back({"icosphere(3)", gen::icosphere(3, at), true, at});
+        cases.push_back({"cube", gen::cube(at), true, at});
+        cases.push_back({"cube from inside", gen::cube(at), false, at});
+        {
+            // A needle: 10 long and 1e-3 wide (in units of the scale), a single triangle, so that
+            // a spawned ray must miss everything.
+            TriangleMesh m;
+            const double a[3] = {0.6, 0.48, 0.64}, b[3] = {-0.8, 0.36, 0.48};  // orthonormal
+            for (int v = 0; v < 3; ++v)
+                for (int i = 0; i < 3; ++i)
+                    m.positions.push_back(float(
+                        at.center[i] + scale * ((v ? 10 * a[i] : 0) + (v == 2 ? 1e-3 * b[i] : 0))));
+            m.indices = {0, 1, 2};
+            Scene q;
+            q.add_mesh(std::move(m));
+            cases.push_back({"needle", std::move(q), true, at});
+        }
+        if (scale == 1.0)
+            for (double far : {1e4, 1e6}) {
+                // Unit-sized meshes far from the world origin: their points' coordinates carry
+                // the rounding of |p| ~ far.
+                const gen::Placement there{1, {far, -0.7 * far, 0.3 * far}};
+                const std::string w = far == 1e4 ? " moved 1e4" : " moved 1e6";
+                cases.push_back({"icosphere(3)" + w, gen::icosphere(3, there), true, there});
+                cases.push_back({"cube" + w, gen::cube(there), true, there});
+            }
         const std::size_t per = kSpawnRays / cases.size();
         for (std::size_t ci = 0; ci < cases.size(); ++ci) {
             const Case& c = cases[ci];
@@ -876,6 +1174,27 @@ TEST_CASE("spawned rays never re-hit their surface and shadow rays are not false
                 for (auto& r : in) {
                     if (inside) {  // from a random interior point in a random direction
                         r = make_ray(inside_point(g, at, 0.9), f3(g.unit()));
+                        continue;
+                    }
+                    if (c.name == "needle") {
+                        // Aimed at a random point of the needle from either side, at a random
+                        // (in a quarter of the rays grazing) angle to its plane.
+                        Vec3<double> p0, p1, p2;
+                        ref::triangle_vertices(c.scene.meshes[0], 0, p0, p1, p2);
+                        const double sa = g.uniform(), ta = sa * g.uniform();
+                        const Vec3<double> q = p0 + (sa * (p1 - p0) + ta * (p2 - p1));
+                        const Vec3<double> ng = ref::cross(p1 - p0, p2 - p0);
+                        const Vec3<double> n = (1 / ref::length(ng)) * ng;
+                        const double grazing =
+                            g.uniform() < 0.25 ? std::ldexp(1.0, -int(g.uniform(3, 21))) : 1;
+                        auto d = g.unit();
+                        const double dn = d[0] * n.x + d[1] * n.y + d[2] * n.z;
+                        d[0] -= (1 - grazing) * dn * n.x, d[1] -= (1 - grazing) * dn * n.y;
+                        d[2] -= (1 - grazing) * dn * n.z;
+                        const double back = scale * g.uniform(0.5, 3) /
+                                            std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+                        r = make_ray(f3(q.x - back * d[0], q.y - back * d[1], q.z - back * d[2]),
+                                     f3(d[0], d[1], d[2]));
                         continue;
                     }
                     if (c.name == "ground plane y = 0" || c.name == "square in z = 0") {
@@ -910,7 +1229,7 @@ TEST_CASE("spawned rays never re-hit their surface and shadow rays are not false
                     double o[3];
                     for (int i = 0; i < 3; ++i) {
                         d[i] *= inward / len;
-                        o[i] = at.center[i] + scale * (w[i] - 3 * d[i]);
+                        o[i] = c.place.center[i] + c.place.scale * (w[i] - 3 * d[i]);
                     }
                     r = make_ray(f3(o[0], o[1], o[2]), f3(d[0], d[1], d[2]));
                 }

@@ -11,6 +11,8 @@
 // (their files), the renderer's energy sums.
 #ifdef cl_khr_fp64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
+typedef double16 vd;
+typedef long16 vl;
 #endif
 
 // Floats a record in this program and its type test: the type word exists only in programs with

@@ -1,6 +1,6 @@
 // Infinite planes, tested beside the BVH: the packet test, the (u, v) of a hit, and the surface
 // point of a hit. Record (kernels/shared/intersect_layout.h): point xyz, normal xyz, b1 xyz,
-// b2 xyz, prim.
+// b2 xyz, prim, anchor xyz.
 #ifndef BOUNCE_GEOMETRY_PLANE_CL
 #define BOUNCE_GEOMETRY_PLANE_CL
 
@@ -9,21 +9,19 @@
 
 #ifdef BOUNCE_HAS_PLANES
 // ---- plane ---------------------------------------------------------------------------------
-// t = ((q - o).n) / (d.n); a ray parallel to the plane divides by 0 and gets +-inf or NaN, which
-// the interval test refuses.
+// t = ((q' - o).n) / (d.n), with q' = (q.n) n the plane's point nearest the world origin (the
+// record's anchor, BOUNCE_PLANE_ANCHOR: src/bounce/geometry/scene.hpp plane_anchor): the rounding
+// of q' - o is then that of o's own coordinates, not of a point the user put far away along the
+// plane. Every finite t in [tmin, tlim] is a hit, t = tmin included; a ray parallel to the plane
+// divides by 0 and gets +-inf or NaN, which better() refuses.
 BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
-    const vf wx = pl[0] - p->ox, wy = pl[1] - p->oy, wz = pl[2] - p->oz;
+    const vf wx = pl[BOUNCE_PLANE_ANCHOR] - p->ox, wy = pl[BOUNCE_PLANE_ANCHOR + 1] - p->oy,
+             wz = pl[BOUNCE_PLANE_ANCHOR + 2] - p->oz;
     const float nx = pl[3], ny = pl[4], nz = pl[5];
     const vf den = dot3_vf(p->dx, p->dy, p->dz, nx, ny, nz);
     const vf t = dot3_vf(wx, wy, wz, nx, ny, nz) / den;
-    // A t within its rounding error of tmin may be the plane the ray starts on (a secondary ray
-    // from an axis-aligned plane through exact points has a zero offset): refused, as the
-    // triangle's deltaT. dt = (gamma(4) sum|w_i n_i| + gamma(3) |t| sum|d_i n_i|) / |d.n|.
-    const vf s_wn = (abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz);
-    const vf s_dn = (abs_vf(p->dx * nx) + abs_vf(p->dy * ny)) + abs_vf(p->dz * nz);
-    const vf dt = (BOUNCE_GAMMA(4) * s_wn + BOUNCE_GAMMA(3) * abs_vf(t) * s_dn) / abs_vf(den);
     const int prim = as_int(pl[BOUNCE_PLANE_PRIM]);
-    const vi take = better(p, t, prim) & (t > p->tmin + dt) & (p->tmin <= p->tlim);
+    const vi take = better(p, t, prim) & (p->tmin <= p->tlim);
     if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
 }
 
@@ -38,11 +36,15 @@ BOUNCE_INLINE void plane_uv(__global const float* pl, float px, float py, float 
 // ---- the surface point of hits at pt = o + t d on the planes at b (b0 with uni: gather_u) ------
 BOUNCE_INLINE void plane_surface16(__global const float* planes, vi b, int uni, int b0, vf dx,
                                    vf dy, vf dz, vf ptx, vf pty, vf ptz, Surface16* q) {
-    // p = o + t d re-projected onto the plane, p -= ((p - q).n) n. Error: the rounding of
-    // (p - q).n (gamma(4) of sum |w_i n_i|, with w's own rounding: gamma(5)) and of the final
-    // subtraction and product (gamma(2) |p_i|).
-    const vf qx = gather_u(planes, b, uni, b0), qy = gather_u(planes + 1, b, uni, b0),
-             qz = gather_u(planes + 2, b, uni, b0);
+    // p = o + t d re-projected onto the plane, p -= ((p - q').n) n. Its distance from the plane:
+    // the rounding of (p - q').n (gamma(4) of sum |w_i n_i|, with w's own rounding: gamma(5)) and
+    // of the final subtraction and product (gamma(2) |p_i|). Added to that, so that a ray spawned
+    // here cannot find the plane again: the rounding of the plane test's own numerator from an
+    // origin next to p, gamma(4) sum |(q' - o)_i n_i| <= gamma(4) sum (|q'_i| + |p_i|) |n_i|
+    // (docs/ACCURACY.md §15.5): in all gamma(5) sum|w_i n_i| + gamma(6) |p_i| + gamma(5) |q'_i|.
+    const vf qx = gather_u(planes + BOUNCE_PLANE_ANCHOR, b, uni, b0),
+             qy = gather_u(planes + BOUNCE_PLANE_ANCHOR + 1, b, uni, b0),
+             qz = gather_u(planes + BOUNCE_PLANE_ANCHOR + 2, b, uni, b0);
     const vf nx = gather_u(planes + 3, b, uni, b0), ny = gather_u(planes + 4, b, uni, b0),
              nz = gather_u(planes + 5, b, uni, b0);
     const vf wx = ptx - qx, wy = pty - qy, wz = ptz - qz;
@@ -51,9 +53,9 @@ BOUNCE_INLINE void plane_surface16(__global const float* planes, vi b, int uni, 
     const vf e = BOUNCE_GAMMA(5) * ((abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz));
     const vi flip = dot3_vf(nx, ny, nz, dx, dy, dz) > 0.0f;
     q->px = px, q->py = py, q->pz = pz;
-    q->ex = e + BOUNCE_GAMMA(2) * abs_vf(px);
-    q->ey = e + BOUNCE_GAMMA(2) * abs_vf(py);
-    q->ez = e + BOUNCE_GAMMA(2) * abs_vf(pz);
+    q->ex = (e + BOUNCE_GAMMA(6) * abs_vf(px)) + BOUNCE_GAMMA(5) * abs_vf(qx);
+    q->ey = (e + BOUNCE_GAMMA(6) * abs_vf(py)) + BOUNCE_GAMMA(5) * abs_vf(qy);
+    q->ez = (e + BOUNCE_GAMMA(6) * abs_vf(pz)) + BOUNCE_GAMMA(5) * abs_vf(qz);
     q->nx = select3_flip(nx, flip);
     q->ny = select3_flip(ny, flip);
     q->nz = select3_flip(nz, flip);

@@ -25,6 +25,7 @@ typedef int8 ti;
 // One ray of a packet, its lane's values (packet.cl, woop_setup) as scalars.
 typedef struct {
     float ox, oy, oz, ix, iy, iz;
+    float dx, dy, dz;  // the direction (the double check near tmin, triangle.cl)
     float tmin, tlim, t, u, v;
     int prim;
     int negx, negy, negz;  // the direction's signs (the far box plane is lo): -1 or 0
@@ -60,7 +61,6 @@ BOUNCE_INLINE int4 slab4(const Ray1* r, __global const float* nd, float4* entry)
 }
 
 BOUNCE_INLINE tf abs_tf(tf x) { return as_float8(as_uint8(x) & 0x7fffffffu); }
-BOUNCE_INLINE tf max_tf(tf a, tf b) { return select(a, b, a < b); }
 
 // Lane k: base[idx.sk + o] (8 scalar loads).
 BOUNCE_INLINE tf gather8(__global const float* base, ti idx, int o) {
@@ -127,9 +127,26 @@ BOUNCE_INLINE int leaf8(Ray1* r, __global const float* b, __global const float* 
     const ti better_t = ok & (t >= tmin) & (abs_tf(t) < INFINITY) &
                         ((t < tlim) | ((t == tlim) & (prim < (ti)r->prim)));
     if (!any_v(better_t)) return 0;
-    BOUNCE_DELTA_T(tf, abs_tf, max_tf, ax, ay, az, bx, by, bz, cx, cy, cz, U, V, W, inv_det,
-                   delta_t);
-    const ti take = better_t & (t > tmin + delta_t);
+    BOUNCE_T_BOUND(tf, abs_tf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, dt);
+    ti take = better_t & (t > tmin + dt);
+#ifdef cl_khr_fp64
+    const ti open = better_t & ~take;
+    if (any_v(open)) {
+        // triangle_beyond_f64 (triangle.cl) lane by lane: each lane its own triangle.
+        typedef double8 td;
+        typedef long8 tl;
+#define BOUNCE_CVT8(x) __builtin_convertvector(x, td)
+#define BOUNCE_V8(i, k) BOUNCE_CVT8(gather8(vt, i, k))
+        tl beyond;
+        BOUNCE_BEYOND_F64(td, BOUNCE_CVT8, (tf)r->ox, (tf)r->oy, (tf)r->oz, (tf)r->dx, (tf)r->dy,
+                          (tf)r->dz, BOUNCE_V8(ia, 0), BOUNCE_V8(ia, 1), BOUNCE_V8(ia, 2),
+                          BOUNCE_V8(ib, 0), BOUNCE_V8(ib, 1), BOUNCE_V8(ib, 2), BOUNCE_V8(ic, 0),
+                          BOUNCE_V8(ic, 1), BOUNCE_V8(ic, 2), tmin, beyond);
+#undef BOUNCE_V8
+#undef BOUNCE_CVT8
+        take = take | (open & __builtin_convertvector(beyond, ti));
+    }
+#endif
     if (!any_v(take)) return 0;
     float ta[8], ua[8], va[8];
     int ka[8], pa[8];
@@ -217,11 +234,13 @@ __attribute__((noinline)) void trace_lanes(Packet* p, __global const float* node
                                            __global const float* leaves, uint start, vi act,
                                            int any_hit) {
     float ox[16], oy[16], oz[16], ix[16], iy[16], iz[16], tmin[16], tlim[16], t[16], u[16], v[16];
+    float dx[16], dy[16], dz[16];
     float okx[16], oky[16], okz[16], sx[16], sy[16], sz[16];
     int prim[16], ikx[16], iky[16], ikz[16], ta[16];
     vstore16(act, 0, ta);
     vstore16(p->ox, 0, ox), vstore16(p->oy, 0, oy), vstore16(p->oz, 0, oz);
     vstore16(p->ix, 0, ix), vstore16(p->iy, 0, iy), vstore16(p->iz, 0, iz);
+    vstore16(p->dx, 0, dx), vstore16(p->dy, 0, dy), vstore16(p->dz, 0, dz);
     vstore16(p->tmin, 0, tmin), vstore16(p->tlim, 0, tlim), vstore16(p->t, 0, t);
     vstore16(p->u, 0, u), vstore16(p->v, 0, v), vstore16(p->prim, 0, prim);
     vstore16(p->okx, 0, okx), vstore16(p->oky, 0, oky), vstore16(p->okz, 0, okz);
@@ -236,6 +255,7 @@ __attribute__((noinline)) void trace_lanes(Packet* p, __global const float* node
         if (!ta[k]) continue;
         Ray1 r;
         r.ox = ox[k], r.oy = oy[k], r.oz = oz[k], r.ix = ix[k], r.iy = iy[k], r.iz = iz[k];
+        r.dx = dx[k], r.dy = dy[k], r.dz = dz[k];
         r.tmin = tmin[k], r.tlim = tlim[k], r.t = t[k], r.u = u[k], r.v = v[k], r.prim = prim[k];
         r.negx = -(as_int(r.ix) < 0), r.negy = -(as_int(r.iy) < 0), r.negz = -(as_int(r.iz) < 0);
         r.okx = okx[k], r.oky = oky[k], r.okz = okz[k], r.sx = sx[k], r.sy = sy[k], r.sz = sz[k];

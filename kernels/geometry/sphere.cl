@@ -22,48 +22,58 @@ BOUNCE_INLINE vf sphere_delta(vf fx, vf fy, vf fz, vf dx, vf dy, vf dz, vf inv_a
     return r2 - dot3_vf(vx, vy, vz, vx, vy, vz);
 }
 
-// c = |o - c|^2 - r^2 of origin o and center c, with f = o - c and r2 = r^2 in float; *outside:
-// the origin is not inside the sphere (c >= 0). BOUNCE_SPHERE_C takes the center and radius as
-// floats (one sphere's, the traversal) or as vectors (each lane's, the surface points).
-#ifdef cl_khr_fp64
-// c cancels for an origin on the sphere (every secondary ray): in float the rounding of o - c
-// alone is eps |f|^2, enough to flip the sign of c and report the surface a ray leaves at
-// t = c/q > 0. In double o - c is exact and the dot product's error ~2^-52 |f|^2, so c's sign is
-// right whenever |c| is above that (docs/ACCURACY.md "Ray/sphere").
-typedef double16 vd;
-// A float or its lanes in double: the one value converted, then broadcast.
-BOUNCE_INLINE __attribute__((overloadable)) vd sphere_vd(float x) { return (vd)(double)x; }
-BOUNCE_INLINE __attribute__((overloadable)) vd sphere_vd(vf x) {
-    return __builtin_convertvector(x, vd);
-}
-BOUNCE_INLINE vf sphere_c_f64(vf ox, vf oy, vf oz, vd cx, vd cy, vd cz, vd rr, vi* outside) {
-    const vd gx = __builtin_convertvector(ox, vd) - cx;
-    const vd gy = __builtin_convertvector(oy, vd) - cy;
-    const vd gz = __builtin_convertvector(oz, vd) - cz;
-    const vd cd = fma(gz, gz, fma(gy, gy, gx * gx)) - rr;
-    *outside = __builtin_convertvector(cd >= 0.0, vi);
-    return __builtin_convertvector(cd, vf);
-}
-#define BOUNCE_SPHERE_C(ox, oy, oz, cx, cy, cz, rad, fx, fy, fz, r2, outside) \
-    sphere_c_f64(ox, oy, oz, sphere_vd(cx), sphere_vd(cy), sphere_vd(cz),     \
-                 sphere_vd(rad) * sphere_vd(rad), outside)
-#else
-BOUNCE_INLINE vf sphere_c_f32(vf fx, vf fy, vf fz, vf r2, vi* outside) {
-    const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
-    *outside = ff >= r2;
-    return ff - r2;
-}
-#define BOUNCE_SPHERE_C(ox, oy, oz, cx, cy, cz, rad, fx, fy, fz, r2, outside) \
-    sphere_c_f32(fx, fy, fz, r2, outside)
-#endif
-
-// The near and far roots from bh, delta and c, with sqrt_a = sqrt(a) and inv_a = 1/a.
+// The near and far roots from bh, delta and c, with sqrt_a = sqrt(a) and inv_a = 1/a (float).
 BOUNCE_INLINE void sphere_roots(vf bh, vf delta, vf c, vf sqrt_a, vf inv_a, vf* tn, vf* tf) {
     const vf q = -(bh + copysign_vf(sqrt_a * sqrt(delta), bh));
     const vf t0 = c / q, t1 = q * inv_a;
     const vi lt = t1 < t0;
     *tn = select(t0, t1, lt), *tf = select(t1, t0, lt);
 }
+
+#ifdef cl_khr_fp64
+// ---- the roots in double (devices with fp64: PoCL's CPU device) -----------------------------
+// The same formulas evaluated in double from the float inputs (docs/ACCURACY.md §15.1). In float
+// the rounding of f = o - c alone is u |f|, which for a planet-sized sphere (|f| ~ r = 1e6) is
+// 0.03, as much as the height of an origin above the ground: t then loses every digit. In double
+// f is exact (a difference of two floats), a = d.d is exact to 2^-53, and delta = r^2 - |v|^2 and
+// c = |f|^2 - r^2 keep 29 more bits than float, enough for a relative t error of a few u wherever
+// delta >= 1e-4 r^2, at every scale a float can hold. The roots are rounded to float once.
+// A float or its lanes in double: the one value converted, then broadcast.
+BOUNCE_INLINE __attribute__((overloadable)) vd sphere_vd(float x) { return (vd)(double)x; }
+BOUNCE_INLINE __attribute__((overloadable)) vd sphere_vd(vf x) {
+    return __builtin_convertvector(x, vd);
+}
+// Rays o + t d against spheres (cx, cy, cz; radius rad), every lane's in double: the near and far
+// root (*tn, *tf), whether the line meets the sphere (*real: delta >= 0) and whether the origin is
+// outside it (*outside: c >= 0).
+BOUNCE_INLINE void sphere_roots_f64(vf ox, vf oy, vf oz, vf dx, vf dy, vf dz, vd cx, vd cy, vd cz,
+                                    vd rad, vf* tn, vf* tf, vi* real, vi* outside) {
+    const vd fx = sphere_vd(ox) - cx, fy = sphere_vd(oy) - cy, fz = sphere_vd(oz) - cz;
+    const vd ex = sphere_vd(dx), ey = sphere_vd(dy), ez = sphere_vd(dz);
+    const vd rr = rad * rad;
+    const vd a = fma(ez, ez, fma(ey, ey, ex * ex));
+    const vd bh = fma(fz, ez, fma(fy, ey, fx * ex));
+    const vd s = bh / a;
+    const vd vx = fma(-s, ex, fx), vy = fma(-s, ey, fy), vz = fma(-s, ez, fz);
+    const vd delta = rr - fma(vz, vz, fma(vy, vy, vx * vx));
+    const vd c = fma(fz, fz, fma(fy, fy, fx * fx)) - rr;
+    const vd q = -(bh + copysign(sqrt(a * delta), bh));
+    const vd t0 = c / q, t1 = q / a;
+    const vl lt = t1 < t0;
+    *tn = __builtin_convertvector(select(t0, t1, lt), vf);
+    *tf = __builtin_convertvector(select(t1, t0, lt), vf);
+    *real = __builtin_convertvector(delta >= 0.0, vi);
+    *outside = __builtin_convertvector(c >= 0.0, vi);
+}
+#else
+// ---- without fp64: the float formulation (docs/ACCURACY.md §15.1 bounds its error; it does not
+// meet the relative bound of the double path for spheres much larger than their distance)
+BOUNCE_INLINE vf sphere_c_f32(vf fx, vf fy, vf fz, vf r2, vi* outside) {
+    const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
+    *outside = ff >= r2;
+    return ff - r2;
+}
+#endif
 
 // ---- the packet test: the near root, or the far one where the near is below tmin -------------
 BOUNCE_INLINE void sphere_test(Packet* p, __global const float* r, vf inv_a, vf sqrt_a,
@@ -73,13 +83,26 @@ BOUNCE_INLINE void sphere_test(Packet* p, __global const float* r, vf inv_a, vf 
     const vf fx = p->ox - r[0], fy = p->oy - r[1], fz = p->oz - r[2];
     vf bh;
     const vf delta = sphere_delta(fx, fy, fz, p->dx, p->dy, p->dz, inv_a, (vf)r2, &bh);
+    vf tn, tf;
+#ifdef cl_khr_fp64
+    // The float delta as a filter: below -gamma(32) (r^2 + |f|^2) it is negative beyond its
+    // rounding (ACCURACY.md §15.1), so the line misses and the packet needs no double arithmetic;
+    // a NaN passes to the exact test.
+    const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
+    vi ok = ~(delta < -BOUNCE_GAMMA(32) * (r2 + ff)) & (p->tmin <= p->tlim);
+    if (!any_v(ok)) return;
+    vi real, outside;
+    sphere_roots_f64(p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, sphere_vd(r[0]), sphere_vd(r[1]),
+                     sphere_vd(r[2]), sphere_vd(rad), &tn, &tf, &real, &outside);
+    ok = ok & real;
+    (void)sqrt_a;
+#else
     const vi ok = (delta >= 0.0f) & (p->tmin <= p->tlim);
     if (!any_v(ok)) return;
     vi outside;
-    const vf c =
-        BOUNCE_SPHERE_C(p->ox, p->oy, p->oz, r[0], r[1], r[2], rad, fx, fy, fz, (vf)r2, &outside);
-    vf tn, tf;
+    const vf c = sphere_c_f32(fx, fy, fz, (vf)r2, &outside);
     sphere_roots(bh, delta, c, sqrt_a, inv_a, &tn, &tf);
+#endif
     const vf t = select(tf, tn, tn >= p->tmin);
     const vi take = ok & better(p, t, prim);
     if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
@@ -106,36 +129,67 @@ BOUNCE_INLINE void sphere_uv(__global const float* r, float px, float py, float 
 BOUNCE_INLINE void sphere_surface16(__global const float* records, vi rb, int uni, int rb0, vf ox,
                                     vf oy, vf oz, vf dx, vf dy, vf dz, vf t, vf ptx, vf pty, vf ptz,
                                     Surface16* q) {
-    // Sphere: w = p - c re-projected to radius r, p = c + w. Error: gamma(5) |w_i| (pbrt-v4's
-    // bound for the re-projected point) plus the rounding of adding c back, gamma(1) |p_i|.
     const vf cx = gather_u(records, rb, uni, rb0), cy = gather_u(records + 1, rb, uni, rb0),
              cz = gather_u(records + 2, rb, uni, rb0), rad = gather_u(records + 3, rb, uni, rb0);
-    vf wx = ptx - cx, wy = pty - cy, wz = ptz - cz;
+    vf tn, tf, px, py, pz, wx, wy, wz;
+    vi outside;
+#ifdef cl_khr_fp64
+    // In double: p~ = o + t d (t d exact), w = p~ - c re-projected to radius r, p = c + w, rounded
+    // to float once; n = w / r. Error: the final rounding, gamma(1) |p_i|, plus the double
+    // arithmetic's, below 2^-48 (|c_i| + r + |o_i| + |t d_i|) (ACCURACY.md §15.5).
+    vi real;
+    const vd dcx = sphere_vd(cx), dcy = sphere_vd(cy), dcz = sphere_vd(cz), drad = sphere_vd(rad);
+    sphere_roots_f64(ox, oy, oz, dx, dy, dz, dcx, dcy, dcz, drad, &tn, &tf, &real, &outside);
+    const vd dt = sphere_vd(t);
+    vd gx = fma(dt, sphere_vd(dx), sphere_vd(ox)) - dcx;
+    vd gy = fma(dt, sphere_vd(dy), sphere_vd(oy)) - dcy;
+    vd gz = fma(dt, sphere_vd(dz), sphere_vd(oz)) - dcz;
+    const vd gs = drad / sqrt(fma(gz, gz, fma(gy, gy, gx * gx)));
+    gx = gs * gx, gy = gs * gy, gz = gs * gz;
+    px = __builtin_convertvector(dcx + gx, vf);
+    py = __builtin_convertvector(dcy + gy, vf);
+    pz = __builtin_convertvector(dcz + gz, vf);
+    wx = __builtin_convertvector(gx / drad, vf);
+    wy = __builtin_convertvector(gy / drad, vf);
+    wz = __builtin_convertvector(gz / drad, vf);
+    const float g48 = 0x1p-48f;
+    q->ex =
+        BOUNCE_GAMMA(1) * abs_vf(px) + g48 * (((abs_vf(cx) + rad) + abs_vf(ox)) + abs_vf(t * dx));
+    q->ey =
+        BOUNCE_GAMMA(1) * abs_vf(py) + g48 * (((abs_vf(cy) + rad) + abs_vf(oy)) + abs_vf(t * dy));
+    q->ez =
+        BOUNCE_GAMMA(1) * abs_vf(pz) + g48 * (((abs_vf(cz) + rad) + abs_vf(oz)) + abs_vf(t * dz));
+    (void)ptx, (void)pty, (void)ptz;
+#else
+    // Sphere: w = p - c re-projected to radius r, p = c + w. Error: gamma(5) |w_i| (pbrt-v4's
+    // bound for the re-projected point) plus the rounding of adding c back, gamma(1) |p_i|.
+    wx = ptx - cx, wy = pty - cy, wz = ptz - cz;
     const vf ws = rad / sqrt(dot3_vf(wx, wy, wz, wx, wy, wz));
     wx = ws * wx, wy = ws * wy, wz = ws * wz;
-    const vf px = cx + wx, py = cy + wy, pz = cz + wz;
+    px = cx + wx, py = cy + wy, pz = cz + wz;
+    const vf fx = ox - cx, fy = oy - cy, fz = oz - cz;
+    const vf a = dot3_vf(dx, dy, dz, dx, dy, dz), inv_a = 1.0f / a;
+    vf bh;
+    const vf delta = sphere_delta(fx, fy, fz, dx, dy, dz, inv_a, rad * rad, &bh);
+    const vf cf = sphere_c_f32(fx, fy, fz, rad * rad, &outside);
+    sphere_roots(bh, delta, cf, sqrt(a), inv_a, &tn, &tf);
+    q->ex = BOUNCE_GAMMA(5) * abs_vf(wx) + BOUNCE_GAMMA(1) * abs_vf(px);
+    q->ey = BOUNCE_GAMMA(5) * abs_vf(wy) + BOUNCE_GAMMA(1) * abs_vf(py);
+    q->ez = BOUNCE_GAMMA(5) * abs_vf(wz) + BOUNCE_GAMMA(1) * abs_vf(pz);
+    const vf inv_r = 1.0f / rad;
+    wx = inv_r * wx, wy = inv_r * wy, wz = inv_r * wz;
+#endif
     // The normal faces the side the ray comes from: outward when the origin is outside and the hit
     // is the near root (a ray whose tmin skips the near root meets the far one from inside). Not
     // the sign of n.d, which a grazing ray leaves to rounding (n.d ~ 0 at a tangent, where n.d may
     // come out slightly positive): a normal flipped inward there would offset the secondary ray
     // into the sphere and put a shadow ray's light inside it.
-    const vf fx = ox - cx, fy = oy - cy, fz = oz - cz;
-    const vf a = dot3_vf(dx, dy, dz, dx, dy, dz), inv_a = 1.0f / a;
-    vf bh;
-    const vf delta = sphere_delta(fx, fy, fz, dx, dy, dz, inv_a, rad * rad, &bh);
-    vi outside;
-    const vf cf = BOUNCE_SPHERE_C(ox, oy, oz, cx, cy, cz, rad, fx, fy, fz, rad * rad, &outside);
-    vf tn, tf;
-    sphere_roots(bh, delta, cf, sqrt(a), inv_a, &tn, &tf);
-    const vf inv_r = 1.0f / rad;
     const vi flip = ~(outside & (t == tn));
+    (void)tf;
     q->px = px, q->py = py, q->pz = pz;
-    q->ex = BOUNCE_GAMMA(5) * abs_vf(wx) + BOUNCE_GAMMA(1) * abs_vf(px);
-    q->ey = BOUNCE_GAMMA(5) * abs_vf(wy) + BOUNCE_GAMMA(1) * abs_vf(py);
-    q->ez = BOUNCE_GAMMA(5) * abs_vf(wz) + BOUNCE_GAMMA(1) * abs_vf(pz);
-    q->nx = select3_flip(inv_r * wx, flip);
-    q->ny = select3_flip(inv_r * wy, flip);
-    q->nz = select3_flip(inv_r * wz, flip);
+    q->nx = select3_flip(wx, flip);
+    q->ny = select3_flip(wy, flip);
+    q->nz = select3_flip(wz, flip);
 }
 #endif  // BOUNCE_HAS_SPHERES
 

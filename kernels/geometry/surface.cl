@@ -97,8 +97,13 @@ BOUNCE_INLINE vf offset_component_vf(vf p, vf off) {
     const vf po = p + off;
     return select(select(po, next_down_vf(po), off < 0.0f), next_up_vf(po), off > 0.0f);
 }
+// The offset is at least u max|p_i| (and 2^-100 at p = 0): a bound of exactly 0, a point with
+// exact coordinates on an axis-aligned surface, would leave the origin on the surface, where the
+// closed interval [0, tmax] finds it again at t = 0 (docs/ACCURACY.md §15.5).
 BOUNCE_INLINE void offset_ray_origin16(const Surface16* s, vf* ox, vf* oy, vf* oz) {
-    const vf d = dot3_vf(abs_vf(s->nx), abs_vf(s->ny), abs_vf(s->nz), s->ex, s->ey, s->ez);
+    const vf pmax = max_vf(max_vf(abs_vf(s->px), abs_vf(s->py)), abs_vf(s->pz));
+    const vf d = max_vf(dot3_vf(abs_vf(s->nx), abs_vf(s->ny), abs_vf(s->nz), s->ex, s->ey, s->ez),
+                        max_vf(BOUNCE_GAMMA(1) * pmax, (vf)0x1p-100f));
     *ox = offset_component_vf(s->px, d * s->nx);
     *oy = offset_component_vf(s->py, d * s->ny);
     *oz = offset_component_vf(s->pz, d * s->nz);

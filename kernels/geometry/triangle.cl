@@ -79,28 +79,88 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 }
 #endif
 
-// pbrt-v4's bound deltaT on the error of t (Triangle::Intersect, §6.8.7): a t within it of tmin
-// may belong to a surface the ray starts on (a secondary ray's own triangle) and is refused.
-// Declares OUT, of vector type T with |x| ABS and maximum MAX (the 8-lane test of
-// geometry/single.cl uses it too).
-#define BOUNCE_DELTA_T(T, ABS, MAX, ax, ay, az, bx, by, bz, cx, cy, cz, U, V, W, inv_det, OUT) \
-    const T max_zt = MAX(MAX(ABS(az), ABS(bz)), ABS(cz));                                      \
-    const T max_xt = MAX(MAX(ABS(ax), ABS(bx)), ABS(cx));                                      \
-    const T max_yt = MAX(MAX(ABS(ay), ABS(by)), ABS(cy));                                      \
-    const T delta_z = BOUNCE_GAMMA(3) * max_zt;                                                \
-    const T delta_x = BOUNCE_GAMMA(5) * (max_xt + max_zt);                                     \
-    const T delta_y = BOUNCE_GAMMA(5) * (max_yt + max_zt);                                     \
-    const T delta_e =                                                                          \
-        2.0f * ((BOUNCE_GAMMA(2) * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);    \
-    const T max_e = MAX(MAX(ABS(U), ABS(V)), ABS(W));                                          \
-    const T OUT = 3.0f *                                                                       \
-                  ((BOUNCE_GAMMA(3) * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *  \
-                  ABS(inv_det)
+// A bound on the rounding error of t, tight where pbrt-v4's deltaT is not (docs/ACCURACY.md
+// §15.3, "Refusal near tmin"): t = T / det is the average of the vertices' scaled z (az, bz, cz)
+// weighted by the edge functions, so an error e_j of edge function j moves t by
+// e_j (z_j - t) / det, not by e_j max|z| / det: a ray that meets a long thin triangle squarely is
+// exact to a few ulp however thin the triangle. With s_j = |x_j| + |y_j| and m_j = |z_j| before
+// scaling (|Sx|, |Sy| <= 1), edge U = Cx By - Cy Bx is within
+// dU = gamma(4) (|Cx By| + |Cy Bx|) + gamma(3) (s_B m_C + s_C m_B) (V, W likewise), and
+// |t - t*| <= (1 + 2^-6) ((sum dE_j |z_j - t| + gamma(6) sum |E_j z_j|) / (|det| - sum dE_j)
+// + gamma(3) |t|), and unbounded where sum dE_j >= |det| (the triangle seen edge-on: det's sign
+// is rounding, and every hit is refused).
+// A hit is taken only beyond it: t > tmin + dt, so that a ray that starts on the triangle (a
+// spawned ray, whose offset is pbrt-v4's bound on the point alone) never finds it again.
+// Declares OUT, of vector type T with |x| ABS (the 8-lane test of geometry/single.cl uses it too).
+#define BOUNCE_T_BOUND(T, ABS, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, OUT) \
+    const T sa_ = ABS(ax) + ABS(ay), sb_ = ABS(bx) + ABS(by), sc_ = ABS(cx) + ABS(cy);             \
+    const T ma_ = ABS(azk), mb_ = ABS(bzk), mc_ = ABS(czk);                                        \
+    const T du_ = BOUNCE_GAMMA(4) * (ABS(cx * by) + ABS(cy * bx)) +                                \
+                  BOUNCE_GAMMA(3) * (sb_ * mc_ + sc_ * mb_);                                       \
+    const T dv_ = BOUNCE_GAMMA(4) * (ABS(ax * cy) + ABS(ay * cx)) +                                \
+                  BOUNCE_GAMMA(3) * (sc_ * ma_ + sa_ * mc_);                                       \
+    const T dw_ = BOUNCE_GAMMA(4) * (ABS(bx * ay) + ABS(by * ax)) +                                \
+                  BOUNCE_GAMMA(3) * (sa_ * mb_ + sb_ * ma_);                                       \
+    const T spread_ = (du_ * ABS(az - t) + dv_ * ABS(bz - t)) + dw_ * ABS(cz - t);                 \
+    const T mag_ = (ABS(U * az) + ABS(V * bz)) + ABS(W * cz);                                      \
+    const T room_ = ABS(U + V + W) - ((du_ + dv_) + dw_);                                          \
+    const T OUT = select((T)INFINITY,                                                              \
+                         (1.0f + 0x1p-6f) * ((spread_ + BOUNCE_GAMMA(6) * mag_) / room_ +          \
+                                             BOUNCE_GAMMA(3) * ABS(t)),                            \
+                         room_ > 0.0f)
+
+#ifdef cl_khr_fp64
+// Near tmin, where the float bound leaves it open whether t lies beyond tmin (hits within a few
+// float roundings of the origin, or a triangle nearly edge-on), the plane's t is recomputed in
+// double from the float vertices and the ray: n = (v1 - v0) x (v2 - v0), t = ((v0 - o).n) / (d.n).
+// v1 - v0 and v0 - o are exact, and each component of n rounds within 2^-52 P_i with
+// P_x = |e1y e2z| + |e1z e2y| (P_y, P_z likewise), so
+// |t - t*| <= dt = 2^-48 (sum |w_i| P_i + |t| sum |d_i| P_i) / |d.n| (docs/ACCURACY.md §15.3, with
+// a factor of 6 to spare), about 1e-16 of t on a well-shaped triangle. A hit there is taken iff
+// t > tmin + dt: the interval is [tmin, tmax] up to that band, and a ray spawned off a triangle
+// (offset by pbrt-v4's bound on the point, ~1e-7 |p|) never finds it again.
+// BOUNCE_BEYOND_F64(VD, VF, CVT, ox, .., v0x, .., tmin, OUT): lanes of VD; vertices as VD too.
+#define BOUNCE_BEYOND_F64(VD, CVTD, ox, oy, oz, dx, dy, dz, v0x, v0y, v0z, v1x, v1y, v1z, v2x, \
+                          v2y, v2z, tmin, OUT)                                                 \
+    const VD e1x_ = v1x - v0x, e1y_ = v1y - v0y, e1z_ = v1z - v0z;                             \
+    const VD e2x_ = v2x - v0x, e2y_ = v2y - v0y, e2z_ = v2z - v0z;                             \
+    const VD nx_ = e1y_ * e2z_ - e1z_ * e2y_, ny_ = e1z_ * e2x_ - e1x_ * e2z_,                 \
+             nz_ = e1x_ * e2y_ - e1y_ * e2x_;                                                  \
+    const VD px_ = fabs(e1y_ * e2z_) + fabs(e1z_ * e2y_),                                      \
+             py_ = fabs(e1z_ * e2x_) + fabs(e1x_ * e2z_),                                      \
+             pz_ = fabs(e1x_ * e2y_) + fabs(e1y_ * e2x_);                                      \
+    const VD wx_ = v0x - CVTD(ox), wy_ = v0y - CVTD(oy), wz_ = v0z - CVTD(oz);                 \
+    const VD fx_ = CVTD(dx), fy_ = CVTD(dy), fz_ = CVTD(dz);                                   \
+    const VD num_ = fma(wz_, nz_, fma(wy_, ny_, wx_ * nx_));                                   \
+    const VD den_ = fma(fz_, nz_, fma(fy_, ny_, fx_ * nx_));                                   \
+    const VD td_ = num_ / den_;                                                                \
+    const VD sw_ = (fabs(wx_) * px_ + fabs(wy_) * py_) + fabs(wz_) * pz_;                      \
+    const VD sd_ = (fabs(fx_) * px_ + fabs(fy_) * py_) + fabs(fz_) * pz_;                      \
+    const VD dtd_ = 0x1p-48 * (sw_ + fabs(td_) * sd_) / fabs(den_);                            \
+    OUT = td_ > CVTD(tmin) + dtd_
+
+BOUNCE_INLINE vd cvt_vd(vf x) { return __builtin_convertvector(x, vd); }
+// For the 16 rays of a packet against one triangle (vertices at v0, v1, v2): the lanes where the
+// double t lies beyond tmin + dt.
+BOUNCE_INLINE vi triangle_beyond_f64(const Packet* p, __global const float* v0,
+                                     __global const float* v1, __global const float* v2) {
+    const vd a0 = (vd)(double)v0[0], a1 = (vd)(double)v0[1], a2 = (vd)(double)v0[2];
+    const vd b0 = (vd)(double)v1[0], b1 = (vd)(double)v1[1], b2 = (vd)(double)v1[2];
+    const vd c0 = (vd)(double)v2[0], c1 = (vd)(double)v2[1], c2 = (vd)(double)v2[2];
+    vl beyond;
+    BOUNCE_BEYOND_F64(vd, cvt_vd, p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, a0, a1, a2, b0, b1, b2,
+                      c0, c1, c2, p->tmin, beyond);
+    return __builtin_convertvector(beyond, vi);
+}
+#endif
 
 // The test on vertices already in the ray's sheared frame (BOUNCE_SHEAR: ax, ay and azk for v0,
-// and so on); `pw` points to the word holding the triangle's global prim id.
+// and so on); `pw` points to the word holding the triangle's global prim id, v0, v1, v2 to its
+// vertices (x, y, z each, as in the scene).
 BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf by, vf bzk, vf cx,
-                                    vf cy, vf czk, __global const float* pw, int any_hit) {
+                                    vf cy, vf czk, __global const float* pw,
+                                    __global const float* v0, __global const float* v1,
+                                    __global const float* v2, int any_hit) {
     vf U = cx * by - cy * bx;
     vf V = ax * cy - ay * cx;
     // Most tests miss: lanes whose first two edge functions have strictly opposite signs are out
@@ -131,9 +191,14 @@ BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf b
     // closer one end here.
     const vi better_t = ok & better(p, t, prim);
     if (!any_v(better_t)) return;
-    BOUNCE_DELTA_T(vf, abs_vf, max_vf, ax, ay, az, bx, by, bz, cx, cy, cz, U, V, W, inv_det,
-                   delta_t);
-    const vi take = better_t & (t > p->tmin + delta_t);
+    BOUNCE_T_BOUND(vf, abs_vf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, dt);
+    vi take = better_t & (t > p->tmin + dt);
+#ifdef cl_khr_fp64
+    const vi open = better_t & ~take;
+    if (any_v(open)) take = take | (open & triangle_beyond_f64(p, v0, v1, v2));
+#else
+    (void)v0, (void)v1, (void)v2;
+#endif
     if (any_v(take)) accept(p, take, t, prim, V * inv_det, W * inv_det, any_hit);
 }
 
@@ -161,7 +226,8 @@ BOUNCE_INLINE void triangle_test(Packet* p, __global const float* r, int any_hit
     BOUNCE_SHEAR(p, v0x, v0y, v0z, ax, ay, az)
     BOUNCE_SHEAR(p, v1x, v1y, v1z, bx, by, bz)
     BOUNCE_SHEAR(p, v2x, v2y, v2z, cx, cy, cz)
-    triangle_sheared(p, ax, ay, azk, bx, by, bzk, cx, cy, czk, r + BOUNCE_RECORD_PRIM, any_hit);
+    triangle_sheared(p, ax, ay, azk, bx, by, bzk, cx, cy, czk, r + BOUNCE_RECORD_PRIM, r, r + 3,
+                     r + 6, any_hit);
 }
 
 #if !defined(BOUNCE_HAS_SPHERES)
@@ -200,7 +266,7 @@ BOUNCE_INLINE void leaf_triangles(Packet* p, __global const float* b, uint n, in
         const uint w = as_uint(b[1 + k]);
         const uint ia = w & 0xffu, ib = (w >> 8) & 0xffu, ic = (w >> 16) & 0xffu;
         triangle_sheared(p, sv[ia], sv[ia + 1], sv[ia + 2], sv[ib], sv[ib + 1], sv[ib + 2], sv[ic],
-                         sv[ic + 1], sv[ic + 2], pw + k, any_hit);
+                         sv[ic + 1], sv[ic + 2], pw + k, vt + ia, vt + ib, vt + ic, any_hit);
     }
 }
 #endif
@@ -227,11 +293,30 @@ BOUNCE_INLINE void triangle_surface16(__global const float* records, vi rb, int 
     q->ex = g * ((abs_vf(b0 * p0x) + abs_vf(b1 * p1x)) + abs_vf(b2 * p2x));
     q->ey = g * ((abs_vf(b0 * p0y) + abs_vf(b1 * p1y)) + abs_vf(b2 * p2y));
     q->ez = g * ((abs_vf(b0 * p0z) + abs_vf(b1 * p1z)) + abs_vf(b2 * p2z));
+#ifdef cl_khr_fp64
+    // The normal in double: in float the cross product of two edges of a needle cancels (its
+    // terms are |e1| |e2|, the result 2 area), which tilts the normal of a triangle 1e4 times
+    // longer than wide by ~1e-3 rad, and a ray reflected about it at grazing incidence then goes
+    // through the surface. In double the edges are exact and the tilt is 2^-53 of that.
+    const vd d0x = __builtin_convertvector(p0x, vd), d0y = __builtin_convertvector(p0y, vd),
+             d0z = __builtin_convertvector(p0z, vd);
+    const vd e1x = __builtin_convertvector(p1x, vd) - d0x,
+             e1y = __builtin_convertvector(p1y, vd) - d0y,
+             e1z = __builtin_convertvector(p1z, vd) - d0z;
+    const vd e2x = __builtin_convertvector(p2x, vd) - d0x,
+             e2y = __builtin_convertvector(p2y, vd) - d0y,
+             e2z = __builtin_convertvector(p2z, vd) - d0z;
+    const vd gx = e1y * e2z - e1z * e2y, gy = e1z * e2x - e1x * e2z, gz = e1x * e2y - e1y * e2x;
+    const vd inv = 1.0 / sqrt(fma(gz, gz, fma(gy, gy, gx * gx)));
+    const vf nx = __builtin_convertvector(inv * gx, vf), ny = __builtin_convertvector(inv * gy, vf),
+             nz = __builtin_convertvector(inv * gz, vf);
+#else
     const vf e1x = p1x - p0x, e1y = p1y - p0y, e1z = p1z - p0z;
     const vf e2x = p2x - p0x, e2y = p2y - p0y, e2z = p2z - p0z;
     const vf gx = e1y * e2z - e1z * e2y, gy = e1z * e2x - e1x * e2z, gz = e1x * e2y - e1y * e2x;
     const vf inv = 1.0f / sqrt(dot3_vf(gx, gy, gz, gx, gy, gz));
     const vf nx = inv * gx, ny = inv * gy, nz = inv * gz;
+#endif
     const vi flip = dot3_vf(nx, ny, nz, dx, dy, dz) > 0.0f;
     q->nx = select3_flip(nx, flip);
     q->ny = select3_flip(ny, flip);

@@ -423,6 +423,8 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
             r[6 + a] = float(b1[a]), r[9 + a] = float(b2[a]);
         }
         r[12] = int_bits(pl.prim);
+        const Float3 anchor = plane_anchor(pl);
+        for (int a = 0; a < 3; ++a) r[BOUNCE_PLANE_ANCHOR + a] = anchor[a];
         m.slots[std::size_t(pl.prim)] = kPlaneBit | std::uint32_t(i);
     }
 

@@ -17,7 +17,11 @@
 namespace bounce {
 
 // A ray: points org + t dir for t in [tmin, tmax]. An empty interval (tmax < tmin, or a NaN
-// anywhere) is a miss. 32 bytes, as the kernels read it.
+// anywhere) is a miss. Spheres and planes take every finite t of the interval, tmin included; a
+// triangle takes a hit at t > tmin + dt, dt the rounding bound of its plane's t in double (about
+// 1e-16 t on a well-shaped triangle: docs/ACCURACY.md §15.3), so that a ray spawned off a surface
+// never finds it again while a ray from anywhere near a surface does. 32 bytes, as the kernels
+// read it.
 struct Ray {
     float org[3];
     float tmin;

@@ -36,6 +36,16 @@ struct Plane {
     std::int32_t prim = -1;
 };
 
+// The point of a plane nearest the world origin, q' = ((q.n) / (n.n)) n in double, rounded to
+// float: the intersection test measures from it (kernels/geometry/plane.cl), so that a point the
+// user put far along the plane adds no rounding to rays near the origin (docs/ACCURACY.md §15.2).
+inline Float3 plane_anchor(const Plane& p) {
+    const double nx = p.normal[0], ny = p.normal[1], nz = p.normal[2];
+    const double k = (double(p.point[0]) * nx + double(p.point[1]) * ny + double(p.point[2]) * nz) /
+                     (nx * nx + ny * ny + nz * nz);
+    return {float(k * nx), float(k * ny), float(k * nz)};
+}
+
 // Triangles in world space (any transform already applied). Triangle i has the vertices
 // indices[3i], indices[3i+1], indices[3i+2] and the primitive id first_prim + i.
 struct TriangleMesh {

@@ -23,8 +23,9 @@ struct ExactCandidate {
     long double dt[2]{};
     bool inside = false;
     bool marginal = false;
-    // Above tmin, a band within which the kernel may refuse a hit on purpose (a triangle's deltaT):
-    // a root is a definite hit only beyond tmin + dt + reject.
+    // Above tmin, a band within which the kernel may refuse a hit on purpose: a root is a definite
+    // hit only beyond tmin + dt + reject. 0 for every primitive now: each accepts all of
+    // [tmin, tmax] (§15.4).
     long double reject = 0;
 };
 using LVec = Vec3<long double>;
@@ -61,11 +62,16 @@ inline ExactCandidate sphere_exact(LVec o, LVec d, LVec center, long double r) {
     return e;
 }
 
-inline ExactCandidate plane_exact(LVec o, LVec d, LVec q, LVec n) {
+// The kernel measures from the anchor qa, the float rounding of the plane's point nearest the
+// origin (scene.hpp plane_anchor): within u |qa_i| per component of the exact plane, so its
+// numerator's error is gamma_4 sum |(qa - o)_i n_i| + gamma_1 sum |qa_i n_i| (§15.2).
+inline ExactCandidate plane_exact(LVec o, LVec d, LVec q, LVec n, LVec qa) {
     const long double g = kIntersectSlack, inf = std::numeric_limits<long double>::infinity();
-    const LVec w = q - o;
+    const LVec w = q - o, wa = qa - o;
     const long double num = dot(w, n), den = dot(d, n);
-    const long double Swn = dot(vabs(w), vabs(n)), Sdn = dot(vabs(d), vabs(n));
+    const long double Swn =
+                          dot(vabs(wa), vabs(n)) + gamma32(1) / gamma32(4) * dot(vabs(qa), vabs(n)),
+                      Sdn = dot(vabs(d), vabs(n));
     ExactCandidate e;
     e.marginal = std::fabs(den) <= g * gamma32(3) * Sdn;
     e.inside = !e.marginal;
@@ -134,9 +140,18 @@ inline ExactCandidate triangle_exact(LVec o, LVec d, LVec p0, LVec p1, LVec p2) 
     }
     const long double t = k.Tn / k.det;
     e.t[0] = t;
-    e.reject = g * k.delta_t;
+    // The kernel refuses t <= tmin + t_bound (§15.3). Its float evaluation of the bound, from the
+    // rounded E, z and t, exceeds this exact one by at most the relative change of 1/det and the
+    // shift of |z_j - t| by |t^ - t*| <= dt (first order), with room for the rest.
+    const long double dsum = k.dE[0] + k.dE[1] + k.dE[2], adet = std::fabs(k.det);
     e.dt[0] = g * ((dT + std::fabs(t) * ddet) / (std::fabs(k.det) - ddet) * (1 + gamma32(2)) +
                    gamma32(2) * std::fabs(t));
+    // Refused only where neither the float bound nor the double check (triangle_plane_check, whose
+    // dt evaluated exactly is within its second-order terms of the kernel's) puts t beyond tmin.
+    const long double dt_double = triangle_plane_check(o, d, p0, p1, p2).dt;
+    e.reject = std::min(
+        g * ((1 + 0x1p-4L) * k.t_bound * adet / (adet - ddet) + 2 * dsum * e.dt[0] / (adet - ddet)),
+        2 * g * dt_double);
     return e;
 }
 
@@ -151,7 +166,8 @@ inline ExactCandidate exact_candidate(const Scene& scene, const Ray& ray, std::i
         }
         case ShapeType::plane: {
             const Plane& p = scene.planes[shape.index];
-            return plane_exact(o, d, to_vec<long double>(p.point), to_vec<long double>(p.normal));
+            return plane_exact(o, d, to_vec<long double>(p.point), to_vec<long double>(p.normal),
+                               to_vec<long double>(plane_anchor(p)));
         }
         case ShapeType::mesh: {
             LVec p0, p1, p2;

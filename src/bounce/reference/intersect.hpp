@@ -54,7 +54,8 @@ template <class T>
 struct SphereTerms {
     Vec3<T> f, v;
     T a = 0, bh = 0, inv_a = 0, s = 0, delta = 0, c = 0, q = 0, t0 = 0, t1 = 0;
-    bool real = false;  // delta >= 0: the line meets the sphere
+    bool real = false;     // delta >= 0: the line meets the sphere
+    bool outside = false;  // c >= 0: the origin is not inside the sphere
     // As the kernel orders them (t1 < t0 ? swap), which also fixes what a NaN root gives.
     T near() const { return t1 < t0 ? t1 : t0; }
     T far() const { return t1 < t0 ? t0 : t1; }
@@ -70,16 +71,36 @@ SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
     k.v = {k.f.x - k.s * d.x, k.f.y - k.s * d.y, k.f.z - k.s * d.z};
     k.delta = r * r - dot(k.v, k.v);
     if constexpr (std::is_same_v<T, float>) {
-        // As the kernel on a device with fp64: c = |o - c|^2 - r^2 cancels for an origin on the
-        // sphere (every spawned ray), so it is formed in double, where o - c is exact, and rounded
-        // once to float (docs/ACCURACY.md §15.1).
-        const double gx = double(o.x) - double(center.x), gy = double(o.y) - double(center.y),
-                     gz = double(o.z) - double(center.z);
-        k.c = float(std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(r) * double(r));
+        // As the kernel on a device with fp64 (sphere_roots_f64, docs/ACCURACY.md §15.1): the float
+        // delta only as a filter (below -gamma(32) (r^2 + |f|^2) the line misses beyond rounding),
+        // then every quantity in double from the float inputs (f = o - c exact), the roots rounded
+        // to float once. a, bh, s and v above stay the float ones; delta and c become the double
+        // ones rounded to float (reported, not used for t).
+        const float ff = dot(k.f, k.f);
+        const bool maybe = !(k.delta < -gamma<float>(32) * (r * r + ff));
+        const double fx = double(o.x) - double(center.x), fy = double(o.y) - double(center.y),
+                     fz = double(o.z) - double(center.z);
+        const double ex = d.x, ey = d.y, ez = d.z, rr = double(r) * double(r);
+        const double a = std::fma(ez, ez, std::fma(ey, ey, ex * ex));
+        const double bh = std::fma(fz, ez, std::fma(fy, ey, fx * ex));
+        const double s = bh / a;
+        const double vx = std::fma(-s, ex, fx), vy = std::fma(-s, ey, fy),
+                     vz = std::fma(-s, ez, fz);
+        const double delta = rr - std::fma(vz, vz, std::fma(vy, vy, vx * vx));
+        const double c = std::fma(fz, fz, std::fma(fy, fy, fx * fx)) - rr;
+        const double q = -(bh + std::copysign(std::sqrt(a * delta), bh));
+        const double t0 = c / q, t1 = q / a;
+        const bool lt = t1 < t0;
+        k.real = maybe && delta >= 0.0;
+        k.outside = c >= 0.0;
+        k.delta = float(delta), k.c = float(c), k.q = float(q);
+        k.t0 = float(lt ? t1 : t0), k.t1 = float(lt ? t0 : t1);  // near, far
+        return k;
     } else {
         k.c = dot(k.f, k.f) - r * r;
     }
     k.real = !(k.delta < T(0));
+    k.outside = !(k.c < T(0));
     const T root = std::sqrt(k.a) * std::sqrt(k.delta);
     k.q = -(k.bh + std::copysign(root, k.bh));
     k.t0 = k.c / k.q;
@@ -108,24 +129,14 @@ template <class T>
 T plane_t_raw(Vec3<T> o, Vec3<T> d, Vec3<T> q, Vec3<T> n) {
     return dot(q - o, n) / dot(d, n);
 }
-// For T = float, as the kernel: a t within its own rounding bound of tmin is refused, like the
-// triangle's deltaT, so that a ray never finds the plane it starts on (a secondary ray from an
-// axis-aligned plane through exact points has a zero offset); the bound is
-// dt = (gamma(4) sum|w_i n_i| + gamma(3) |t| sum|d_i n_i|) / |d.n| (docs/ACCURACY.md §15.2), which
-// also refuses rays so near to parallel that the sign of d.n is uncertain. A hit needs a finite t.
+// Every finite t in [tmin, tmax] is a hit (t = +-inf: a ray parallel to the plane). The kernel
+// measures from the plane's anchor q' (scene.hpp plane_anchor), so T = float takes that as q; the
+// exact analysis (exact.hpp plane_exact) the user's point and normal.
 template <class T>
 T plane_t(Vec3<T> o, Vec3<T> d, T tmin, T tmax, Vec3<T> q, Vec3<T> n) {
     const T inf = std::numeric_limits<T>::infinity();
     const T t = plane_t_raw(o, d, q, n);
     if (!(std::fabs(t) < inf)) return inf;
-    if constexpr (std::is_same_v<T, float>) {
-        const Vec3<T> w = q - o;
-        const T s_wn = (std::fabs(w.x * n.x) + std::fabs(w.y * n.y)) + std::fabs(w.z * n.z);
-        const T s_dn = (std::fabs(d.x * n.x) + std::fabs(d.y * n.y)) + std::fabs(d.z * n.z);
-        const T dt = (kernel_gamma<T>(4) * s_wn + kernel_gamma<T>(3) * std::fabs(t) * s_dn) /
-                     std::fabs(dot(d, n));
-        if (!(t > tmin + dt)) return inf;
-    }
     return in_range(t, tmin, tmax) ? t : inf;
 }
 
@@ -143,14 +154,11 @@ struct TriangleTerms {
     T U = 0, V = 0, W = 0, det = 0, Tn = 0;  // edge functions, their sum, the scaled distance
     bool hit = false;         // the edge tests pass and det != 0 (before the t range test)
     T t = 0, b1 = 0, b2 = 0;  // t, and the weights of the second and third vertex
-    // pbrt-v4's bound on the error of t (Triangle::Intersect, "deltaT"): the kernel refuses a hit
-    // unless t > tmin + delta_t, so that a ray never finds the triangle it starts on.
-    T delta_t = 0;
+    // The bound on t's rounding (BOUNCE_T_BOUND in kernels/geometry/triangle.cl, ACCURACY.md
+    // §15.3): the kernel takes a hit only at t > tmin + t_bound, so that a ray never finds the
+    // triangle it starts on. dE: the edge functions' bounds (dU, dV, dW).
+    T t_bound = 0, dE[3] = {0, 0, 0};
 };
-template <class T>
-T max_kernel(T a, T b) {  // max_vf in kernels/lib/lanes.cl: a < b ? b : a
-    return a < b ? b : a;
-}
 template <class T>
 T edge_function(T ax, T by, T ay, T bx) {  // ax*by - ay*bx, products rounded in T
     T e = ax * by - ay * bx;
@@ -196,20 +204,60 @@ TriangleTerms<T> triangle_terms(Vec3<T> o, Vec3<T> d, Vec3<T> p0, Vec3<T> p1, Ve
         k.t = k.Tn * inv_det;
         k.b1 = k.V * inv_det;
         k.b2 = k.W * inv_det;
-        // deltaT, in the kernel's order (products left to right).
-        const T max_zt = max_kernel(max_kernel(std::fabs(k.Az), std::fabs(k.Bz)), std::fabs(k.Cz));
-        const T max_xt = max_kernel(max_kernel(std::fabs(k.Ax), std::fabs(k.Bx)), std::fabs(k.Cx));
-        const T max_yt = max_kernel(max_kernel(std::fabs(k.Ay), std::fabs(k.By)), std::fabs(k.Cy));
-        const T g2 = kernel_gamma<T>(2), g3 = kernel_gamma<T>(3), g5 = kernel_gamma<T>(5);
-        const T delta_z = g3 * max_zt;
-        const T delta_x = g5 * (max_xt + max_zt);
-        const T delta_y = g5 * (max_yt + max_zt);
-        const T delta_e = T(2) * ((g2 * max_xt * max_yt + delta_y * max_xt) + delta_x * max_yt);
-        const T max_e = max_kernel(max_kernel(std::fabs(k.U), std::fabs(k.V)), std::fabs(k.W));
-        k.delta_t = T(3) * ((g3 * max_e * max_zt + delta_e * max_zt) + delta_z * max_e) *
-                    std::fabs(inv_det);
+        // BOUNCE_T_BOUND, in the kernel's order.
+        const T g3 = kernel_gamma<T>(3), g4 = kernel_gamma<T>(4), g6 = kernel_gamma<T>(6);
+        const T sa = std::fabs(k.Ax) + std::fabs(k.Ay), sb = std::fabs(k.Bx) + std::fabs(k.By),
+                sc = std::fabs(k.Cx) + std::fabs(k.Cy);
+        const T ma = std::fabs(comp(k.A, k.kz)), mb = std::fabs(comp(k.B, k.kz)),
+                mc = std::fabs(comp(k.C, k.kz));
+        k.dE[0] = g4 * (std::fabs(k.Cx * k.By) + std::fabs(k.Cy * k.Bx)) + g3 * (sb * mc + sc * mb);
+        k.dE[1] = g4 * (std::fabs(k.Ax * k.Cy) + std::fabs(k.Ay * k.Cx)) + g3 * (sc * ma + sa * mc);
+        k.dE[2] = g4 * (std::fabs(k.Bx * k.Ay) + std::fabs(k.By * k.Ax)) + g3 * (sa * mb + sb * ma);
+        const T spread = (k.dE[0] * std::fabs(k.Az - k.t) + k.dE[1] * std::fabs(k.Bz - k.t)) +
+                         k.dE[2] * std::fabs(k.Cz - k.t);
+        const T mag = (std::fabs(k.U * k.Az) + std::fabs(k.V * k.Bz)) + std::fabs(k.W * k.Cz);
+        const T room = std::fabs(k.det) - ((k.dE[0] + k.dE[1]) + k.dE[2]);
+        k.t_bound = room > T(0)
+                        ? (T(1) + T(0x1p-6)) * ((spread + g6 * mag) / room + g3 * std::fabs(k.t))
+                        : std::numeric_limits<T>::infinity();
     }
     return k;
+}
+
+// The kernel's check near tmin (triangle_beyond_f64 in kernels/geometry/triangle.cl, ACCURACY.md
+// §15.3): where the float t is not beyond tmin + t_bound, the plane's t in double from the float
+// vertices and ray, n = (v1 - v0) x (v2 - v0), t = ((v0 - o).n) / (d.n), with its bound
+// dt = 2^-48 (sum |w_i| P_i + |t| sum |d_i| P_i) / |d.n|; the hit is taken iff t > tmin + dt.
+// Returns that t and dt (in T: double for the kernel's values, long double for the bound's
+// exact evaluation).
+template <class T>
+struct PlaneCheck {
+    T t = 0, dt = 0;
+    bool beyond(T tmin) const { return t > tmin + dt; }
+};
+template <class T>
+PlaneCheck<T> triangle_plane_check(Vec3<T> o, Vec3<T> d, Vec3<T> v0, Vec3<T> v1, Vec3<T> v2) {
+    const Vec3<T> e1 = v1 - v0, e2 = v2 - v0;
+    const Vec3<T> n = cross(e1, e2);
+    const Vec3<T> P{std::fabs(e1.y * e2.z) + std::fabs(e1.z * e2.y),
+                    std::fabs(e1.z * e2.x) + std::fabs(e1.x * e2.z),
+                    std::fabs(e1.x * e2.y) + std::fabs(e1.y * e2.x)};
+    const Vec3<T> w = v0 - o;
+    const T num = dot(w, n), den = dot(d, n);
+    PlaneCheck<T> c;
+    c.t = num / den;
+    const T sw = (std::fabs(w.x) * P.x + std::fabs(w.y) * P.y) + std::fabs(w.z) * P.z;
+    const T sd = (std::fabs(d.x) * P.x + std::fabs(d.y) * P.y) + std::fabs(d.z) * P.z;
+    c.dt = T(0x1p-48) * (sw + std::fabs(c.t) * sd) / std::fabs(den);
+    return c;
+}
+// Whether the kernel takes the hit k of a ray at [tmin, ...]: beyond tmin + t_bound in float, or
+// else beyond it by the double check.
+inline bool triangle_takes(const TriangleTerms<float>& k, Vec3<float> o, Vec3<float> d, float tmin,
+                           Vec3<float> p0, Vec3<float> p1, Vec3<float> p2) {
+    if (k.t > tmin + k.t_bound) return true;
+    auto dv = [](Vec3<float> v) { return Vec3<double>{v.x, v.y, v.z}; };
+    return triangle_plane_check(dv(o), dv(d), dv(p0), dv(p1), dv(p2)).beyond(double(tmin));
 }
 
 // The vertices of triangle i of a mesh.
@@ -227,6 +275,7 @@ void triangle_vertices(const TriangleMesh& m, std::size_t i, Vec3<T>& p0, Vec3<T
 // tmax]; the closest wins, and of equal t the smaller primitive id (independent of any traversal
 // order). No BVH: the independent check of the kernel's. (u, v) are the triangle's b1, b2; spheres
 // and planes get (0, 0) here (their surface (u, v) come from surface()).
+inline constexpr float kInfF = std::numeric_limits<float>::infinity();
 template <class Visit>
 void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
     if (!ray_valid(ray)) return;
@@ -237,8 +286,8 @@ void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
         if (t != std::numeric_limits<float>::infinity() && !visit(s.prim, t, 0.0f, 0.0f)) return;
     }
     for (const Plane& p : scene.planes) {
-        const float t =
-            plane_t(o, d, ray.tmin, ray.tmax, to_vec<float>(p.point), to_vec<float>(p.normal));
+        const float t = plane_t(o, d, ray.tmin, ray.tmax, to_vec<float>(plane_anchor(p)),
+                                to_vec<float>(p.normal));
         if (t != std::numeric_limits<float>::infinity() && !visit(p.prim, t, 0.0f, 0.0f)) return;
     }
     for (const TriangleMesh& m : scene.meshes)
@@ -246,7 +295,8 @@ void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
             Vec3<float> p0, p1, p2;
             triangle_vertices(m, i, p0, p1, p2);
             const TriangleTerms<float> k = triangle_terms(o, d, p0, p1, p2);
-            if (k.hit && k.t > ray.tmin + k.delta_t && in_range(k.t, ray.tmin, ray.tmax) &&
+            if (k.hit && in_range(k.t, ray.tmin, ray.tmax) && std::fabs(k.t) < kInfF &&
+                triangle_takes(k, o, d, ray.tmin, p0, p1, p2) &&
                 !visit(m.first_prim + std::int32_t(i), k.t, k.b1, k.b2))
                 return;
         }

@@ -21,15 +21,20 @@ inline Vec3<float> face_against(Vec3<float> n, Vec3<float> d) {
 inline SurfacePoint surface_triangle(const Ray& ray, const Hit& hit, Vec3<float> p0, Vec3<float> p1,
                                      Vec3<float> p2) {
     const float b1 = hit.u, b2 = hit.v, b0 = (1.0f - b1) - b2, g7 = gamma<float>(7);
+    // The normal in double (triangle_surface16: a needle's float cross product cancels).
+    const Vec3<double> d0{p0.x, p0.y, p0.z};
+    const Vec3<double> e1 = Vec3<double>{p1.x, p1.y, p1.z} - d0,
+                       e2 = Vec3<double>{p2.x, p2.y, p2.z} - d0;
+    const Vec3<double> ng = cross(e1, e2);
+    const double inv = 1.0 / std::sqrt(dot(ng, ng));
+    const Vec3<float> nf{float(inv * ng.x), float(inv * ng.y), float(inv * ng.z)};
     SurfacePoint sp{};
     for (int i = 0; i < 3; ++i) {
         const float a = comp(p0, i), b = comp(p1, i), c = comp(p2, i);
         sp.p[i] = (b0 * a + b1 * b) + b2 * c;
         sp.err[i] = g7 * ((std::fabs(b0 * a) + std::fabs(b1 * b)) + std::fabs(b2 * c));
     }
-    const Vec3<float> ng = cross(p1 - p0, p2 - p0);
-    const Vec3<float> n =
-        face_against((1.0f / std::sqrt(dot(ng, ng))) * ng, to_vec<float>(ray.dir));
+    const Vec3<float> n = face_against(nf, to_vec<float>(ray.dir));
     sp.n[0] = n.x, sp.n[1] = n.y, sp.n[2] = n.z;
     sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
     return sp;
@@ -37,35 +42,38 @@ inline SurfacePoint surface_triangle(const Ray& ray, const Hit& hit, Vec3<float>
 inline SurfacePoint surface_sphere(const Ray& ray, const Hit& hit, const Sphere& s) {
     const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir),
                       c = to_vec<float>(s.center);
-    const Vec3<float> p0{o.x + hit.t * d.x, o.y + hit.t * d.y, o.z + hit.t * d.z};
-    Vec3<float> w = p0 - c;
-    w = (s.radius / std::sqrt(dot(w, w))) * w;  // re-projected onto the sphere
-    const Vec3<float> p = c + w;
-    // Facing: outward when the ray's origin is outside the sphere (|o - c|^2 >= r^2 in double,
-    // where o - c is exact) and the hit is the near root (a ray whose tmin skips the near root
-    // meets the far one from inside); not by the sign of n.d, which rounding decides for a grazing
-    // hit (at the chord's midpoint n.d ~ 0), so that a spawned ray is offset to the side the ray
-    // came from. The roots are those of the intersection, so t equals one of them bit for bit.
-    const double gx = double(o.x) - double(c.x), gy = double(o.y) - double(c.y),
-                 gz = double(o.z) - double(c.z);
-    const bool outside =
-        std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(s.radius) * double(s.radius) >= 0.0;
-    const bool near_root = hit.t == sphere_terms(o, d, c, s.radius).near();
-    const Vec3<float> nw = (1.0f / s.radius) * w;
-    const Vec3<float> n = outside && near_root ? nw : Vec3<float>{-nw.x, -nw.y, -nw.z};
+    // As the kernel on a device with fp64 (sphere_surface16): p~ = o + t d, w = p~ - c
+    // re-projected to radius r and p = c + w in double, rounded once; n = w / r.
+    const float t = hit.t, r = s.radius;
+    double g[3];
+    for (int i = 0; i < 3; ++i)
+        g[i] = std::fma(double(t), double(comp(d, i)), double(comp(o, i))) - double(comp(c, i));
+    const double gs =
+        double(r) / std::sqrt(std::fma(g[2], g[2], std::fma(g[1], g[1], g[0] * g[0])));
+    for (double& x : g) x = gs * x;
+    // Facing: outward when the ray's origin is outside the sphere (c >= 0 in double) and the hit is
+    // the near root (a ray whose tmin skips the near root meets the far one from inside); not by
+    // the sign of n.d, which rounding decides for a grazing hit (at the chord's midpoint n.d ~ 0),
+    // so that a spawned ray is offset to the side the ray came from. The roots are those of the
+    // intersection, so t equals one of them bit for bit.
+    const SphereTerms<float> k = sphere_terms(o, d, c, r);
+    const bool outward = k.outside && t == k.near();
     SurfacePoint sp{};
-    const float g5 = gamma<float>(5), g1 = gamma<float>(1);
+    const float g1 = gamma<float>(1), g48 = 0x1p-48f;
     for (int i = 0; i < 3; ++i) {
-        sp.p[i] = comp(p, i);
-        sp.n[i] = comp(n, i);
-        sp.err[i] = g5 * std::fabs(comp(w, i)) + g1 * std::fabs(comp(p, i));
+        sp.p[i] = float(double(comp(c, i)) + g[i]);
+        const float n = float(g[i] / double(r));
+        sp.n[i] = outward ? n : -n;
+        sp.err[i] =
+            g1 * std::fabs(sp.p[i]) + g48 * (((std::fabs(comp(c, i)) + r) + std::fabs(comp(o, i))) +
+                                             std::fabs(t * comp(d, i)));
     }
     sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
     return sp;
 }
 inline SurfacePoint surface_plane(const Ray& ray, const Hit& hit, const Plane& pl) {
     const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir),
-                      q = to_vec<float>(pl.point), n = to_vec<float>(pl.normal);
+                      q = to_vec<float>(plane_anchor(pl)), n = to_vec<float>(pl.normal);
     const Vec3<float> p0{o.x + hit.t * d.x, o.y + hit.t * d.y, o.z + hit.t * d.z};
     const Vec3<float> w = p0 - q;
     const float delta = dot(w, n);
@@ -73,11 +81,13 @@ inline SurfacePoint surface_plane(const Ray& ray, const Hit& hit, const Plane& p
     const float along = (std::fabs(w.x * n.x) + std::fabs(w.y * n.y)) + std::fabs(w.z * n.z);
     const Vec3<float> nf = face_against(n, d);
     SurfacePoint sp{};
-    const float g5 = gamma<float>(5), g2 = gamma<float>(2);
+    // The point's distance from the plane, and the plane test's own rounding from an origin next
+    // to p (ACCURACY.md §15.5), in the kernel's order.
+    const float g5 = gamma<float>(5), g6 = gamma<float>(6);
     for (int i = 0; i < 3; ++i) {
         sp.p[i] = comp(p, i);
         sp.n[i] = comp(nf, i);
-        sp.err[i] = g5 * along + g2 * std::fabs(comp(p, i));
+        sp.err[i] = (g5 * along + g6 * std::fabs(comp(p, i))) + g5 * std::fabs(comp(q, i));
     }
     sp.u = hit.u, sp.v = hit.v, sp.prim = hit.prim;
     return sp;
@@ -108,9 +118,13 @@ inline SurfacePoint surface(const Scene& scene, const Ray& ray, const Hit& hit) 
 // the exact surface point.
 // `mirror_side`: the ray leaves on the side n faces (a reflection about a normal that faces the
 // incoming ray), so w's side is not tested: for a grazing R the sign of w.n is rounding.
+// The offset is at least u max|p_i| (and 2^-100 at p = 0): a bound of exactly 0 would leave the
+// origin on the surface, which the closed interval [0, tmax] finds again at t = 0.
 inline Vec3<float> offset_ray_origin(Vec3<float> p, Vec3<float> err, Vec3<float> n, Vec3<float> w,
                                      bool mirror_side = false) {
-    const float dd = dot(vabs(n), err);
+    auto mx = [](float a, float b) { return a < b ? b : a; };  // max_vf
+    const float pmax = mx(mx(std::fabs(p.x), std::fabs(p.y)), std::fabs(p.z));
+    const float dd = mx(dot(vabs(n), err), mx(gamma<float>(1) * pmax, 0x1p-100f));
     Vec3<float> off = dd * n;
     if (dot(w, n) < 0.0f && !mirror_side) off = {-off.x, -off.y, -off.z};
     Vec3<float> po = p + off;
