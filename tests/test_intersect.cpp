@@ -760,6 +760,53 @@ TEST_CASE("plane hard cases", "[intersect][kernel][plane]") {
         }
         check_scene(s, rays, "plane", rays.size(), rays.size());
     }
+    SECTION("a plane through a point 1e6 away, rays from near the origin") {
+        // The user's point is 1e6 along the plane from where the rays are; the plane passes 2.5
+        // from the world origin. Measured from that point, q - o rounds by u 1e6 = 0.06 and t
+        // with it; from the plane's anchor (its point nearest the origin) t is exact to a few ulp
+        // (ACCURACY.md §15.2). Judged against the exact answer, and non-grazing hits
+        // (|d.n| >= 0.01 |d|) within kPlaneRelT of the exact t.
+        constexpr long double kPlaneRelT = 1e-5L;
+        Rng g(stream(22));
+        const auto n = g.unit();
+        auto a = g.unit();
+        const double an = a[0] * n[0] + a[1] * n[1] + a[2] * n[2];
+        for (int i = 0; i < 3; ++i) a[i] -= an * n[i];
+        const double al = std::sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2]);
+        Scene s;
+        s.add_plane(a3(f3(1e6 * a[0] / al + 2.5 * n[0], 1e6 * a[1] / al + 2.5 * n[1],
+                          1e6 * a[2] / al + 2.5 * n[2])),
+                    a3(f3(n)));
+        const Plane& pl = s.planes[0];
+        std::vector<Ray> rays;
+        for (int m = 0; m < 4096; ++m) {
+            // From heights 1e-3 to 10 on either side of the plane, near the world origin.
+            const double h = (m % 2 ? 1 : -1) * std::exp2(g.uniform(-10, 3.3));
+            const Vec3<float> o = f3(g.uniform(-10, 10) + (2.5 + h) * n[0],
+                                     g.uniform(-10, 10) + (2.5 + h) * n[1],
+                                     g.uniform(-10, 10) + (2.5 + h) * n[2]);
+            rays.push_back(make_ray(o, f3(g.unit())));
+        }
+        check_scene(s, rays, "plane through a point 1e6 away", rays.size(), rays.size());
+        Intersector isect(test::runtime(), s);
+        const std::vector<Hit> hits = trace(isect, rays);
+        Failures f;
+        std::size_t judged = 0;
+        for (std::size_t i = 0; i < rays.size(); ++i) {
+            const LVec o = ref::to_vec<long double>(rays[i].org),
+                       d = ref::to_vec<long double>(rays[i].dir),
+                       q = ref::to_vec<long double>(pl.point), nn = ref::to_vec<long double>(pl.normal);
+            const long double dn = ref::dot(d, nn), t = ref::dot(q - o, nn) / dn;
+            if (std::fabs(dn) < 0.01L * ref::length(d) || !(t > 0)) continue;
+            ++judged;
+            const long double err = hits[i].prim == 0 ? std::fabs(hits[i].t - t) / t : kInfL;
+            if (!(err <= kPlaneRelT))
+                f.add(i, rays[i], "kernel " + hit_text(hits[i]) + ", exact t " +
+                                      std::to_string(double(t)));
+        }
+        CHECK(judged > rays.size() / 4);
+        CHECK_NO_FAILURES(f, "plane through a point 1e6 away: relative t error");
+    }
 }
 
 TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
@@ -843,6 +890,30 @@ TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
                 f.add(i, rays[i], "hit " + hit_text(hits[i]));
         CHECK_NO_FAILURES(f, "coincident-vertex triangles are never hit");
         check_scene(sl, rays, "collinear triangles", rays.size(), rays.size());
+    }
+    SECTION("rays from 1e4 and 1e6 away toward a unit mesh") {
+        // An icosphere(2) of radius 1 at the origin, rays from 1e4 and 1e6 away aimed at points
+        // within 0.9 of its centre (inside it: each must hit) and at random points out to 1.2.
+        Scene s;
+        s.add_mesh(gen::icosphere_mesh(2, {}));
+        Rng g(stream(33));
+        std::vector<Ray> rays;
+        std::vector<char> must;
+        for (int m = 0; m < 4096; ++m) {
+            const auto w = g.unit(), u = g.unit();
+            const double far = m % 2 ? 1e4 : 1e6, k = g.uniform(0, 1.2);
+            const Vec3<float> o = f3(far * u[0], far * u[1], far * u[2]);
+            rays.push_back(
+                make_ray(o, f3(k * w[0] - o.x, k * w[1] - o.y, k * w[2] - o.z)));
+            must.push_back(k < 0.9);
+        }
+        check_scene(s, rays, "unit mesh from far away", rays.size(), rays.size());
+        Intersector isect(test::runtime(), s);
+        const std::vector<Hit> hits = trace(isect, rays);
+        Failures f;
+        for (std::size_t i = 0; i < rays.size(); ++i)
+            if (must[i] && hits[i].prim < 0) f.add(i, rays[i], "aimed inside the mesh, missed");
+        CHECK_NO_FAILURES(f, "unit mesh from far away: rays aimed inside it");
     }
 }
 

@@ -14,12 +14,29 @@
 // of q' - o is then that of o's own coordinates, not of a point the user put far away along the
 // plane. Every finite t in [tmin, tlim] is a hit, t = tmin included; a ray parallel to the plane
 // divides by 0 and gets +-inf or NaN, which better() refuses.
+// On a device with fp64 the numerator is formed in double from the plane's offset, q.n held as
+// two floats (BOUNCE_PLANE_OFFSET: scene.hpp plane_offset), as q.n - o.n (o.n within 2^-52 of
+// sum |o_i n_i|), the denominator likewise, and t rounded once: exact to a few ulp even from an
+// origin 1e-3 off the plane and 10 from its anchor, where float's rounding of q' - o alone would
+// be 1e-3 of t, and wherever along the plane the user put q.
 BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
+#ifdef cl_khr_fp64
+    const double nx = pl[3], ny = pl[4], nz = pl[5];
+    const double off = (double)pl[BOUNCE_PLANE_OFFSET] + (double)pl[BOUNCE_PLANE_OFFSET + 1];
+    const vd on =
+        fma(__builtin_convertvector(p->oz, vd), nz,
+            fma(__builtin_convertvector(p->oy, vd), ny, __builtin_convertvector(p->ox, vd) * nx));
+    const vd den =
+        fma(__builtin_convertvector(p->dz, vd), nz,
+            fma(__builtin_convertvector(p->dy, vd), ny, __builtin_convertvector(p->dx, vd) * nx));
+    const vf t = __builtin_convertvector((off - on) / den, vf);
+#else
     const vf wx = pl[BOUNCE_PLANE_ANCHOR] - p->ox, wy = pl[BOUNCE_PLANE_ANCHOR + 1] - p->oy,
              wz = pl[BOUNCE_PLANE_ANCHOR + 2] - p->oz;
     const float nx = pl[3], ny = pl[4], nz = pl[5];
     const vf den = dot3_vf(p->dx, p->dy, p->dz, nx, ny, nz);
     const vf t = dot3_vf(wx, wy, wz, nx, ny, nz) / den;
+#endif
     const int prim = as_int(pl[BOUNCE_PLANE_PRIM]);
     const vi take = better(p, t, prim) & (p->tmin <= p->tlim);
     if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);

@@ -175,7 +175,7 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
                                 __global const float* records, uint root,
                                 __global const float* planes, uint plane_count, int any_hit) {
 #ifdef BOUNCE_HAS_PLANES
-    for (uint k = 0; k < plane_count; ++k) plane_test(p, planes + 16 * k, any_hit);
+    for (uint k = 0; k < plane_count; ++k) plane_test(p, planes + BOUNCE_PLANE_FLOATS * k, any_hit);
 #else
     (void)planes, (void)plane_count;
 #endif

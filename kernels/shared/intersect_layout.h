@@ -24,10 +24,12 @@
 #define BOUNCE_TYPE_TRIANGLE 1
 
 // A plane: point xyz, normal xyz, Duff basis b1 xyz, b2 xyz, prim, anchor xyz (the plane's point
-// nearest the world origin, which the intersection test measures from: scene.hpp plane_anchor).
-#define BOUNCE_PLANE_FLOATS 16
+// nearest the world origin: scene.hpp plane_anchor), offset hi, lo (q.n as the sum of two floats,
+// which the intersection test measures from: scene.hpp plane_offset), 0, 0.
+#define BOUNCE_PLANE_FLOATS 20
 #define BOUNCE_PLANE_PRIM 12
 #define BOUNCE_PLANE_ANCHOR 13
+#define BOUNCE_PLANE_OFFSET 16
 
 // slots[prim]: the prim's record slot, or BOUNCE_PLANE_BIT | its plane index.
 #define BOUNCE_PLANE_BIT 0x80000000u

@@ -425,6 +425,8 @@ Intersector::Intersector(std::shared_ptr<Runtime> runtime, const Scene& scene,
         r[12] = int_bits(pl.prim);
         const Float3 anchor = plane_anchor(pl);
         for (int a = 0; a < 3; ++a) r[BOUNCE_PLANE_ANCHOR + a] = anchor[a];
+        const std::array<float, 2> offset = plane_offset(pl);
+        r[BOUNCE_PLANE_OFFSET] = offset[0], r[BOUNCE_PLANE_OFFSET + 1] = offset[1];
         m.slots[std::size_t(pl.prim)] = kPlaneBit | std::uint32_t(i);
     }
 

@@ -45,6 +45,16 @@ inline Float3 plane_anchor(const Plane& p) {
                      (nx * nx + ny * ny + nz * nz);
     return {float(k * nx), float(k * ny), float(k * nz)};
 }
+// The plane's offset q.n (its equation x.n = q.n) in long double, as the sum of two floats
+// {hi, lo}, hi = q.n rounded: the intersection test's numerator q.n - o.n in double from it is
+// exact to 2^-52 of |q.n| + sum|o_i n_i| wherever the user put q (docs/ACCURACY.md §15.2).
+inline std::array<float, 2> plane_offset(const Plane& p) {
+    const long double k = (long double)p.point[0] * p.normal[0] +
+                          (long double)p.point[1] * p.normal[1] +
+                          (long double)p.point[2] * p.normal[2];
+    const float hi = float(k);
+    return {hi, float(k - hi)};
+}
 
 // Triangles in world space (any transform already applied). Triangle i has the vertices
 // indices[3i], indices[3i+1], indices[3i+2] and the primitive id first_prim + i.

@@ -124,18 +124,18 @@ T kernel_gamma(int n) {
     else
         return T(gamma32(n));
 }
-// --- Infinite plane through q with unit normal n: t = ((q - o).n) / (d.n).
-template <class T>
-T plane_t_raw(Vec3<T> o, Vec3<T> d, Vec3<T> q, Vec3<T> n) {
-    return dot(q - o, n) / dot(d, n);
-}
-// Every finite t in [tmin, tmax] is a hit (t = +-inf: a ray parallel to the plane). The kernel
-// measures from the plane's anchor q' (scene.hpp plane_anchor), so T = float takes that as q; the
-// exact analysis (exact.hpp plane_exact) the user's point and normal.
-template <class T>
-T plane_t(Vec3<T> o, Vec3<T> d, T tmin, T tmax, Vec3<T> q, Vec3<T> n) {
-    const T inf = std::numeric_limits<T>::infinity();
-    const T t = plane_t_raw(o, d, q, n);
+// --- Infinite plane through q with unit normal n.
+// Every finite t in [tmin, tmax] is a hit (t = +-inf: a ray parallel to the plane). The kernel,
+// on a device with fp64, measures from the plane's offset q.n held as two floats (scene.hpp
+// plane_offset): t = (off - o.n) / (d.n) in double, rounded once; the exact analysis
+// (exact.hpp plane_exact) takes the user's point and normal.
+inline float plane_t(Vec3<float> o, Vec3<float> d, float tmin, float tmax, const Plane& pl) {
+    const float inf = std::numeric_limits<float>::infinity();
+    const std::array<float, 2> off = plane_offset(pl);
+    const Vec3<double> n{pl.normal[0], pl.normal[1], pl.normal[2]};
+    const double on = dot(Vec3<double>{o.x, o.y, o.z}, n),
+                 den = dot(Vec3<double>{d.x, d.y, d.z}, n);
+    const float t = float(((double)off[0] + (double)off[1] - on) / den);
     if (!(std::fabs(t) < inf)) return inf;
     return in_range(t, tmin, tmax) ? t : inf;
 }
@@ -286,8 +286,7 @@ void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
         if (t != std::numeric_limits<float>::infinity() && !visit(s.prim, t, 0.0f, 0.0f)) return;
     }
     for (const Plane& p : scene.planes) {
-        const float t = plane_t(o, d, ray.tmin, ray.tmax, to_vec<float>(plane_anchor(p)),
-                                to_vec<float>(p.normal));
+        const float t = plane_t(o, d, ray.tmin, ray.tmax, p);
         if (t != std::numeric_limits<float>::infinity() && !visit(p.prim, t, 0.0f, 0.0f)) return;
     }
     for (const TriangleMesh& m : scene.meshes)
