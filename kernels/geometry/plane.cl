@@ -14,28 +14,49 @@
 // of q' - o is then that of o's own coordinates, not of a point the user put far away along the
 // plane. Every finite t in [tmin, tlim] is a hit, t = tmin included; a ray parallel to the plane
 // divides by 0 and gets +-inf or NaN, which better() refuses.
-// On a device with fp64 the numerator is formed in double from the plane's offset, q.n held as
-// two floats (BOUNCE_PLANE_OFFSET: scene.hpp plane_offset), as q.n - o.n (o.n within 2^-52 of
-// sum |o_i n_i|), the denominator likewise, and t rounded once: exact to a few ulp even from an
-// origin 1e-3 off the plane and 10 from its anchor, where float's rounding of q' - o alone would
-// be 1e-3 of t, and wherever along the plane the user put q.
+// On a device with fp64, lanes whose float t is not certified to 2^-18 relative are recomputed in
+// double from the plane's offset, q.n held as two floats (BOUNCE_PLANE_OFFSET: scene.hpp
+// plane_offset), as q.n - o.n (o.n within 2^-52 of sum |o_i n_i|) over d.n, rounded once: exact
+// to a few ulp even from an origin 1e-3 off the plane and 10 from its anchor, where float's
+// rounding of q' - o alone is 1e-3 of t, and wherever along the plane the user put q. The float t
+// is certified where 2 (gamma(4) S_wn + gamma(1) S_qn + gamma(3) |t| S_dn + gamma(1) |t| |d.n|)
+// <= 2^-18 |t| |d.n| (its first-order error against the exact plane, the anchor's rounding
+// included: ACCURACY.md §15.2); lanes whose numerator and denominator have opposite signs beyond
+// their rounding (t < 0) with tmin >= 0 miss without it (every ray spawned off the plane).
 BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
-#ifdef cl_khr_fp64
-    const double nx = pl[3], ny = pl[4], nz = pl[5];
-    const double off = (double)pl[BOUNCE_PLANE_OFFSET] + (double)pl[BOUNCE_PLANE_OFFSET + 1];
-    const vd on =
-        fma(__builtin_convertvector(p->oz, vd), nz,
-            fma(__builtin_convertvector(p->oy, vd), ny, __builtin_convertvector(p->ox, vd) * nx));
-    const vd den =
-        fma(__builtin_convertvector(p->dz, vd), nz,
-            fma(__builtin_convertvector(p->dy, vd), ny, __builtin_convertvector(p->dx, vd) * nx));
-    const vf t = __builtin_convertvector((off - on) / den, vf);
-#else
     const vf wx = pl[BOUNCE_PLANE_ANCHOR] - p->ox, wy = pl[BOUNCE_PLANE_ANCHOR + 1] - p->oy,
              wz = pl[BOUNCE_PLANE_ANCHOR + 2] - p->oz;
     const float nx = pl[3], ny = pl[4], nz = pl[5];
     const vf den = dot3_vf(p->dx, p->dy, p->dz, nx, ny, nz);
-    const vf t = dot3_vf(wx, wy, wz, nx, ny, nz) / den;
+    const vf num = dot3_vf(wx, wy, wz, nx, ny, nz);
+    vf t = num / den;
+#ifdef cl_khr_fp64
+    const vf s_wn = (abs_vf(wx * nx) + abs_vf(wy * ny)) + abs_vf(wz * nz);
+    const vf s_dn = (abs_vf(p->dx * nx) + abs_vf(p->dy * ny)) + abs_vf(p->dz * nz);
+    const float s_qn =
+        (fabs(pl[BOUNCE_PLANE_ANCHOR] * nx) + fabs(pl[BOUNCE_PLANE_ANCHOR + 1] * ny)) +
+        fabs(pl[BOUNCE_PLANE_ANCHOR + 2] * nz);
+    const vf at = abs_vf(t), aden = abs_vf(den);
+    const vf e =
+        2.0f * (((BOUNCE_GAMMA(4) * s_wn + BOUNCE_GAMMA(1) * s_qn) + BOUNCE_GAMMA(3) * at * s_dn) +
+                BOUNCE_GAMMA(1) * at * aden);
+    const vi exact = (aden > 2.0f * BOUNCE_GAMMA(3) * s_dn) & (e <= 0x1p-18f * at * aden);
+    const vi behind = (abs_vf(num) > BOUNCE_GAMMA(5) * (s_wn + s_qn)) &
+                      (aden > BOUNCE_GAMMA(4) * s_dn) & ((num < 0.0f) ^ (den < 0.0f)) &
+                      (p->tmin >= 0.0f);
+    const vi open = ~exact & ~behind & (p->tmin <= p->tlim);
+    if (any_v(open)) {
+        const double dnx = nx, dny = ny, dnz = nz;
+        const double off = (double)pl[BOUNCE_PLANE_OFFSET] + (double)pl[BOUNCE_PLANE_OFFSET + 1];
+        const vd on = fma(
+            __builtin_convertvector(p->oz, vd), dnz,
+            fma(__builtin_convertvector(p->oy, vd), dny, __builtin_convertvector(p->ox, vd) * dnx));
+        const vd dd = fma(
+            __builtin_convertvector(p->dz, vd), dnz,
+            fma(__builtin_convertvector(p->dy, vd), dny, __builtin_convertvector(p->dx, vd) * dnx));
+        t = select(t, __builtin_convertvector((off - on) / dd, vf), open);
+    }
+    t = select(t, (vf)INFINITY, behind);
 #endif
     const int prim = as_int(pl[BOUNCE_PLANE_PRIM]);
     const vi take = better(p, t, prim) & (p->tmin <= p->tlim);

@@ -127,8 +127,9 @@ BOUNCE_INLINE int leaf8(Ray1* r, __global const float* b, __global const float* 
     const ti better_t = ok & (t >= tmin) & (abs_tf(t) < INFINITY) &
                         ((t < tlim) | ((t == tlim) & (prim < (ti)r->prim)));
     if (!any_v(better_t)) return 0;
-    BOUNCE_T_BOUND(tf, abs_tf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, dt);
-    ti take = better_t & (t > tmin + dt);
+    BOUNCE_T_BEYOND(tf, ti, abs_tf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t,
+                    tmin, beyond);
+    ti take = better_t & beyond;
 #ifdef cl_khr_fp64
     const ti open = better_t & ~take;
     if (any_v(open)) {

@@ -89,10 +89,12 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 // |t - t*| <= (1 + 2^-6) ((sum dE_j |z_j - t| + gamma(6) sum |E_j z_j|) / (|det| - sum dE_j)
 // + gamma(3) |t|), and unbounded where sum dE_j >= |det| (the triangle seen edge-on: det's sign
 // is rounding, and every hit is refused).
-// A hit is taken only beyond it: t > tmin + dt, so that a ray that starts on the triangle (a
-// spawned ray, whose offset is pbrt-v4's bound on the point alone) never finds it again.
-// Declares OUT, of vector type T with |x| ABS (the 8-lane test of geometry/single.cl uses it too).
-#define BOUNCE_T_BOUND(T, ABS, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, OUT) \
+// A hit is taken at once where it lies beyond it: t > tmin + dt, evaluated without a division as
+// ((t - tmin) - K gamma(3) |t|) (|det| - sum dE_j) > K (sum dE_j |z_j - t| + gamma(6) sum |E_j
+// z_j|) with K = 1 + 2^-6. Declares OUT, the lanes beyond, of mask type TI for lanes of type T with
+// |x| ABS (the 8-lane test of geometry/single.cl uses it too).
+#define BOUNCE_T_BEYOND(T, TI, ABS, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, \
+                        tmin, OUT)                                                                 \
     const T sa_ = ABS(ax) + ABS(ay), sb_ = ABS(bx) + ABS(by), sc_ = ABS(cx) + ABS(cy);             \
     const T ma_ = ABS(azk), mb_ = ABS(bzk), mc_ = ABS(czk);                                        \
     const T du_ = BOUNCE_GAMMA(4) * (ABS(cx * by) + ABS(cy * bx)) +                                \
@@ -104,10 +106,9 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
     const T spread_ = (du_ * ABS(az - t) + dv_ * ABS(bz - t)) + dw_ * ABS(cz - t);                 \
     const T mag_ = (ABS(U * az) + ABS(V * bz)) + ABS(W * cz);                                      \
     const T room_ = ABS(U + V + W) - ((du_ + dv_) + dw_);                                          \
-    const T OUT = select((T)INFINITY,                                                              \
-                         (1.0f + 0x1p-6f) * ((spread_ + BOUNCE_GAMMA(6) * mag_) / room_ +          \
-                                             BOUNCE_GAMMA(3) * ABS(t)),                            \
-                         room_ > 0.0f)
+    const float k_ = 1.0f + 0x1p-6f;                                                               \
+    const TI OUT = (room_ > 0.0f) & (((t - (tmin)) - k_ * BOUNCE_GAMMA(3) * ABS(t)) * room_ >      \
+                                     k_ * (spread_ + BOUNCE_GAMMA(6) * mag_))
 
 #ifdef cl_khr_fp64
 // Near tmin, where the float bound leaves it open whether t lies beyond tmin (hits within a few
@@ -191,8 +192,9 @@ BOUNCE_INLINE void triangle_sheared(Packet* p, vf ax, vf ay, vf azk, vf bx, vf b
     // closer one end here.
     const vi better_t = ok & better(p, t, prim);
     if (!any_v(better_t)) return;
-    BOUNCE_T_BOUND(vf, abs_vf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t, dt);
-    vi take = better_t & (t > p->tmin + dt);
+    BOUNCE_T_BEYOND(vf, vi, abs_vf, ax, ay, azk, az, bx, by, bzk, bz, cx, cy, czk, cz, U, V, W, t,
+                    p->tmin, beyond);
+    vi take = better_t & beyond;
 #ifdef cl_khr_fp64
     const vi open = better_t & ~take;
     if (any_v(open)) take = take | (open & triangle_beyond_f64(p, v0, v1, v2));

@@ -107,6 +107,47 @@ SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
     k.t1 = k.q * k.inv_a;
     return k;
 }
+// The kernel's sphere test on a device with fp64 (sphere_test in kernels/geometry/sphere.cl,
+// docs/ACCURACY.md §15.1): the float formulation with c in double, its roots kept where their
+// bound e certifies 2^-18 relative (the near root clear of tmin, delta clear of 0), a miss where
+// the origin is outside and moving away, and the double roots (sphere_terms<float>) elsewhere.
+// Returns the candidate t in [tmin, tmax], or +inf.
+inline float sphere_kernel_t(Vec3<float> o, Vec3<float> d, Vec3<float> center, float r, float tmin,
+                             float tmax) {
+    const float inf = std::numeric_limits<float>::infinity();
+    const Vec3<float> f = o - center;
+    const float a = dot(d, d), inv_a = 1.0f / a, sqrt_a = std::sqrt(a), r2 = r * r;
+    const float bh = dot(f, d), s = bh * inv_a;
+    const Vec3<float> v{f.x - s * d.x, f.y - s * d.y, f.z - s * d.z};
+    const float delta = r2 - dot(v, v);
+    const float band = gamma<float>(32) * (r2 + dot(f, f));
+    if (delta < -band || !(tmin <= tmax)) return inf;
+    const double gx = double(o.x) - double(center.x), gy = double(o.y) - double(center.y),
+                 gz = double(o.z) - double(center.z);
+    const float c = float(std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(r) * double(r));
+    const float q = -(bh + std::copysign(sqrt_a * std::sqrt(delta), bh));
+    const float t0 = c / q, t1 = q * inv_a;
+    const bool lt = t1 < t0;
+    const float tn = lt ? t1 : t0, tf = lt ? t0 : t1;
+    const float sq = sqrt_a * std::sqrt(delta), isq = 1.0f / sq;
+    const float fn = (std::fabs(f.x) + std::fabs(f.y)) + std::fabs(f.z);
+    const float sfd = (std::fabs(f.x * d.x) + std::fabs(f.y * d.y)) + std::fabs(f.z * d.z);
+    const float m = gamma<float>(4) * sfd +
+                    (sqrt_a * sqrt_a) * ((gamma<float>(10) * r2 + gamma<float>(22) * fn * r) * isq);
+    const float big = std::fabs(tn) < std::fabs(tf) ? std::fabs(tf) : std::fabs(tn);  // max_vf
+    const float e = 2.0f * (m * inv_a + big * (m * isq + gamma<float>(11)));
+    float t = tn >= tmin ? tn : tf;
+    const bool exact = delta > band && e <= 0x1p-18f * std::fabs(t) && std::fabs(tn - tmin) > e;
+    const bool away = c > 0.0f && bh > gamma<float>(4) * sfd && tmin >= 0.0f;
+    bool real = exact;
+    if (!exact && !away) {
+        const SphereTerms<float> k = sphere_terms(o, d, center, r);
+        t = k.near() >= tmin ? k.near() : k.far();
+        real = k.real;
+    }
+    return real && in_range(t, tmin, tmax) && std::fabs(t) < inf ? t : inf;
+}
+
 // The sphere's candidate t in [tmin, tmax], or +inf: the near root unless it lies before tmin.
 template <class T>
 T sphere_t(const SphereTerms<T>& k, T tmin, T tmax) {
@@ -125,17 +166,37 @@ T kernel_gamma(int n) {
         return T(gamma32(n));
 }
 // --- Infinite plane through q with unit normal n.
-// Every finite t in [tmin, tmax] is a hit (t = +-inf: a ray parallel to the plane). The kernel,
-// on a device with fp64, measures from the plane's offset q.n held as two floats (scene.hpp
-// plane_offset): t = (off - o.n) / (d.n) in double, rounded once; the exact analysis
+// Every finite t in [tmin, tmax] is a hit (t = +-inf: a ray parallel to the plane). As the kernel
+// on a device with fp64 (plane_test): the float t from the plane's anchor where its bound
+// certifies 2^-18 relative; a miss where numerator and denominator have opposite signs beyond
+// their rounding and tmin >= 0; elsewhere t from the plane's offset q.n (two floats, scene.hpp
+// plane_offset) in double, (off - o.n) / (d.n), rounded once. The exact analysis
 // (exact.hpp plane_exact) takes the user's point and normal.
 inline float plane_t(Vec3<float> o, Vec3<float> d, float tmin, float tmax, const Plane& pl) {
     const float inf = std::numeric_limits<float>::infinity();
-    const std::array<float, 2> off = plane_offset(pl);
-    const Vec3<double> n{pl.normal[0], pl.normal[1], pl.normal[2]};
-    const double on = dot(Vec3<double>{o.x, o.y, o.z}, n),
-                 den = dot(Vec3<double>{d.x, d.y, d.z}, n);
-    const float t = float(((double)off[0] + (double)off[1] - on) / den);
+    const Vec3<float> q = to_vec<float>(plane_anchor(pl)), n = to_vec<float>(pl.normal);
+    const Vec3<float> w = q - o;
+    const float den = dot(d, n), num = dot(w, n);
+    float t = num / den;
+    const float s_wn = (std::fabs(w.x * n.x) + std::fabs(w.y * n.y)) + std::fabs(w.z * n.z);
+    const float s_dn = (std::fabs(d.x * n.x) + std::fabs(d.y * n.y)) + std::fabs(d.z * n.z);
+    const float s_qn = (std::fabs(q.x * n.x) + std::fabs(q.y * n.y)) + std::fabs(q.z * n.z);
+    const float at = std::fabs(t), aden = std::fabs(den);
+    const float e =
+        2.0f * (((gamma<float>(4) * s_wn + gamma<float>(1) * s_qn) + gamma<float>(3) * at * s_dn) +
+                gamma<float>(1) * at * aden);
+    const bool exact = aden > 2.0f * gamma<float>(3) * s_dn && e <= 0x1p-18f * at * aden;
+    const bool behind = std::fabs(num) > gamma<float>(5) * (s_wn + s_qn) &&
+                        aden > gamma<float>(4) * s_dn && ((num < 0.0f) != (den < 0.0f)) &&
+                        tmin >= 0.0f;
+    if (behind) return inf;
+    if (!exact) {
+        const std::array<float, 2> off = plane_offset(pl);
+        const Vec3<double> nd{n.x, n.y, n.z};
+        const double on = dot(Vec3<double>{o.x, o.y, o.z}, nd),
+                     dd = dot(Vec3<double>{d.x, d.y, d.z}, nd);
+        t = float(((double)off[0] + (double)off[1] - on) / dd);
+    }
     if (!(std::fabs(t) < inf)) return inf;
     return in_range(t, tmin, tmax) ? t : inf;
 }
@@ -282,7 +343,7 @@ void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
     const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir);
     for (const Sphere& s : scene.spheres) {
         const float t =
-            sphere_t(sphere_terms(o, d, to_vec<float>(s.center), s.radius), ray.tmin, ray.tmax);
+            sphere_kernel_t(o, d, to_vec<float>(s.center), s.radius, ray.tmin, ray.tmax);
         if (t != std::numeric_limits<float>::infinity() && !visit(s.prim, t, 0.0f, 0.0f)) return;
     }
     for (const Plane& p : scene.planes) {

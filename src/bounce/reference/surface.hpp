@@ -54,10 +54,11 @@ inline SurfacePoint surface_sphere(const Ray& ray, const Hit& hit, const Sphere&
     // Facing: outward when the ray's origin is outside the sphere (c >= 0 in double) and the hit is
     // the near root (a ray whose tmin skips the near root meets the far one from inside); not by
     // the sign of n.d, which rounding decides for a grazing hit (at the chord's midpoint n.d ~ 0),
-    // so that a spawned ray is offset to the side the ray came from. The roots are those of the
-    // intersection, so t equals one of them bit for bit.
+    // so that a spawned ray is offset to the side the ray came from. The near root is the one t
+    // lies nearer (t is the float or the double root, sphere_kernel_t; a grazing hit counts as
+    // near), as sphere_surface16 decides it.
     const SphereTerms<float> k = sphere_terms(o, d, c, r);
-    const bool outward = k.outside && t == k.near();
+    const bool outward = k.outside && std::fabs(t - k.near()) <= std::fabs(t - k.far());
     SurfacePoint sp{};
     const float g1 = gamma<float>(1), g48 = 0x1p-48f;
     for (int i = 0; i < 3; ++i) {
