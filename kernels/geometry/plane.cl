@@ -23,6 +23,22 @@
 // <= 2^-18 |t| |d.n| (its first-order error against the exact plane, the anchor's rounding
 // included: ACCURACY.md §15.2); lanes whose numerator and denominator have opposite signs beyond
 // their rounding (t < 0) with tmin >= 0 miss without it (every ray spawned off the plane).
+#ifdef cl_khr_fp64
+// The double t of plane_test's open lanes; not inlined, so that the packet loop keeps its
+// registers.
+__attribute__((noinline)) vf plane_t_f64(const Packet* p, __global const float* pl) {
+    const double nx = pl[3], ny = pl[4], nz = pl[5];
+    const double off = (double)pl[BOUNCE_PLANE_OFFSET] + (double)pl[BOUNCE_PLANE_OFFSET + 1];
+    const vd on =
+        fma(__builtin_convertvector(p->oz, vd), nz,
+            fma(__builtin_convertvector(p->oy, vd), ny, __builtin_convertvector(p->ox, vd) * nx));
+    const vd dd =
+        fma(__builtin_convertvector(p->dz, vd), nz,
+            fma(__builtin_convertvector(p->dy, vd), ny, __builtin_convertvector(p->dx, vd) * nx));
+    return __builtin_convertvector((off - on) / dd, vf);
+}
+#endif
+
 BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) {
     const vf wx = pl[BOUNCE_PLANE_ANCHOR] - p->ox, wy = pl[BOUNCE_PLANE_ANCHOR + 1] - p->oy,
              wz = pl[BOUNCE_PLANE_ANCHOR + 2] - p->oz;
@@ -45,17 +61,7 @@ BOUNCE_INLINE void plane_test(Packet* p, __global const float* pl, int any_hit) 
                       (aden > BOUNCE_GAMMA(4) * s_dn) & ((num < 0.0f) ^ (den < 0.0f)) &
                       (p->tmin >= 0.0f);
     const vi open = ~exact & ~behind & (p->tmin <= p->tlim);
-    if (any_v(open)) {
-        const double dnx = nx, dny = ny, dnz = nz;
-        const double off = (double)pl[BOUNCE_PLANE_OFFSET] + (double)pl[BOUNCE_PLANE_OFFSET + 1];
-        const vd on = fma(
-            __builtin_convertvector(p->oz, vd), dnz,
-            fma(__builtin_convertvector(p->oy, vd), dny, __builtin_convertvector(p->ox, vd) * dnx));
-        const vd dd = fma(
-            __builtin_convertvector(p->dz, vd), dnz,
-            fma(__builtin_convertvector(p->dy, vd), dny, __builtin_convertvector(p->dx, vd) * dnx));
-        t = select(t, __builtin_convertvector((off - on) / dd, vf), open);
-    }
+    if (any_v(open)) t = select(t, plane_t_f64(p, pl), open);
     t = select(t, (vf)INFINITY, behind);
 #endif
     const int prim = as_int(pl[BOUNCE_PLANE_PRIM]);

@@ -68,6 +68,26 @@ BOUNCE_INLINE tf gather8(__global const float* base, ti idx, int o) {
                 base[idx.s4 + o], base[idx.s5 + o], base[idx.s6 + o], base[idx.s7 + o]);
 }
 
+#ifdef cl_khr_fp64
+// triangle_beyond_f64 (triangle.cl) lane by lane, each lane its own triangle (vertex offsets
+// ia, ib, ic into vt); not inlined, as the packet path's.
+__attribute__((noinline)) ti leaf8_beyond_f64(const Ray1* r, __global const float* vt, ti ia, ti ib,
+                                              ti ic, tf tmin) {
+    typedef double8 td;
+    typedef long8 tl;
+#define BOUNCE_CVT8(x) __builtin_convertvector(x, td)
+#define BOUNCE_V8(i, k) BOUNCE_CVT8(gather8(vt, i, k))
+    tl beyond;
+    BOUNCE_BEYOND_F64(td, BOUNCE_CVT8, (tf)r->ox, (tf)r->oy, (tf)r->oz, (tf)r->dx, (tf)r->dy,
+                      (tf)r->dz, BOUNCE_V8(ia, 0), BOUNCE_V8(ia, 1), BOUNCE_V8(ia, 2),
+                      BOUNCE_V8(ib, 0), BOUNCE_V8(ib, 1), BOUNCE_V8(ib, 2), BOUNCE_V8(ic, 0),
+                      BOUNCE_V8(ic, 1), BOUNCE_V8(ic, 2), tmin, beyond);
+#undef BOUNCE_V8
+#undef BOUNCE_CVT8
+    return __builtin_convertvector(beyond, ti);
+}
+#endif
+
 // triangle_sheared (triangle.cl) for one ray and up to 8 triangles of a leaf block (from slot k0:
 // `cnt` of them), then the hits taken in the order the packet test would take them: the first in
 // slot order for any-hit, else the smallest (t, prim). Returns 1 when an any-hit query is done.
@@ -132,21 +152,7 @@ BOUNCE_INLINE int leaf8(Ray1* r, __global const float* b, __global const float* 
     ti take = better_t & beyond;
 #ifdef cl_khr_fp64
     const ti open = better_t & ~take;
-    if (any_v(open)) {
-        // triangle_beyond_f64 (triangle.cl) lane by lane: each lane its own triangle.
-        typedef double8 td;
-        typedef long8 tl;
-#define BOUNCE_CVT8(x) __builtin_convertvector(x, td)
-#define BOUNCE_V8(i, k) BOUNCE_CVT8(gather8(vt, i, k))
-        tl beyond;
-        BOUNCE_BEYOND_F64(td, BOUNCE_CVT8, (tf)r->ox, (tf)r->oy, (tf)r->oz, (tf)r->dx, (tf)r->dy,
-                          (tf)r->dz, BOUNCE_V8(ia, 0), BOUNCE_V8(ia, 1), BOUNCE_V8(ia, 2),
-                          BOUNCE_V8(ib, 0), BOUNCE_V8(ib, 1), BOUNCE_V8(ib, 2), BOUNCE_V8(ic, 0),
-                          BOUNCE_V8(ic, 1), BOUNCE_V8(ic, 2), tmin, beyond);
-#undef BOUNCE_V8
-#undef BOUNCE_CVT8
-        take = take | (open & __builtin_convertvector(beyond, ti));
-    }
+    if (any_v(open)) take = take | (open & leaf8_beyond_f64(r, vt, ia, ib, ic, tmin));
 #endif
     if (!any_v(take)) return 0;
     float ta[8], ua[8], va[8];

@@ -87,55 +87,27 @@ BOUNCE_INLINE void sphere_test(Packet* p, __global const float* r, vf inv_a, vf 
     vf tn, tf;
 #ifdef cl_khr_fp64
     // The float delta as a filter: below -gamma(32) (r^2 + |f|^2) it is negative beyond its
-    // rounding (ACCURACY.md §15.1), so the line misses. A NaN passes.
+    // rounding (ACCURACY.md §15.1), so the line misses and the packet needs no double arithmetic;
+    // a NaN passes to the exact test. (Keeping the float roots where a bound certified them
+    // measured no faster: the certificate, first-order and worst-case, admits few of them.)
     const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
-    const vf band = BOUNCE_GAMMA(32) * (r2 + ff);
-    const vi ok = ~(delta < -band) & (p->tmin <= p->tlim);
+    vi ok = ~(delta < -BOUNCE_GAMMA(32) * (r2 + ff)) & (p->tmin <= p->tlim);
     if (!any_v(ok)) return;
-    // The float roots, c formed in double, and a bound on their error (ACCURACY.md §15.1, "the
-    // float roots where they are exact enough"): e = 2 (m / a + T (m / sq + gamma(11))), with
-    // sq = sqrt(a delta), m = gamma(4) sum|f_i d_i| + a (gamma(10) r^2 + gamma(22) |f|_1 r) / sq
-    // and T the larger |root|. Lanes where that certifies 2^-18 relative, the near root clear of
-    // tmin and delta clear of 0, keep the float root; lanes whose origin is outside and moving away
-    // (c > 0, bh beyond its rounding, tmin >= 0: both roots negative) miss; the rest are
-    // recomputed in double.
-    const vd cx = sphere_vd(r[0]), cy = sphere_vd(r[1]), cz = sphere_vd(r[2]);
-    const vd gx = sphere_vd(p->ox) - cx, gy = sphere_vd(p->oy) - cy, gz = sphere_vd(p->oz) - cz;
-    const vf c =
-        __builtin_convertvector(fma(gz, gz, fma(gy, gy, gx * gx)) - (double)rad * (double)rad, vf);
-    sphere_roots(bh, delta, c, sqrt_a, inv_a, &tn, &tf);
-    const vf sq = sqrt_a * sqrt(delta), isq = 1.0f / sq;
-    const vf fn = (abs_vf(fx) + abs_vf(fy)) + abs_vf(fz);
-    const vf sfd = (abs_vf(fx * p->dx) + abs_vf(fy * p->dy)) + abs_vf(fz * p->dz);
-    const vf m = BOUNCE_GAMMA(4) * sfd +
-                 (sqrt_a * sqrt_a) * ((BOUNCE_GAMMA(10) * r2 + BOUNCE_GAMMA(22) * fn * rad) * isq);
-    const vf big = max_vf(abs_vf(tn), abs_vf(tf));
-    const vf e = 2.0f * (m * inv_a + big * (m * isq + BOUNCE_GAMMA(11)));
-    vf t = select(tf, tn, tn >= p->tmin);
-    const vi exact = (delta > band) & (e <= 0x1p-18f * abs_vf(t)) & (abs_vf(tn - p->tmin) > e);
-    const vi away = (c > 0.0f) & (bh > BOUNCE_GAMMA(4) * sfd) & (p->tmin >= 0.0f);
-    vi real = exact;
-    const vi open = ok & ~exact & ~away;
-    if (any_v(open)) {
-        vf tn2, tf2;
-        vi real2, outside2;
-        sphere_roots_f64(p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, cx, cy, cz, sphere_vd(rad), &tn2,
-                         &tf2, &real2, &outside2);
-        t = select(t, select(tf2, tn2, tn2 >= p->tmin), open);
-        real = select(real, real2, open);
-    }
-    const vi take = ok & real & better(p, t, prim);
-    if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
+    vi real, outside;
+    sphere_roots_f64(p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, sphere_vd(r[0]), sphere_vd(r[1]),
+                     sphere_vd(r[2]), sphere_vd(rad), &tn, &tf, &real, &outside);
+    ok = ok & real;
+    (void)sqrt_a, (void)bh;
 #else
     const vi ok = (delta >= 0.0f) & (p->tmin <= p->tlim);
     if (!any_v(ok)) return;
     vi outside;
     const vf c = sphere_c_f32(fx, fy, fz, (vf)r2, &outside);
     sphere_roots(bh, delta, c, sqrt_a, inv_a, &tn, &tf);
+#endif
     const vf t = select(tf, tn, tn >= p->tmin);
     const vi take = ok & better(p, t, prim);
     if (any_v(take)) accept(p, take, t, prim, (vf)0.0f, (vf)0.0f, any_hit);
-#endif
 }
 
 // ---- the (u, v) of a hit at p (docs/SCENES.md), scalar: the winners of a packet only ----------
@@ -214,9 +186,8 @@ BOUNCE_INLINE void sphere_surface16(__global const float* records, vi rb, int un
     // the sign of n.d, which a grazing ray leaves to rounding (n.d ~ 0 at a tangent, where n.d may
     // come out slightly positive): a normal flipped inward there would offset the secondary ray
     // into the sphere and put a shadow ray's light inside it.
-    // The hit is the near root when it lies nearer the near root than the far one: t comes from
-    // the float roots or the double ones (sphere_test), within 2^-18 of either's near root when it
-    // is that root, and a grazing hit (the roots together) counts as near.
+    // The hit is the near root when it lies nearer the near root than the far one (a grazing hit,
+    // the roots together, counts as near): it does not depend on t's bits equalling a root's.
     const vi flip = ~(outside & (abs_vf(t - tn) <= abs_vf(t - tf)));
     (void)tf;
     q->px = px, q->py = py, q->pz = pz;

@@ -143,8 +143,9 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 BOUNCE_INLINE vd cvt_vd(vf x) { return __builtin_convertvector(x, vd); }
 // For the 16 rays of a packet against one triangle (vertices at v0, v1, v2): the lanes where the
 // double t lies beyond tmin + dt.
-BOUNCE_INLINE vi triangle_beyond_f64(const Packet* p, __global const float* v0,
-                                     __global const float* v1, __global const float* v2) {
+__attribute__((noinline)) vi triangle_beyond_f64(const Packet* p, __global const float* v0,
+                                                 __global const float* v1,
+                                                 __global const float* v2) {
     const vd a0 = (vd)(double)v0[0], a1 = (vd)(double)v0[1], a2 = (vd)(double)v0[2];
     const vd b0 = (vd)(double)v1[0], b1 = (vd)(double)v1[1], b2 = (vd)(double)v1[2];
     const vd c0 = (vd)(double)v2[0], c1 = (vd)(double)v2[1], c2 = (vd)(double)v2[2];

@@ -107,47 +107,6 @@ SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
     k.t1 = k.q * k.inv_a;
     return k;
 }
-// The kernel's sphere test on a device with fp64 (sphere_test in kernels/geometry/sphere.cl,
-// docs/ACCURACY.md §15.1): the float formulation with c in double, its roots kept where their
-// bound e certifies 2^-18 relative (the near root clear of tmin, delta clear of 0), a miss where
-// the origin is outside and moving away, and the double roots (sphere_terms<float>) elsewhere.
-// Returns the candidate t in [tmin, tmax], or +inf.
-inline float sphere_kernel_t(Vec3<float> o, Vec3<float> d, Vec3<float> center, float r, float tmin,
-                             float tmax) {
-    const float inf = std::numeric_limits<float>::infinity();
-    const Vec3<float> f = o - center;
-    const float a = dot(d, d), inv_a = 1.0f / a, sqrt_a = std::sqrt(a), r2 = r * r;
-    const float bh = dot(f, d), s = bh * inv_a;
-    const Vec3<float> v{f.x - s * d.x, f.y - s * d.y, f.z - s * d.z};
-    const float delta = r2 - dot(v, v);
-    const float band = gamma<float>(32) * (r2 + dot(f, f));
-    if (delta < -band || !(tmin <= tmax)) return inf;
-    const double gx = double(o.x) - double(center.x), gy = double(o.y) - double(center.y),
-                 gz = double(o.z) - double(center.z);
-    const float c = float(std::fma(gz, gz, std::fma(gy, gy, gx * gx)) - double(r) * double(r));
-    const float q = -(bh + std::copysign(sqrt_a * std::sqrt(delta), bh));
-    const float t0 = c / q, t1 = q * inv_a;
-    const bool lt = t1 < t0;
-    const float tn = lt ? t1 : t0, tf = lt ? t0 : t1;
-    const float sq = sqrt_a * std::sqrt(delta), isq = 1.0f / sq;
-    const float fn = (std::fabs(f.x) + std::fabs(f.y)) + std::fabs(f.z);
-    const float sfd = (std::fabs(f.x * d.x) + std::fabs(f.y * d.y)) + std::fabs(f.z * d.z);
-    const float m = gamma<float>(4) * sfd +
-                    (sqrt_a * sqrt_a) * ((gamma<float>(10) * r2 + gamma<float>(22) * fn * r) * isq);
-    const float big = std::fabs(tn) < std::fabs(tf) ? std::fabs(tf) : std::fabs(tn);  // max_vf
-    const float e = 2.0f * (m * inv_a + big * (m * isq + gamma<float>(11)));
-    float t = tn >= tmin ? tn : tf;
-    const bool exact = delta > band && e <= 0x1p-18f * std::fabs(t) && std::fabs(tn - tmin) > e;
-    const bool away = c > 0.0f && bh > gamma<float>(4) * sfd && tmin >= 0.0f;
-    bool real = exact;
-    if (!exact && !away) {
-        const SphereTerms<float> k = sphere_terms(o, d, center, r);
-        t = k.near() >= tmin ? k.near() : k.far();
-        real = k.real;
-    }
-    return real && in_range(t, tmin, tmax) && std::fabs(t) < inf ? t : inf;
-}
-
 // The sphere's candidate t in [tmin, tmax], or +inf: the near root unless it lies before tmin.
 template <class T>
 T sphere_t(const SphereTerms<T>& k, T tmin, T tmax) {
@@ -343,7 +302,7 @@ void for_each_candidate(const Scene& scene, const Ray& ray, Visit&& visit) {
     const Vec3<float> o = to_vec<float>(ray.org), d = to_vec<float>(ray.dir);
     for (const Sphere& s : scene.spheres) {
         const float t =
-            sphere_kernel_t(o, d, to_vec<float>(s.center), s.radius, ray.tmin, ray.tmax);
+            sphere_t(sphere_terms(o, d, to_vec<float>(s.center), s.radius), ray.tmin, ray.tmax);
         if (t != std::numeric_limits<float>::infinity() && !visit(s.prim, t, 0.0f, 0.0f)) return;
     }
     for (const Plane& p : scene.planes) {

@@ -55,8 +55,7 @@ inline SurfacePoint surface_sphere(const Ray& ray, const Hit& hit, const Sphere&
     // the near root (a ray whose tmin skips the near root meets the far one from inside); not by
     // the sign of n.d, which rounding decides for a grazing hit (at the chord's midpoint n.d ~ 0),
     // so that a spawned ray is offset to the side the ray came from. The near root is the one t
-    // lies nearer (t is the float or the double root, sphere_kernel_t; a grazing hit counts as
-    // near), as sphere_surface16 decides it.
+    // lies nearer (a grazing hit counts as near), as sphere_surface16 decides it.
     const SphereTerms<float> k = sphere_terms(o, d, c, r);
     const bool outward = k.outside && std::fabs(t - k.near()) <= std::fabs(t - k.far());
     SurfacePoint sp{};
