@@ -28,6 +28,9 @@ typedef struct {
     // floats, so that one vector subtraction gives every plane's b - o (the scalar's rounding).
     vf o16;
     float8 o8;
+#if defined(BOUNCE_HAS_SPHERES) && defined(cl_khr_fp64)
+    double16 inv_a;  // 1 / d.d in double, once a packet (geometry/sphere.cl, sphere_test)
+#endif
 #ifdef BOUNCE_HAS_TRIANGLES
     // Watertight test (Woop et al. 2013): per lane the axis kz of the largest |d|, kx and ky after
     // it (swapped when d[kz] < 0 to keep the winding), as selection masks, and the shear.

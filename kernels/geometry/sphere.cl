@@ -66,6 +66,24 @@ BOUNCE_INLINE void sphere_roots_f64(vf ox, vf oy, vf oz, vf dx, vf dy, vf dz, vd
     *real = __builtin_convertvector(delta >= 0.0, vi);
     *outside = __builtin_convertvector(c >= 0.0, vi);
 }
+// The intersection's share of that: bh, delta and c in double (inv_a = 1 / a in double, the
+// packet's), each rounded to float, and whether the line meets the sphere (*real: delta >= 0).
+BOUNCE_INLINE void sphere_terms_f64(vf ox, vf oy, vf oz, vf dx, vf dy, vf dz, vd cx, vd cy, vd cz,
+                                    vd rad, vd inv_a, vf* bh_out, vf* delta_out, vf* c_out,
+                                    vi* real) {
+    const vd fx = sphere_vd(ox) - cx, fy = sphere_vd(oy) - cy, fz = sphere_vd(oz) - cz;
+    const vd ex = sphere_vd(dx), ey = sphere_vd(dy), ez = sphere_vd(dz);
+    const vd rr = rad * rad;
+    const vd bh = fma(fz, ez, fma(fy, ey, fx * ex));
+    const vd s = bh * inv_a;
+    const vd vx = fma(-s, ex, fx), vy = fma(-s, ey, fy), vz = fma(-s, ez, fz);
+    const vd delta = rr - fma(vz, vz, fma(vy, vy, vx * vx));
+    const vd c = fma(fz, fz, fma(fy, fy, fx * fx)) - rr;
+    *bh_out = __builtin_convertvector(bh, vf);
+    *delta_out = __builtin_convertvector(delta, vf);
+    *c_out = __builtin_convertvector(c, vf);
+    *real = __builtin_convertvector(0.0 <= delta, vi);
+}
 #else
 // ---- without fp64: the float formulation (docs/ACCURACY.md §15.1 bounds its error; it does not
 // meet the relative bound of the double path for spheres much larger than their distance)
@@ -88,16 +106,19 @@ BOUNCE_INLINE void sphere_test(Packet* p, __global const float* r, vf inv_a, vf 
 #ifdef cl_khr_fp64
     // The float delta as a filter: below -gamma(32) (r^2 + |f|^2) it is negative beyond its
     // rounding (ACCURACY.md §15.1), so the line misses and the packet needs no double arithmetic;
-    // a NaN passes to the exact test. (Keeping the float roots where a bound certified them
-    // measured no faster: the certificate, first-order and worst-case, admits few of them.)
+    // a NaN passes. Then f = o - c (exact), bh, v, delta and c in double, with the packet's double
+    // 1 / a, rounded to float once each, and the roots from them in float: bh, delta and c within
+    // u, the roots within gamma(6) relative. (Computing the roots in double too, or keeping the
+    // float formulation where a first-order bound certified it, both measured slower.)
     const vf ff = dot3_vf(fx, fy, fz, fx, fy, fz);
     vi ok = ~(delta < -BOUNCE_GAMMA(32) * (r2 + ff)) & (p->tmin <= p->tlim);
     if (!any_v(ok)) return;
-    vi real, outside;
-    sphere_roots_f64(p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, sphere_vd(r[0]), sphere_vd(r[1]),
-                     sphere_vd(r[2]), sphere_vd(rad), &tn, &tf, &real, &outside);
+    vf bhf, df, cf;
+    vi real;
+    sphere_terms_f64(p->ox, p->oy, p->oz, p->dx, p->dy, p->dz, sphere_vd(r[0]), sphere_vd(r[1]),
+                     sphere_vd(r[2]), sphere_vd(rad), p->inv_a, &bhf, &df, &cf, &real);
+    sphere_roots(bhf, df, cf, sqrt_a, inv_a, &tn, &tf);
     ok = ok & real;
-    (void)sqrt_a, (void)bh;
 #else
     const vi ok = (delta >= 0.0f) & (p->tmin <= p->tlim);
     if (!any_v(ok)) return;

@@ -183,6 +183,13 @@ BOUNCE_INLINE void trace_packet(Packet* p, __global const float* nodes,
     p->n_nodes = 0, p->n_prims = 0;
 #endif
 #ifdef BOUNCE_HAS_SPHERES
+#ifdef cl_khr_fp64
+    {
+        const vd ex = __builtin_convertvector(p->dx, vd), ey = __builtin_convertvector(p->dy, vd),
+                 ez = __builtin_convertvector(p->dz, vd);
+        p->inv_a = 1.0 / fma(ez, ez, fma(ey, ey, ex * ex));
+    }
+#endif
     const vf a = dot3_vf(p->dx, p->dy, p->dz, p->dx, p->dy, p->dz);
     traverse(p, nodes, records, root, any_hit, 0, 1.0f / a, sqrt(a));
 #elif defined(BOUNCE_LEAF_VERTICES)

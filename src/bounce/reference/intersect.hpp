@@ -71,30 +71,30 @@ SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
     k.v = {k.f.x - k.s * d.x, k.f.y - k.s * d.y, k.f.z - k.s * d.z};
     k.delta = r * r - dot(k.v, k.v);
     if constexpr (std::is_same_v<T, float>) {
-        // As the kernel on a device with fp64 (sphere_roots_f64, docs/ACCURACY.md §15.1): the float
+        // As the kernel's sphere_test on a device with fp64 (docs/ACCURACY.md §15.1): the float
         // delta only as a filter (below -gamma(32) (r^2 + |f|^2) the line misses beyond rounding),
-        // then every quantity in double from the float inputs (f = o - c exact), the roots rounded
-        // to float once. a, bh, s and v above stay the float ones; delta and c become the double
-        // ones rounded to float (reported, not used for t).
+        // then f = o - c (exact), bh, v, delta and c in double from the float inputs with 1 / a
+        // in double (sphere_terms_f64), each rounded to float, and the roots from those in float
+        // with the float 1 / a and sqrt(a) (sphere_roots). a, s and v above stay the float ones.
         const float ff = dot(k.f, k.f);
         const bool maybe = !(k.delta < -gamma<float>(32) * (r * r + ff));
         const double fx = double(o.x) - double(center.x), fy = double(o.y) - double(center.y),
                      fz = double(o.z) - double(center.z);
         const double ex = d.x, ey = d.y, ez = d.z, rr = double(r) * double(r);
-        const double a = std::fma(ez, ez, std::fma(ey, ey, ex * ex));
+        const double inv_a = 1.0 / std::fma(ez, ez, std::fma(ey, ey, ex * ex));
         const double bh = std::fma(fz, ez, std::fma(fy, ey, fx * ex));
-        const double s = bh / a;
+        const double s = bh * inv_a;
         const double vx = std::fma(-s, ex, fx), vy = std::fma(-s, ey, fy),
                      vz = std::fma(-s, ez, fz);
         const double delta = rr - std::fma(vz, vz, std::fma(vy, vy, vx * vx));
         const double c = std::fma(fz, fz, std::fma(fy, fy, fx * fx)) - rr;
-        const double q = -(bh + std::copysign(std::sqrt(a * delta), bh));
-        const double t0 = c / q, t1 = q / a;
-        const bool lt = t1 < t0;
         k.real = maybe && delta >= 0.0;
         k.outside = c >= 0.0;
-        k.delta = float(delta), k.c = float(c), k.q = float(q);
-        k.t0 = float(lt ? t1 : t0), k.t1 = float(lt ? t0 : t1);  // near, far
+        k.bh = float(bh), k.delta = float(delta), k.c = float(c);
+        const float root = std::sqrt(k.a) * std::sqrt(k.delta);
+        k.q = -(k.bh + std::copysign(root, k.bh));
+        k.t0 = k.c / k.q;
+        k.t1 = k.q * k.inv_a;
         return k;
     } else {
         k.c = dot(k.f, k.f) - r * r;
@@ -107,6 +107,29 @@ SphereTerms<T> sphere_terms(Vec3<T> o, Vec3<T> d, Vec3<T> center, T r) {
     k.t1 = k.q * k.inv_a;
     return k;
 }
+// The roots in double from the float inputs, rounded to float once, and whether the origin is
+// outside (c >= 0): the surface kernel's (sphere_roots_f64 in kernels/geometry/sphere.cl), which
+// tells the near root from the far.
+struct SphereRoots {
+    float near = 0, far = 0;
+    bool outside = false;
+};
+inline SphereRoots sphere_double_roots(Vec3<float> o, Vec3<float> d, Vec3<float> center, float r) {
+    const double fx = double(o.x) - double(center.x), fy = double(o.y) - double(center.y),
+                 fz = double(o.z) - double(center.z);
+    const double ex = d.x, ey = d.y, ez = d.z, rr = double(r) * double(r);
+    const double a = std::fma(ez, ez, std::fma(ey, ey, ex * ex));
+    const double bh = std::fma(fz, ez, std::fma(fy, ey, fx * ex));
+    const double inv_a = 1.0 / a, s = bh * inv_a;
+    const double vx = std::fma(-s, ex, fx), vy = std::fma(-s, ey, fy), vz = std::fma(-s, ez, fz);
+    const double delta = rr - std::fma(vz, vz, std::fma(vy, vy, vx * vx));
+    const double c = std::fma(fz, fz, std::fma(fy, fy, fx * fx)) - rr;
+    const double q = -(bh + std::copysign(std::sqrt(a * delta), bh));
+    const double t0 = c / q, t1 = q * inv_a;
+    const bool lt = t1 < t0;
+    return {float(lt ? t1 : t0), float(lt ? t0 : t1), c >= 0.0};
+}
+
 // The sphere's candidate t in [tmin, tmax], or +inf: the near root unless it lies before tmin.
 template <class T>
 T sphere_t(const SphereTerms<T>& k, T tmin, T tmax) {

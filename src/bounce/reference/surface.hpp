@@ -56,8 +56,8 @@ inline SurfacePoint surface_sphere(const Ray& ray, const Hit& hit, const Sphere&
     // the sign of n.d, which rounding decides for a grazing hit (at the chord's midpoint n.d ~ 0),
     // so that a spawned ray is offset to the side the ray came from. The near root is the one t
     // lies nearer (a grazing hit counts as near), as sphere_surface16 decides it.
-    const SphereTerms<float> k = sphere_terms(o, d, c, r);
-    const bool outward = k.outside && std::fabs(t - k.near()) <= std::fabs(t - k.far());
+    const SphereRoots k = sphere_double_roots(o, d, c, r);
+    const bool outward = k.outside && std::fabs(t - k.near) <= std::fabs(t - k.far);
     SurfacePoint sp{};
     const float g1 = gamma<float>(1), g48 = 0x1p-48f;
     for (int i = 0; i < 3; ++i) {
