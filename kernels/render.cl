@@ -52,9 +52,10 @@
 #include "shared/render_layout.h"
 
 #define RN_PI 3.14159265358979323846f
-// Shadow rays start at t = FLT_MIN, not 0: a hit point that rounds exactly onto its plane gets an
-// error bound of 0 and no offset, and the inclusive interval [0, tmax] would accept its own surface
-// at t = 0. No other surface can lie within 1e-38 |d| of the origin.
+// Shadow rays start at t = FLT_MIN, not 0: a second guard, beside the spawn offset's floor
+// (geometry/surface.cl), against a hit point that rounds exactly onto its plane, which the
+// inclusive interval [0, tmax] would find at t = 0. No other surface can lie within 1e-38 |d| of
+// the origin.
 #define RN_SHADOW_TMIN 0x1p-126f
 // A shadow ray to a point light stops this fraction short of it (pbrt-v4's ShadowEpsilon).
 #define RN_SHADOW_EPSILON 1e-4f

@@ -590,8 +590,7 @@ TEST_CASE("a planet-sized ground: no acne, and no light through the contacts",
         // The exact hit on the ground: the near root in long double from the float ray.
         const Vec3<long double> io = ref::to_vec<long double>(in[i].org),
                                 id = ref::to_vec<long double>(in[i].dir);
-        const ref::SphereTerms<long double> k0 =
-            ref::sphere_terms(io, id, LVec{0, -1e6L, 0}, 1e6L);
+        const ref::SphereTerms<long double> k0 = ref::sphere_terms(io, id, LVec{0, -1e6L, 0}, 1e6L);
         const LVec p = io + k0.near() * id;
         const LVec n = (1 / ref::length(p - LVec{0, -1e6L, 0})) * (p - LVec{0, -1e6L, 0});
         // A light direction 2 to 90 degrees above the ground's tangent plane: near a contact
@@ -612,9 +611,8 @@ TEST_CASE("a planet-sized ground: no acne, and no light through the contacts",
         bool unclear = false;
         for (int b = 1; b <= 2; ++b) {
             const Sphere& ball = s.spheres[std::size_t(b)];
-            const ref::SphereTerms<long double> k =
-                ref::sphere_terms(p, rd, ref::to_vec<long double>(ball.center),
-                                  (long double)ball.radius);
+            const ref::SphereTerms<long double> k = ref::sphere_terms(
+                p, rd, ref::to_vec<long double>(ball.center), (long double)ball.radius);
             const long double rr = (long double)ball.radius * ball.radius;
             if (std::fabs(k.delta) < 2e-4L * rr || std::fabs(k.c) < 2e-5L * ball.radius)
                 unclear = true;
@@ -634,9 +632,10 @@ TEST_CASE("a planet-sized ground: no acne, and no light through the contacts",
             acne.add(j, shadow[j], "exactly lit, occluded by " + hit_text(occl[j]));
         if (expect[j] && occl[j].prim < 0) leak.add(j, shadow[j], "exactly occluded, not found");
     }
-    std::printf("[intersect] planet ground: %zu shadow rays, %zu exactly occluded, %zu acne, %zu "
-                "leaks\n",
-                shadow.size(), dark, acne.count, leak.count);
+    std::printf(
+        "[intersect] planet ground: %zu shadow rays, %zu exactly occluded, %zu acne, %zu "
+        "leaks\n",
+        shadow.size(), dark, acne.count, leak.count);
     CHECK(shadow.size() > in.size() / 2);
     CHECK(dark > shadow.size() / 20);
     CHECK_NO_FAILURES(acne, "planet ground: shadow rays falsely occluded (acne)");
@@ -647,8 +646,8 @@ TEST_CASE("needle triangles are hit from near and far", "[intersect][kernel][tri
     // Needles 10 long and 1e-3 wide at random orientations, hit well inside (a tenth of the way in
     // from every edge) from 0.02 to 0.5 away, and an eighth from 1e3 away: every ray
     // reaches its needle, at the exact t within the triangle's bound (§15.3), unless another
-    // needle is exactly nearer. With a refusal of t below tmin + deltaT (pbrt-v4's bound), 6129
-    // of 80021 such rays went through.
+    // needle is exactly nearer. With a refusal of t below tmin + deltaT (pbrt-v4's bound, the last
+    // release's kernels), 6,791 of the 14,913 rays that pass exactly inside went through.
     Rng g(stream(32));
     TriangleMesh m;
     constexpr int kNeedles = 64;
@@ -782,9 +781,9 @@ TEST_CASE("plane hard cases", "[intersect][kernel][plane]") {
         for (int m = 0; m < 4096; ++m) {
             // From heights 1e-3 to 10 on either side of the plane, near the world origin.
             const double h = (m % 2 ? 1 : -1) * std::exp2(g.uniform(-10, 3.3));
-            const Vec3<float> o = f3(g.uniform(-10, 10) + (2.5 + h) * n[0],
-                                     g.uniform(-10, 10) + (2.5 + h) * n[1],
-                                     g.uniform(-10, 10) + (2.5 + h) * n[2]);
+            const Vec3<float> o =
+                f3(g.uniform(-10, 10) + (2.5 + h) * n[0], g.uniform(-10, 10) + (2.5 + h) * n[1],
+                   g.uniform(-10, 10) + (2.5 + h) * n[2]);
             rays.push_back(make_ray(o, f3(g.unit())));
         }
         check_scene(s, rays, "plane through a point 1e6 away", rays.size(), rays.size());
@@ -795,14 +794,15 @@ TEST_CASE("plane hard cases", "[intersect][kernel][plane]") {
         for (std::size_t i = 0; i < rays.size(); ++i) {
             const LVec o = ref::to_vec<long double>(rays[i].org),
                        d = ref::to_vec<long double>(rays[i].dir),
-                       q = ref::to_vec<long double>(pl.point), nn = ref::to_vec<long double>(pl.normal);
+                       q = ref::to_vec<long double>(pl.point),
+                       nn = ref::to_vec<long double>(pl.normal);
             const long double dn = ref::dot(d, nn), t = ref::dot(q - o, nn) / dn;
             if (std::fabs(dn) < 0.01L * ref::length(d) || !(t > 0)) continue;
             ++judged;
             const long double err = hits[i].prim == 0 ? std::fabs(hits[i].t - t) / t : kInfL;
             if (!(err <= kPlaneRelT))
-                f.add(i, rays[i], "kernel " + hit_text(hits[i]) + ", exact t " +
-                                      std::to_string(double(t)));
+                f.add(i, rays[i],
+                      "kernel " + hit_text(hits[i]) + ", exact t " + std::to_string(double(t)));
         }
         CHECK(judged > rays.size() / 4);
         CHECK_NO_FAILURES(f, "plane through a point 1e6 away: relative t error");
@@ -903,8 +903,7 @@ TEST_CASE("triangle hard cases", "[intersect][kernel][triangle]") {
             const auto w = g.unit(), u = g.unit();
             const double far = m % 2 ? 1e4 : 1e6, k = g.uniform(0, 1.2);
             const Vec3<float> o = f3(far * u[0], far * u[1], far * u[2]);
-            rays.push_back(
-                make_ray(o, f3(k * w[0] - o.x, k * w[1] - o.y, k * w[2] - o.z)));
+            rays.push_back(make_ray(o, f3(k * w[0] - o.x, k * w[1] - o.y, k * w[2] - o.z)));
             must.push_back(k < 0.9);
         }
         check_scene(s, rays, "unit mesh from far away", rays.size(), rays.size());

@@ -1,6 +1,7 @@
 // Spheres: the packet test of the traversal, the (u, v) of a hit, and the surface point of a hit.
-// The roots are computed by the same helpers in the test and in the surface point, so that a
-// hit's t equals one of the roots the surface point recomputes, bit for bit.
+// The test takes its roots in float from terms formed in double (sphere_terms_f64), the surface
+// point recomputes them fully in double (sphere_roots_f64) and tells the near root from the far by
+// which of the two a hit's t lies nearer.
 // Record (kernels/shared/intersect_layout.h): center xyz, radius, ..., prim, type.
 #ifndef BOUNCE_GEOMETRY_SPHERE_CL
 #define BOUNCE_GEOMETRY_SPHERE_CL

@@ -120,7 +120,8 @@ BOUNCE_INLINE vf edge_f64(vf e, vf a, vf b, vf c, vf d) {
 // a factor of 6 to spare), about 1e-16 of t on a well-shaped triangle. A hit there is taken iff
 // t > tmin + dt: the interval is [tmin, tmax] up to that band, and a ray spawned off a triangle
 // (offset by pbrt-v4's bound on the point, ~1e-7 |p|) never finds it again.
-// BOUNCE_BEYOND_F64(VD, VF, CVT, ox, .., v0x, .., tmin, OUT): lanes of VD; vertices as VD too.
+// BOUNCE_BEYOND_F64(VD, CVTD, ox, .., v0x, .., tmin, OUT): lanes of VD, CVTD converting a float
+// vector to VD; vertices as VD too.
 #define BOUNCE_BEYOND_F64(VD, CVTD, ox, oy, oz, dx, dy, dz, v0x, v0y, v0z, v1x, v1y, v1z, v2x, \
                           v2y, v2z, tmin, OUT)                                                 \
     const VD e1x_ = v1x - v0x, e1y_ = v1y - v0y, e1z_ = v1z - v0z;                             \

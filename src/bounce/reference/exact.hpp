@@ -24,8 +24,8 @@ struct ExactCandidate {
     bool inside = false;
     bool marginal = false;
     // Above tmin, a band within which the kernel may refuse a hit on purpose: a root is a definite
-    // hit only beyond tmin + dt + reject. 0 for every primitive now: each accepts all of
-    // [tmin, tmax] (§15.4).
+    // hit only beyond tmin + dt + reject. 0 for spheres and planes, which take all of [tmin, tmax];
+    // for a triangle the smaller of its two refusal bounds (§15.3).
     long double reject = 0;
 };
 using LVec = Vec3<long double>;
@@ -140,9 +140,10 @@ inline ExactCandidate triangle_exact(LVec o, LVec d, LVec p0, LVec p1, LVec p2) 
     }
     const long double t = k.Tn / k.det;
     e.t[0] = t;
-    // The kernel refuses t <= tmin + t_bound (§15.3). Its float evaluation of the bound, from the
-    // rounded E, z and t, exceeds this exact one by at most the relative change of 1/det and the
-    // shift of |z_j - t| by |t^ - t*| <= dt (first order), with room for the rest.
+    // The kernel refuses a hit that neither its float bound t_bound nor the double check puts
+    // beyond tmin (§15.3). Its float evaluation of the bound, from the rounded E, z and t, exceeds
+    // this exact one by at most the relative change of 1/det and the shift of |z_j - t| by |t^ -
+    // t*| <= dt (first order), with room for the rest.
     const long double dsum = k.dE[0] + k.dE[1] + k.dE[2], adet = std::fabs(k.det);
     e.dt[0] = g * ((dT + std::fabs(t) * ddet) / (std::fabs(k.det) - ddet) * (1 + gamma32(2)) +
                    gamma32(2) * std::fabs(t));

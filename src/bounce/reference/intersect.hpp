@@ -197,10 +197,19 @@ struct TriangleTerms {
     T U = 0, V = 0, W = 0, det = 0, Tn = 0;  // edge functions, their sum, the scaled distance
     bool hit = false;         // the edge tests pass and det != 0 (before the t range test)
     T t = 0, b1 = 0, b2 = 0;  // t, and the weights of the second and third vertex
-    // The bound on t's rounding (BOUNCE_T_BOUND in kernels/geometry/triangle.cl, ACCURACY.md
-    // §15.3): the kernel takes a hit only at t > tmin + t_bound, so that a ray never finds the
-    // triangle it starts on. dE: the edge functions' bounds (dU, dV, dW).
-    T t_bound = 0, dE[3] = {0, 0, 0};
+    // The bound on t's rounding (BOUNCE_T_BEYOND in kernels/geometry/triangle.cl, ACCURACY.md
+    // §15.3), t_bound = (1 + 2^-6) ((spread + gamma(6) mag) / room + gamma(3) |t|), and its parts:
+    // dE the edge functions' bounds, spread = sum dE_j |z_j - t|, mag = sum |E_j z_j|,
+    // room = |det| - sum dE_j. The kernel takes a hit at once where beyond(tmin), so that a ray
+    // never finds the triangle it starts on (else the double check decides, triangle_takes).
+    T t_bound = 0, dE[3] = {0, 0, 0}, spread = 0, mag = 0, room = 0;
+    // t > tmin + t_bound as the kernel evaluates it, without the division: ((t - tmin) -
+    // K gamma(3) |t|) room > K (spread + gamma(6) mag), K = 1 + 2^-6, and room > 0.
+    bool beyond(T tmin) const {
+        const T kk = T(1) + T(0x1p-6);
+        return room > T(0) && ((t - tmin) - kk * kernel_gamma<T>(3) * std::fabs(t)) * room >
+                                  kk * (spread + kernel_gamma<T>(6) * mag);
+    }
 };
 template <class T>
 T edge_function(T ax, T by, T ay, T bx) {  // ax*by - ay*bx, products rounded in T
@@ -247,7 +256,7 @@ TriangleTerms<T> triangle_terms(Vec3<T> o, Vec3<T> d, Vec3<T> p0, Vec3<T> p1, Ve
         k.t = k.Tn * inv_det;
         k.b1 = k.V * inv_det;
         k.b2 = k.W * inv_det;
-        // BOUNCE_T_BOUND, in the kernel's order.
+        // BOUNCE_T_BEYOND's terms, in the kernel's order.
         const T g3 = kernel_gamma<T>(3), g4 = kernel_gamma<T>(4), g6 = kernel_gamma<T>(6);
         const T sa = std::fabs(k.Ax) + std::fabs(k.Ay), sb = std::fabs(k.Bx) + std::fabs(k.By),
                 sc = std::fabs(k.Cx) + std::fabs(k.Cy);
@@ -256,13 +265,13 @@ TriangleTerms<T> triangle_terms(Vec3<T> o, Vec3<T> d, Vec3<T> p0, Vec3<T> p1, Ve
         k.dE[0] = g4 * (std::fabs(k.Cx * k.By) + std::fabs(k.Cy * k.Bx)) + g3 * (sb * mc + sc * mb);
         k.dE[1] = g4 * (std::fabs(k.Ax * k.Cy) + std::fabs(k.Ay * k.Cx)) + g3 * (sc * ma + sa * mc);
         k.dE[2] = g4 * (std::fabs(k.Bx * k.Ay) + std::fabs(k.By * k.Ax)) + g3 * (sa * mb + sb * ma);
-        const T spread = (k.dE[0] * std::fabs(k.Az - k.t) + k.dE[1] * std::fabs(k.Bz - k.t)) +
-                         k.dE[2] * std::fabs(k.Cz - k.t);
-        const T mag = (std::fabs(k.U * k.Az) + std::fabs(k.V * k.Bz)) + std::fabs(k.W * k.Cz);
-        const T room = std::fabs(k.det) - ((k.dE[0] + k.dE[1]) + k.dE[2]);
-        k.t_bound = room > T(0)
-                        ? (T(1) + T(0x1p-6)) * ((spread + g6 * mag) / room + g3 * std::fabs(k.t))
-                        : std::numeric_limits<T>::infinity();
+        k.spread = (k.dE[0] * std::fabs(k.Az - k.t) + k.dE[1] * std::fabs(k.Bz - k.t)) +
+                   k.dE[2] * std::fabs(k.Cz - k.t);
+        k.mag = (std::fabs(k.U * k.Az) + std::fabs(k.V * k.Bz)) + std::fabs(k.W * k.Cz);
+        k.room = std::fabs(k.det) - ((k.dE[0] + k.dE[1]) + k.dE[2]);
+        k.t_bound = k.room > T(0) ? (T(1) + T(0x1p-6)) *
+                                        ((k.spread + g6 * k.mag) / k.room + g3 * std::fabs(k.t))
+                                  : std::numeric_limits<T>::infinity();
     }
     return k;
 }
@@ -294,11 +303,11 @@ PlaneCheck<T> triangle_plane_check(Vec3<T> o, Vec3<T> d, Vec3<T> v0, Vec3<T> v1,
     c.dt = T(0x1p-48) * (sw + std::fabs(c.t) * sd) / std::fabs(den);
     return c;
 }
-// Whether the kernel takes the hit k of a ray at [tmin, ...]: beyond tmin + t_bound in float, or
-// else beyond it by the double check.
+// Whether the kernel takes the hit k of a ray at [tmin, ...]: beyond tmin + t_bound in float
+// (TriangleTerms::beyond, the kernel's form), or else beyond it by the double check.
 inline bool triangle_takes(const TriangleTerms<float>& k, Vec3<float> o, Vec3<float> d, float tmin,
                            Vec3<float> p0, Vec3<float> p1, Vec3<float> p2) {
-    if (k.t > tmin + k.t_bound) return true;
+    if (k.beyond(tmin)) return true;
     auto dv = [](Vec3<float> v) { return Vec3<double>{v.x, v.y, v.z}; };
     return triangle_plane_check(dv(o), dv(d), dv(p0), dv(p1), dv(p2)).beyond(double(tmin));
 }
