@@ -393,6 +393,37 @@ TEST_CASE("sphere hard cases", "[intersect][kernel][sphere]") {
                 }
         check_scene(s, rays, "tangent and grazing", rays.size(), rays.size());
     }
+    SECTION("rays exactly tangent to a sphere hit it at the tangent point") {
+        // Dyadic centres, radii and origins and axis-aligned directions: the closest approach is
+        // exactly r, so delta = r^2 - |v|^2 is exactly 0 in any precision, and the closed rule
+        // (delta >= 0 is a hit, ACCURACY.md §15.1) gives the double root t = -bh / a, exact here.
+        Failures f;
+        std::size_t n = 0;
+        for (float r : {0.5f, 3.0f, 1024.0f})
+            for (int axis = 0; axis < 3; ++axis)
+                for (float scale : {0.25f, 1.0f, 8.0f})
+                    for (float sign : {-1.0f, 1.0f}) {
+                        Scene s;
+                        const Vec3<float> c{2, -3, 1};
+                        s.add_sphere({c.x, c.y, c.z}, r);
+                        // Origin: c + r along the next axis, 10 r back along `axis`.
+                        float o[3] = {c.x, c.y, c.z}, d[3] = {0, 0, 0};
+                        o[(axis + 1) % 3] += r;
+                        o[axis] -= sign * 10 * r;
+                        d[axis] = sign * scale;
+                        const Ray ray = make_ray({o[0], o[1], o[2]}, {d[0], d[1], d[2]});
+                        Intersector isect(test::runtime(), s);
+                        for (Query q : {Query::closest, Query::any}) {
+                            const Hit h = trace(isect, {ray}, q)[0];
+                            ++n;
+                            if (h.prim != 0 || (q == Query::closest && h.t != 10 * r / scale))
+                                f.add(n, ray, "expected the tangent point at t = " +
+                                                  std::to_string(10 * r / scale) + ", got " +
+                                                  hit_text(h));
+                        }
+                    }
+        CHECK_NO_FAILURES(f, "exactly tangent rays");
+    }
     SECTION("tiny spheres far away: r = 1e-3 at distance 1e4") {
         Scene s;
         const Vec3<float> c = f3(7000, 5000, 5099);  // |c| about 1e4
